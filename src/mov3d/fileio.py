@@ -1,0 +1,77 @@
+"""Atomic output: a reader never sees a half-written file or folder.
+
+Every writer in mov3d writes to a temporary name beside the target and renames it into place
+(``os.replace`` is atomic on POSIX within one file system). If anything fails on the way, the
+temporary is removed and whatever was at the target before is left as it was.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+from mov3d.errors import MovError
+
+
+def _check_parent(path: Path) -> None:
+    parent = path.parent if str(path.parent) else Path(".")
+    if parent.exists() and not parent.is_dir():
+        raise MovError(f"cannot write {path}: {parent} is not a folder")
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise MovError(f"cannot create folder {parent}: {exc.strerror}") from exc
+    if not os.access(parent, os.W_OK):
+        raise MovError(f"cannot write into {parent}: permission denied")
+
+
+@contextlib.contextmanager
+def atomic_file(path: str | os.PathLike) -> Iterator[Path]:
+    """Yield a temporary path to write; on success it replaces ``path`` in one step."""
+    path = Path(path)
+    _check_parent(path)
+    if path.is_dir():
+        raise MovError(f"cannot write file {path}: a folder of that name exists")
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.tmp-", dir=path.parent)
+    os.close(fd)
+    tmp_path = Path(tmp)
+    try:
+        yield tmp_path
+        os.chmod(tmp_path, 0o644)
+        os.replace(tmp_path, path)
+    finally:
+        if tmp_path.exists():
+            tmp_path.unlink()
+
+
+@contextlib.contextmanager
+def atomic_dir(path: str | os.PathLike) -> Iterator[Path]:
+    """Yield a temporary folder to fill; on success its files land in ``path``.
+
+    A new ``path`` appears in one rename. An existing folder keeps its other files, and each file
+    written here replaces its namesake atomically; on failure nothing in ``path`` changes.
+    """
+    path = Path(path)
+    _check_parent(path)
+    if path.exists() and not path.is_dir():
+        raise MovError(f"cannot write folder {path}: a file of that name exists")
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.tmp-", dir=path.parent))
+    try:
+        yield tmp
+        os.chmod(tmp, 0o755)
+        if not path.exists():
+            os.replace(tmp, path)
+        else:
+            for src in sorted(tmp.rglob("*")):
+                dst = path / src.relative_to(tmp)
+                if src.is_dir():
+                    dst.mkdir(exist_ok=True)
+                else:
+                    os.replace(src, dst)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)

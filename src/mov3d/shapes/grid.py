@@ -1,0 +1,164 @@
+"""The :class:`VoxelGrid` type and its ``.npz`` file format.
+
+A voxel grid is an N³ cube of edge ``size_m`` metres in the object frame (see :mod:`mov3d`): voxel
+``(i, j, k)`` has its centre at ``((i + 0.5) / N - 0.5) * size_m`` along x (j along y, k along z).
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from mov3d.errors import ParameterError, VoxelFormatError
+from mov3d.fileio import atomic_file
+
+MIN_RES = 4
+MAX_RES = 256
+
+
+def check_res(res: int, name: str = "res") -> int:
+    """Validate a grid resolution (4 <= N <= 256) and return it as an int."""
+    if isinstance(res, bool) or not isinstance(res, int | np.integer):
+        raise ParameterError(f"{name} must be an integer, got {res!r}")
+    if not MIN_RES <= res <= MAX_RES:
+        raise ParameterError(
+            f"{name} must be between {MIN_RES} and {MAX_RES} voxels per side, got {res} "
+            f"(the paper uses 30, ShapeNetVox32 uses 32)")
+    return int(res)
+
+
+@dataclass(frozen=True, eq=False)
+class VoxelGrid:
+    """Occupancy of an object in its canonical frame.
+
+    Attributes:
+        occupancy: bool array of shape (N, N, N), indexed ``[i, j, k]`` along x, y, z.
+        size_m: edge length of the whole grid cube, metres (> 0).
+        material: optional uint8 array of shape (N, N, N): per-voxel material id (an index into
+            :data:`mov3d.acoustics.materials.MATERIAL_NAMES`); values outside ``occupancy`` are 0.
+    """
+
+    occupancy: np.ndarray
+    size_m: float = 1.0
+    material: np.ndarray | None = None
+
+    def __post_init__(self):
+        occ = np.asarray(self.occupancy)
+        if occ.ndim != 3 or len(set(occ.shape)) != 1:
+            raise ParameterError(f"occupancy must be a cube (N, N, N), got shape {occ.shape}")
+        check_res(occ.shape[0], "grid resolution")
+        if occ.dtype != np.bool_:
+            if not np.all((occ == 0) | (occ == 1)):
+                raise ParameterError("occupancy must be boolean (or 0/1)")
+            occ = occ.astype(bool)
+        object.__setattr__(self, "occupancy", np.ascontiguousarray(occ))
+        size = float(self.size_m)
+        if not np.isfinite(size) or size <= 0:
+            raise ParameterError(f"size_m must be a positive number of metres, got {self.size_m!r}")
+        object.__setattr__(self, "size_m", size)
+        if self.material is not None:
+            mat = np.asarray(self.material)
+            if mat.shape != occ.shape:
+                raise ParameterError(f"material must have the occupancy's shape {occ.shape}, got {mat.shape}")
+            if mat.dtype != np.uint8:
+                if mat.min(initial=0) < 0 or mat.max(initial=0) > 255:
+                    raise ParameterError("material ids must fit in uint8")
+                mat = mat.astype(np.uint8)
+            object.__setattr__(self, "material", np.ascontiguousarray(np.where(occ, mat, 0).astype(np.uint8)))
+
+    @property
+    def res(self) -> int:
+        return self.occupancy.shape[0]
+
+    @property
+    def voxel_size_m(self) -> float:
+        return self.size_m / self.res
+
+    @property
+    def count(self) -> int:
+        return int(self.occupancy.sum())
+
+    @property
+    def volume_m3(self) -> float:
+        return self.count * self.voxel_size_m**3
+
+    def centers_m(self, which: np.ndarray | None = None) -> np.ndarray:
+        """Centres of the voxels in ``which`` (default: occupied), metres, shape (M, 3)."""
+        idx = np.argwhere(self.occupancy if which is None else which)
+        return index_to_point(idx, self.res, self.size_m)
+
+    def with_material(self, material_id: int) -> VoxelGrid:
+        """The same grid with every occupied voxel made of material ``material_id``."""
+        return VoxelGrid(self.occupancy, self.size_m, np.full(self.occupancy.shape, material_id, np.uint8))
+
+    def __eq__(self, other) -> bool:
+        if not isinstance(other, VoxelGrid):
+            return NotImplemented
+        same_mat = (self.material is None and other.material is None) or (
+            self.material is not None and other.material is not None
+            and np.array_equal(self.material, other.material))
+        return bool(np.array_equal(self.occupancy, other.occupancy) and self.size_m == other.size_m and same_mat)
+
+    # -- files ---------------------------------------------------------------------------------
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write ``.npz`` (keys ``occupancy``, ``size_m`` and, when set, ``material``) atomically.
+
+        The bytes depend only on the content (fixed zip timestamps), so equal grids give equal files.
+        """
+        path = Path(path)
+        arrays = {"occupancy": self.occupancy, "size_m": np.float64(self.size_m)}
+        if self.material is not None:
+            arrays["material"] = self.material
+        with atomic_file(path) as tmp:
+            write_npz(tmp, arrays)
+        return path
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> VoxelGrid:
+        """Read a grid written by :meth:`save` (or any ``.npz`` with those keys)."""
+        path = Path(path)
+        if not path.is_file():
+            raise VoxelFormatError(f"voxel file not found: {path}")
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                if "occupancy" not in data.files:
+                    raise VoxelFormatError(f"{path} has no 'occupancy' array (keys: {data.files})")
+                occ = data["occupancy"]
+                size = float(data["size_m"]) if "size_m" in data.files else 1.0
+                mat = data["material"] if "material" in data.files else None
+        except VoxelFormatError:
+            raise
+        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+            raise VoxelFormatError(f"{path} is not a readable .npz voxel file ({exc})") from exc
+        try:
+            return cls(occ, size, mat)
+        except ParameterError as exc:
+            raise VoxelFormatError(f"{path}: {exc}") from exc
+
+
+def write_npz(path: str | os.PathLike, arrays: dict[str, np.ndarray]) -> None:
+    """``np.savez_compressed`` with fixed timestamps, so that the bytes depend only on the arrays."""
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        for name, value in arrays.items():
+            buf = io.BytesIO()
+            np.lib.format.write_array(buf, np.asanyarray(value), allow_pickle=False)
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = 0o644 << 16
+            zf.writestr(info, buf.getvalue())
+
+
+def index_to_point(index: np.ndarray, res: int, size_m: float = 1.0) -> np.ndarray:
+    """Voxel indices (..., 3) -> centres in the object frame, same unit as ``size_m``."""
+    return ((np.asarray(index, dtype=np.float64) + 0.5) / res - 0.5) * size_m
+
+
+def point_to_index(points: np.ndarray, res: int, size_m: float = 1.0) -> np.ndarray:
+    """Points (..., 3) in the object frame -> integer indices of the voxels holding them (may be
+    outside ``[0, res)`` for points outside the grid)."""
+    return np.floor((np.asarray(points, dtype=np.float64) / size_m + 0.5) * res).astype(np.int64)
