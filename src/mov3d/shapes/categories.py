@@ -457,26 +457,39 @@ def _mug(p: _Params) -> SDF:
 
 
 def _bottle(p: _Params) -> SDF:
-    radius = p.uniform("radius", 0.03, 0.05)
-    body_h = p.uniform("body_height", 0.12, 0.22)
-    shoulder_h = p.uniform("shoulder_height", 0.02, 0.06)
-    neck_r = p.uniform("neck_radius", 0.3, 0.5) * radius
-    neck_h = p.uniform("neck_height", 0.03, 0.08)
-    total_h = body_h + shoulder_h + neck_h
-    wall = p.uniform("wall", 0.045, 0.06) * total_h
-    neck_r = max(neck_r, wall * 2.2)
+    # Proportions are those of jars, flasks and milk bottles: a wine bottle's 3.7 cm radius on a
+    # 30 cm height would leave a neck one voxel wide at 32³, too narrow to stay open.
+    total_h = p.uniform("height", 0.16, 0.34)
+    radius = p.uniform("radius_ratio", 0.2, 0.35) * total_h
+    body_h = p.uniform("body_fraction", 0.55, 0.7) * total_h
+    shoulder_h = p.uniform("shoulder_fraction", 0.1, 0.2) * total_h
+    neck_h = total_h - body_h - shoulder_h
+    wall = p.uniform("wall", 0.04, 0.05) * total_h
+    # the opening's radius stays at least 0.07 of the height (over two voxels at 32³)
+    neck_r = max(p.uniform("neck_ratio", 0.45, 0.7) * radius, wall + 0.07 * total_h)
     body = _cyl((0, 0, body_h / 2), radius, body_h / 2)
-    if p.flag("rounded_body", 0.5):
-        body = Capsule(radius, max(body_h / 2 - radius, 0.005)).translate((0, 0, body_h / 2)) & _box(
-            (0, 0, body_h / 2), (radius, radius, body_h / 2))
+    cav_body = _cyl((0, 0, (wall + body_h) / 2 + 0.001), radius - wall, (body_h - wall) / 2 + 0.001)
+    if p.flag("rounded_bottom", 0.5):  # a capsule's lower half under the upper half of the cylinder
+        cap_h = max(body_h / 2 - radius, 0.005)
+        lower = _box((0, 0, body_h / 4), (radius, radius, body_h / 4))
+        body = union(Capsule(radius, cap_h).translate((0, 0, body_h / 2)) & lower,
+                     _cyl((0, 0, body_h * 0.75), radius, body_h / 4 + 0.001))
+        cav_body = union(Capsule(radius - wall, cap_h).translate((0, 0, body_h / 2)) & cav_body,
+                         _cyl((0, 0, body_h * 0.75 + 0.001), radius - wall, body_h / 4 + 0.001))
     shoulder = Cone(radius, neck_r, shoulder_h / 2).translate((0, 0, body_h + shoulder_h / 2))
     neck = _cyl((0, 0, body_h + shoulder_h + neck_h / 2), neck_r, neck_h / 2 + 0.002)
-    solid = union(body, shoulder, neck)
-    hollow = solid.shell(wall)
-    opening = _cyl((0, 0, total_h), neck_r - wall, wall * 2)
-    bottle = hollow - opening
+    # The cavity is built from its own parts: the shell of a union would leave walls where the parts
+    # meet inside (the union's inner distance is only a bound there). The slanted wall of the
+    # shoulder keeps its thickness by offsetting the inner cone by wall / cos(slant).
+    offset = wall * math.hypot(radius - neck_r, shoulder_h) / shoulder_h
+    cav_shoulder = Cone(max(radius - offset, 0.3 * radius), max(neck_r - offset, 0.5 * (neck_r - wall)),
+                        shoulder_h / 2 + 0.001).translate((0, 0, body_h + shoulder_h / 2))
+    opening = _cyl((0, 0, (body_h + shoulder_h + total_h) / 2 + wall), neck_r - wall, (total_h - body_h - shoulder_h) / 2
+                   + 2 * wall)
+    cavity = union(cav_body, cav_shoulder, opening)
+    bottle = union(body, shoulder, neck) - cavity
     if p.flag("lip", 0.5):
-        bottle = union(bottle, Torus(neck_r, wall * 0.7).translate((0, 0, total_h - wall))) - opening
+        bottle = union(bottle, Torus(neck_r, wall * 0.7).translate((0, 0, total_h - wall))) - cavity
     return bottle
 
 
@@ -608,7 +621,7 @@ def make_shape(category: str, seed: int) -> Shape:
     rng = np.random.default_rng([int(seed), name_key])
     params = _Params(rng)
     raw = cat.generator(params)
-    lo, hi = tight_bounds(raw)
+    lo, hi = tight_bounds(raw, res=96)
     scale, offset = normalizing_transform(lo, hi)
     sdf = raw.scale(scale).translate(offset)
     natural = float((hi - lo).max())

@@ -402,21 +402,20 @@ class Union(SDF):
         self.children = flat
 
     def evaluate(self, p):
-        # A child is evaluated only on the points inside its bounding box; elsewhere the distance to
-        # the box stands in for it (positive, and still a lower bound of the distance to the child).
+        # A child is evaluated only where its bounding box is nearer than the best value so far:
+        # elsewhere it cannot lower the minimum (a child's distance is at least its box's), so the
+        # result equals the plain minimum whenever the children are exact distances.
         out = np.full(len(p), np.inf)
         for c, (lo, hi) in zip(self.children, self._child_bounds(), strict=True):
             if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
                 np.minimum(out, c.evaluate(p), out=out)
                 continue
-            gap = p - np.clip(p, lo, hi)
-            box_dist = _length(gap)
-            near = np.flatnonzero(box_dist <= 0.0)
+            box_dist = _length(p - np.clip(p, lo, hi))
+            near = np.flatnonzero(box_dist < out)
             if len(near) == len(p):
                 np.minimum(out, c.evaluate(p), out=out)
-                continue
-            box_dist[near] = c.evaluate(p[near])
-            np.minimum(out, box_dist, out=out)
+            elif len(near):
+                out[near] = np.minimum(out[near], c.evaluate(p[near]))
         return out
 
     def _child_bounds(self):
@@ -465,7 +464,17 @@ class Difference(SDF):
         self.a, self.b = a, b
 
     def evaluate(self, p):
-        return np.maximum(self.a.evaluate(p), -self.b.evaluate(p))
+        out = self.a.evaluate(p)
+        lo, hi = self.b.bounds()
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+            return np.maximum(out, -self.b.evaluate(p))
+        # b >= (distance to b's box), so -b cannot exceed a where that distance is >= -a: only points
+        # deeper inside a than they are far from b's box need b. Same result as the plain maximum.
+        box_dist = _length(p - np.clip(p, lo, hi))
+        need = np.flatnonzero(box_dist < -out)
+        if len(need):
+            out[need] = np.maximum(out[need], -self.b.evaluate(p[need]))
+        return out
 
     def bounds(self):
         return self.a.bounds()

@@ -1,0 +1,240 @@
+"""The ``mov3d`` command line.
+
+Every subcommand turns a :class:`~mov3d.errors.MovError` into one line on stderr and exit code 2;
+anything else that escapes is a bug and keeps its traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from mov3d import __version__
+from mov3d.errors import MovError, ParameterError
+
+
+def _res(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer number of voxels, got {text!r}") from None
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return value
+
+
+# -- shapes ---------------------------------------------------------------------------------------
+
+def cmd_shapes_list(args) -> int:
+    from mov3d.shapes.categories import CATEGORIES
+
+    if args.json:
+        print(json.dumps({n: {"hollow": c.hollow, "size_range_m": c.size_range_m, "description": c.description}
+                          for n, c in CATEGORIES.items()}, indent=2))
+        return 0
+    width = max(len(n) for n in CATEGORIES)
+    for name, cat in CATEGORIES.items():
+        lo, hi = cat.size_range_m
+        print(f"{name:<{width}}  {cat.hollow:<6}  {lo:.2f}-{hi:.2f} m  {cat.description}")
+    return 0
+
+
+def write_shape_folder(out: Path, category: str, seed: int, res: int, *, size_m: float | None = None,
+                       mesh_res: int | None = None, preview: bool = True) -> dict:
+    """Write ``voxels.npz``, ``mesh.ply``, ``preview.png`` and ``shape.json`` into ``out`` atomically.
+
+    The mesh is in metres in the object frame, like the voxels. Returns the shape's summary.
+    """
+    from mov3d.fileio import atomic_dir
+    from mov3d.shapes.categories import make_shape
+    from mov3d.shapes.grid import check_res
+    from mov3d.shapes.io import save_mesh
+    from mov3d.viz import save_mesh_preview
+
+    res = check_res(res)
+    shape = make_shape(category, seed)
+    grid = shape.voxelize(res, size_m=size_m)
+    mesh = shape.mesh(mesh_res or max(64, 2 * res))
+    summary = {
+        "category": shape.category, "seed": shape.seed, "res": res, "size_m": grid.size_m,
+        "occupied_voxels": grid.count, "volume_m3": grid.volume_m3,
+        "mesh_faces": int(len(mesh.faces)), "mesh_watertight": bool(mesh.is_watertight),
+        "params": shape.params, "program": shape.sdf.describe(),
+    }
+    with atomic_dir(out) as tmp:
+        grid.save(tmp / "voxels.npz")
+        preview_title = f"{shape.category}  seed {shape.seed}  ({grid.count} voxels at {res}³)"
+        if preview:
+            save_mesh_preview(tmp / "preview.png", mesh.vertices, mesh.faces, title=preview_title)
+        mesh_m = mesh.copy()
+        mesh_m.apply_scale(grid.size_m)
+        save_mesh(tmp / "mesh.ply", mesh_m)
+        (tmp / "shape.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def cmd_shapes_make(args) -> int:
+    summary = write_shape_folder(Path(args.out), args.category, args.seed, args.res, size_m=args.size_m,
+                                 mesh_res=args.mesh_res)
+    print(f"wrote {args.out}/voxels.npz ({summary['occupied_voxels']} voxels at {summary['res']}³, "
+          f"{summary['size_m']:.3f} m), mesh.ply ({summary['mesh_faces']} faces), preview.png, shape.json")
+    return 0
+
+
+def cmd_voxelize(args) -> int:
+    from mov3d.shapes.grid import VoxelGrid, check_res
+    from mov3d.shapes.io import load_mesh, save_voxels
+    from mov3d.shapes.voxelize import normalize_mesh, voxelize_mesh
+
+    out = Path(args.out)
+    if out.suffix.lower() not in (".npz", ".binvox"):
+        raise ParameterError(f"--out must end in .npz or .binvox, got {out.name!r}")
+    res = check_res(args.res)
+    mesh = load_mesh(args.mesh, up=args.up)
+    natural = float(mesh.extents.max())
+    occ = voxelize_mesh(normalize_mesh(mesh), res, fill=args.fill)
+    if not occ.any():
+        raise MovError(f"{args.mesh}: no voxel is occupied at {res}³ (the mesh is thinner than a voxel)")
+    grid = VoxelGrid(occ, args.size_m or natural)
+    save_voxels(out, grid)
+    print(f"wrote {out} ({grid.count} voxels at {res}³, grid edge {grid.size_m:.4g})")
+    return 0
+
+
+# -- demo -----------------------------------------------------------------------------------------
+
+def cmd_demo(args) -> int:
+    from tqdm import tqdm
+
+    from mov3d.fileio import atomic_file
+    from mov3d.shapes.categories import category_names
+
+    out = Path(args.out)
+    names = category_names()
+    start = time.perf_counter()
+    rows = []
+    for name in tqdm(names, desc="shapes", unit="shape", disable=not sys.stderr.isatty() and not args.progress):
+        rows.append(write_shape_folder(out / name, name, args.seed, args.res))
+    sheet = out / "contact_sheet.png"
+    _contact_sheet([out / n / "preview.png" for n in names], sheet, atomic_file)
+    print(f"{len(rows)} shapes in {time.perf_counter() - start:.1f} s -> {out}/")
+    print(f"look at {sheet} (one preview per category); each folder has voxels.npz, mesh.ply, preview.png")
+    return 0
+
+
+def _contact_sheet(pngs: list[Path], path: Path, atomic_file) -> None:
+    from PIL import Image
+
+    tiles = [Image.open(p).convert("RGB") for p in pngs]
+    cols = 5
+    w, h = tiles[0].size
+    rows = -(-len(tiles) // cols)
+    sheet = Image.new("RGB", (cols * w // 2, rows * h // 2), "white")
+    for i, tile in enumerate(tiles):
+        sheet.paste(tile.resize((w // 2, h // 2)), ((i % cols) * w // 2, (i // cols) * h // 2))
+    with atomic_file(path) as tmp:
+        sheet.save(tmp, format="PNG")
+
+
+# -- bench ----------------------------------------------------------------------------------------
+
+def cmd_bench(args) -> int:
+    try:
+        import benchmarks
+    except ImportError:
+        raise MovError("the benchmarks live in the repository's benchmarks/ folder: run `mov3d bench` "
+                       "from the repository root (or `python -m benchmarks`)") from None
+    return benchmarks.main([args.name, *args.bench_args])
+
+
+# -- parser ---------------------------------------------------------------------------------------
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="mov3d",
+        description="Reconstruct the 3D shape and material of sounding objects from video frames and "
+                    "impact sounds (3D-MOV), and make the data to train it.",
+        epilog="Run `mov3d COMMAND --help` for a command's options.")
+    parser.add_argument("--version", action="version", version=f"mov3d {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    demo = sub.add_parser("demo", help="the main job on a built-in default (now: one shape per category, "
+                                       "with previews)", description="Generate one shape of every category "
+                                       "and write its voxels, mesh and preview, plus a contact sheet.")
+    demo.add_argument("--out", default="mov3d-demo", help="output folder (default: %(default)s)")
+    demo.add_argument("--seed", type=int, default=0, help="shape seed (default: %(default)s)")
+    demo.add_argument("--res", type=_res, default=32, help="voxels per side (default: %(default)s)")
+    demo.add_argument("--progress", action="store_true", help="show the progress bar even when not a terminal")
+    demo.set_defaults(func=cmd_demo)
+
+    shapes = sub.add_parser("shapes", help="procedural shape categories",
+                            description="List the procedural categories or make one shape.")
+    shapes_sub = shapes.add_subparsers(dest="shapes_command", metavar="SUBCOMMAND", required=True)
+    lst = shapes_sub.add_parser("list", help="name the categories")
+    lst.add_argument("--json", action="store_true", help="print JSON")
+    lst.set_defaults(func=cmd_shapes_list)
+    make = shapes_sub.add_parser("make", help="make one shape: voxels.npz, mesh.ply, preview.png",
+                                 description="Draw a shape of CATEGORY from SEED and write DIR/voxels.npz, "
+                                             "DIR/mesh.ply (metres), DIR/preview.png and DIR/shape.json.")
+    make.add_argument("category", metavar="CATEGORY", help="a name from `mov3d shapes list`")
+    make.add_argument("--seed", type=int, default=0, help="non-negative integer (default: %(default)s)")
+    make.add_argument("--res", type=_res, default=32, help="voxels per side, 4-256 (default: %(default)s)")
+    make.add_argument("--size-m", type=_positive_float, default=None,
+                      help="edge of the grid cube in metres (default: the shape's natural size)")
+    make.add_argument("--mesh-res", type=_res, default=None,
+                      help="marching-cubes samples per side (default: max(64, 2*res))")
+    make.add_argument("--out", required=True, help="output folder (created; its files replaced atomically)")
+    make.set_defaults(func=cmd_shapes_make)
+
+    vox = sub.add_parser("voxelize", help="voxelize a mesh file (OFF/OBJ/PLY/STL) to .npz or .binvox",
+                         description="Normalise a mesh as ShapeNetVox32 does (centred, longest side spanning "
+                                     "the grid) and write its solid occupancy.")
+    vox.add_argument("mesh", metavar="MESHFILE", help="an .off, .obj, .ply or .stl file")
+    vox.add_argument("--res", type=_res, default=32, help="voxels per side, 4-256 (default: %(default)s)")
+    vox.add_argument("--out", required=True, help="FILE.npz or FILE.binvox (binvox is written y-up, as "
+                                                  "ShapeNetVox32)")
+    vox.add_argument("--up", choices=["z", "y"], default="z",
+                     help="the mesh's up axis: z (ModelNet, default) or y (ShapeNet); converted to z-up")
+    vox.add_argument("--fill", choices=["parity", "flood"], default="parity",
+                     help="parity: exact interior of a closed mesh (default); flood: fill what cannot be "
+                          "reached from outside, for meshes with small holes")
+    vox.add_argument("--size-m", type=_positive_float, default=None,
+                     help="grid edge to record (default: the mesh's longest side, in its own units)")
+    vox.set_defaults(func=cmd_voxelize)
+
+    bench = sub.add_parser("bench", help="run a benchmark from benchmarks/ (prints JSON)",
+                           description="Run benchmarks/NAME.py; `mov3d bench list` names them.")
+    bench.add_argument("name", metavar="NAME")
+    bench.add_argument("bench_args", nargs=argparse.REMAINDER, help="passed to the benchmark")
+    bench.set_defaults(func=cmd_bench)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 0
+    try:
+        return int(args.func(args) or 0)
+    except MovError as exc:
+        print(f"mov3d: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("mov3d: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

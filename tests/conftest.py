@@ -1,0 +1,22 @@
+import numpy as np
+import pytest
+
+
+@pytest.fixture
+def rng():
+    """The only source of randomness in tests: seeded, so failures reproduce."""
+    return np.random.default_rng(20261213)
+
+
+def assert_close(actual, expected, *, atol=1e-12, rtol=0.0, what="value"):
+    """np.allclose with a message naming the largest difference and where it is."""
+    actual = np.asarray(actual, dtype=np.float64)
+    expected = np.asarray(expected, dtype=np.float64)
+    assert actual.shape == expected.shape, f"{what}: shape {actual.shape} != {expected.shape}"
+    diff = np.abs(actual - expected)
+    tol = atol + rtol * np.abs(expected)
+    bad = diff > tol
+    if bad.any():
+        i = np.unravel_index(np.argmax(diff - tol), diff.shape)
+        raise AssertionError(f"{what}: {bad.sum()} of {bad.size} differ; worst at {i}: "
+                             f"{actual[i]!r} vs {expected[i]!r} (|diff| {diff[i]:.3g} > tol {tol[i]:.3g})")

@@ -1,0 +1,139 @@
+import math
+
+import numpy as np
+import pytest
+import trimesh
+
+from mov3d.errors import MeshError, ParameterError
+from mov3d.shapes.sdf import Box, Cylinder, Sphere, Torus
+from mov3d.shapes.voxelize import (
+    mesh_inside_lattice,
+    normalize_mesh,
+    occupancy_to_mesh,
+    sdf_inside_lattice,
+    sdf_to_mesh,
+    tight_bounds,
+    voxelize_mesh,
+    voxelize_sdf,
+)
+
+
+def test_aligned_box_is_exact():
+    # Faces on voxel boundaries: every voxel is wholly in or out, whatever the rule.
+    occ = voxelize_sdf(Box((0.25, 0.125, 0.5)), 32)
+    assert occ.sum() == 16 * 8 * 32
+    assert occ[8:24, 12:20, :].all()
+
+
+def test_closed_hollow_box_is_hollow_by_hand():
+    n = 32
+    occ = voxelize_sdf(Box((0.5, 0.5, 0.5)).shell(2 / n), n)
+    assert occ.sum() == n**3 - (n - 4) ** 3
+    assert not occ[2:-2, 2:-2, 2:-2].any()
+
+
+def test_sphere_volume():
+    r = 0.4
+    occ = voxelize_sdf(Sphere(r), 64, min_fraction=0.5)
+    volume = occ.sum() / 64**3
+    assert abs(volume - 4 / 3 * math.pi * r**3) / (4 / 3 * math.pi * r**3) < 0.02
+
+
+def test_thin_wall_survives():
+    # A wall 0.6 voxel thick centred on a voxel boundary (z = 0 at 32³) covers 0.3 of two layers:
+    # one of the four sub-sample rows per layer, a quarter, enough for the default rule. Along x and
+    # y it spans ±9.6 voxels: 18 whole voxels, the partial ones fall under a quarter. By hand: 2·18².
+    wall = Box((0.3, 0.3, 0.3 / 32))
+    occ = voxelize_sdf(wall, 32)
+    assert occ.sum() == 2 * 18 * 18
+    assert occ[:, :, 15].sum() == occ[:, :, 16].sum() == 18 * 18
+    assert not voxelize_sdf(wall, 32, min_fraction=0.5).any()  # a majority rule would lose it
+
+
+def test_adaptive_lattice_matches_brute_force(rng):
+    prog = (Box((0.3, 0.2, 0.1)).rotate("z", 0.4) | Torus(0.25, 0.05).translate((0, 0, 0.2))) - Sphere(0.12)
+    lo, hi = np.array([-0.5, -0.45, -0.4]), np.array([0.5, 0.4, 0.45])
+    shape = (40, 37, 35)
+    got = sdf_inside_lattice(prog, lo, hi, shape)
+    spacing = (hi - lo) / np.array(shape)
+    centres = lo + (np.indices(shape).reshape(3, -1).T + 0.5) * spacing
+    expected = (prog(centres) < 0).reshape(shape)
+    assert np.array_equal(got, expected)
+
+
+def test_tight_bounds_of_a_rotated_cylinder():
+    cyl = Cylinder(0.1, 0.3).rotate("y", math.pi / 2)  # along x: conservative box is loose after rotation
+    lo, hi = tight_bounds(cyl, res=128)
+    assert np.all(lo <= [-0.3, -0.1, -0.1]) and np.all(hi >= [0.3, 0.1, 0.1])
+    assert np.all(hi - lo <= np.array([0.6, 0.2, 0.2]) + 3 * 0.6 / 128)
+
+
+def test_sdf_mesh_is_closed_with_the_right_volume():
+    mesh = sdf_to_mesh(Sphere(0.4), 64)
+    assert mesh.is_watertight
+    assert abs(mesh.volume - 4 / 3 * math.pi * 0.4**3) / (4 / 3 * math.pi * 0.4**3) < 0.01
+
+
+def test_parity_matches_trimesh_contains(rng):
+    """Ray parity against trimesh's own point-in-mesh test (an independent implementation)."""
+    mesh = trimesh.creation.torus(0.3, 0.1, major_sections=48, minor_sections=24)
+    mesh.apply_transform(trimesh.transformations.rotation_matrix(0.5, [1, 1, 0]))
+    r = 24
+    got = mesh_inside_lattice(np.asarray(mesh.vertices), np.asarray(mesh.faces), r)
+    centres = (np.indices((r, r, r)).reshape(3, -1).T + 0.5) / r - 0.5
+    expected = mesh.contains(centres).reshape(r, r, r)
+    assert (got != expected).sum() <= 2, f"{(got != expected).sum()} lattice points disagree"
+    assert got.sum() > 100
+
+
+def test_mesh_and_sdf_voxelize_alike():
+    prog = Box((0.4, 0.2, 0.1)) | Cylinder(0.08, 0.35).translate((0.2, 0, 0))
+    occ_sdf = voxelize_sdf(prog, 32)
+    occ_mesh = voxelize_mesh(sdf_to_mesh(prog, 96), 32)
+    iou = (occ_sdf & occ_mesh).sum() / (occ_sdf | occ_mesh).sum()
+    assert iou > 0.97
+
+
+def test_open_mesh_needs_flood_fill():
+    mesh = trimesh.creation.box((0.8, 0.8, 0.8))
+    holed = trimesh.Trimesh(mesh.vertices, mesh.faces[2:], process=True)  # one face of the cube open
+    with pytest.raises(MeshError, match="not closed"):
+        voxelize_mesh(holed, 16)
+    closed = voxelize_mesh(mesh, 16)
+    flooded = voxelize_mesh(mesh, 16, fill="flood")
+    assert np.array_equal(closed, voxelize_sdf(Box((0.4, 0.4, 0.4)), 16))
+    assert (closed & flooded).sum() / (closed | flooded).sum() > 0.85
+
+
+def test_occupancy_mesh_round_trip(rng):
+    # A random grid: voxels touching only along an edge make the surface non-manifold (trimesh does
+    # not call it watertight), yet it is closed, so ray parity recovers every voxel centre exactly.
+    occ = rng.random((12, 12, 12)) < 0.3
+    mesh = occupancy_to_mesh(occ)
+    inside = mesh_inside_lattice(np.asarray(mesh.vertices), np.asarray(mesh.faces), 12)
+    assert np.array_equal(inside, occ)
+    # A shape's grid gives a watertight mesh that the public voxelizer accepts.
+    solid = voxelize_sdf(Box((0.3, 0.2, 0.1)) | Sphere(0.2).translate((0.2, 0, 0.1)), 16)
+    mesh = occupancy_to_mesh(solid)
+    assert mesh.is_watertight
+    assert np.array_equal(voxelize_mesh(mesh, 16, supersample=1, min_fraction=1.0), solid)
+
+
+def test_normalize_mesh_centres_and_scales():
+    mesh = trimesh.creation.box((2.0, 1.0, 0.5))
+    mesh.apply_translation((5, -3, 1))
+    out = normalize_mesh(mesh)
+    assert np.allclose(out.bounds, [[-0.5, -0.25, -0.125], [0.5, 0.25, 0.125]])
+
+
+@pytest.mark.parametrize("res", [3, 0, -1, 257, 10**6, 8.5, True])
+def test_bad_resolution(res):
+    with pytest.raises(ParameterError):
+        voxelize_sdf(Sphere(0.3), res)
+
+
+def test_bad_rule():
+    with pytest.raises(ParameterError):
+        voxelize_sdf(Sphere(0.3), 8, min_fraction=0)
+    with pytest.raises(ParameterError):
+        voxelize_mesh(trimesh.creation.box((0.5, 0.5, 0.5)), 8, fill="magic")
