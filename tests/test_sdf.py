@@ -2,8 +2,8 @@ import math
 
 import numpy as np
 import pytest
-from conftest import assert_close
 
+from conftest import assert_close
 from mov3d.errors import ParameterError
 from mov3d.shapes.sdf import (
     Box,

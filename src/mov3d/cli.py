@@ -206,8 +206,8 @@ def build_parser() -> argparse.ArgumentParser:
     vox.add_argument("--up", choices=["z", "y"], default="z",
                      help="the mesh's up axis: z (ModelNet, default) or y (ShapeNet); converted to z-up")
     vox.add_argument("--fill", choices=["parity", "flood"], default="parity",
-                     help="parity: exact interior of a closed mesh (default); flood: fill what cannot be "
-                          "reached from outside, for meshes with small holes")
+                     help="parity: exact interior of a closed mesh (default); flood: surface voxels and what "
+                          "they enclose, for meshes with holes smaller than a voxel")
     vox.add_argument("--size-m", type=_positive_float, default=None,
                      help="grid edge to record (default: the mesh's longest side, in its own units)")
     vox.set_defaults(func=cmd_voxelize)

@@ -202,7 +202,8 @@ def _chair(p: _Params) -> SDF:
         parts.append(_cyl((0, 0, seat_h / 2), leg_t * 0.7, seat_h / 2 - seat_t / 2))
         arm = max(width, depth) * 0.45
         for i in range(5):
-            parts.append(_box((arm / 2, 0, leg_t / 2), (arm / 2, leg_t / 2, leg_t / 2)).rotate("z", 2 * math.pi * i / 5))
+            spoke = _box((arm / 2, 0, leg_t / 2), (arm / 2, leg_t / 2, leg_t / 2))
+            parts.append(spoke.rotate("z", 2 * math.pi * i / 5))
     else:  # two sled runners joined by uprights
         for sy in (-1, 1):
             parts.append(_box((0, sy * (width / 2 - leg_t / 2), leg_t / 2), (depth / 2, leg_t / 2, leg_t / 2)))
@@ -484,8 +485,8 @@ def _bottle(p: _Params) -> SDF:
     offset = wall * math.hypot(radius - neck_r, shoulder_h) / shoulder_h
     cav_shoulder = Cone(max(radius - offset, 0.3 * radius), max(neck_r - offset, 0.5 * (neck_r - wall)),
                         shoulder_h / 2 + 0.001).translate((0, 0, body_h + shoulder_h / 2))
-    opening = _cyl((0, 0, (body_h + shoulder_h + total_h) / 2 + wall), neck_r - wall, (total_h - body_h - shoulder_h) / 2
-                   + 2 * wall)
+    neck_base = body_h + shoulder_h
+    opening = _cyl((0, 0, (neck_base + total_h) / 2 + wall), neck_r - wall, (total_h - neck_base) / 2 + 2 * wall)
     cavity = union(cav_body, cav_shoulder, opening)
     bottle = union(body, shoulder, neck) - cavity
     if p.flag("lip", 0.5):

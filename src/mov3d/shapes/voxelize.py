@@ -293,8 +293,9 @@ def voxelize_mesh(mesh, res: int = 32, *, supersample: int = DEFAULT_SUPERSAMPLE
         mesh: a ``trimesh.Trimesh``.
         res: voxels per side.
         fill: ``"parity"`` (default) fills the interior by ray parity and needs a closed mesh;
-            ``"flood"`` marks the surface and fills whatever cannot be reached from outside, which
-            tolerates holes smaller than a sub-cell (what binvox and ``trimesh``'s ``fill`` do).
+            ``"flood"`` marks every voxel the surface touches and fills whatever they enclose, which
+            closes holes smaller than a voxel (what binvox and ``trimesh``'s ``fill`` do); the
+            surface voxels make it slightly fuller than the parity rule.
 
     Returns:
         bool array of shape (res, res, res).
@@ -316,7 +317,9 @@ def voxelize_mesh(mesh, res: int = 32, *, supersample: int = DEFAULT_SUPERSAMPLE
                 "cannot be reached from outside")
         inside = mesh_inside_lattice(vertices, faces, r)
     elif fill == "flood":
-        inside = binary_fill_holes(_surface_lattice(vertices, faces, r))
+        # Surface voxels and everything they enclose (binvox's and trimesh's rule): coarser than the
+        # sub-sample rule, but it closes any hole smaller than a voxel.
+        return binary_fill_holes(_surface_lattice(vertices, faces, res))
     else:
         raise ParameterError(f"fill must be 'parity' or 'flood', got {fill!r}")
     return fraction_to_occupancy(inside, res, supersample, min_fraction)

@@ -1,0 +1,136 @@
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import trimesh
+from PIL import Image
+
+from mov3d import __version__
+from mov3d.cli import main
+from mov3d.shapes.grid import VoxelGrid
+from mov3d.shapes.io import read_binvox, save_mesh
+
+
+def run(capsys, *args):
+    code = main(list(args))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_version_and_help(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0
+    assert __version__ in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        main(["shapes", "make", "--help"])
+    assert "--res" in capsys.readouterr().out
+
+
+def test_shapes_list(capsys):
+    code, out, _ = run(capsys, "shapes", "list")
+    assert code == 0
+    names = [line.split()[0] for line in out.splitlines()]
+    assert len(names) >= 14 and "night_stand" in names and "hollow_box" in names
+
+
+def test_shapes_make_writes_what_it_says(capsys, tmp_path):
+    out_dir = tmp_path / "chair"
+    code, out, _ = run(capsys, "shapes", "make", "chair", "--seed", "3", "--res", "24", "--out", str(out_dir))
+    assert code == 0, out
+    assert sorted(p.name for p in out_dir.iterdir()) == ["mesh.ply", "preview.png", "shape.json", "voxels.npz"]
+    grid = VoxelGrid.load(out_dir / "voxels.npz")
+    assert grid.res == 24 and grid.count > 0
+    mesh = trimesh.load(out_dir / "mesh.ply")
+    assert mesh.is_watertight
+    # the mesh is in metres, like the grid: its longest side is the grid's edge (within a sample)
+    assert abs(mesh.extents.max() - grid.size_m) < 0.05 * grid.size_m
+    img = np.asarray(Image.open(out_dir / "preview.png").convert("L"))
+    assert img.shape[0] >= 256 and img.std() > 10  # a picture, not a blank
+
+
+def test_voxelize_off_and_binvox(capsys, tmp_path):
+    mesh = trimesh.creation.box((2.0, 1.0, 1.0))
+    save_mesh(tmp_path / "box.off", mesh)
+    code, _, err = run(capsys, "voxelize", str(tmp_path / "box.off"), "--res", "16", "--out",
+                       str(tmp_path / "box.binvox"))
+    assert code == 0, err
+    grid = read_binvox(tmp_path / "box.binvox")
+    assert grid.count == 16 * 8 * 8
+    code, _, _ = run(capsys, "voxelize", str(tmp_path / "box.off"), "--res", "16", "--out", str(tmp_path / "b.npz"))
+    assert code == 0 and VoxelGrid.load(tmp_path / "b.npz") == grid
+
+
+def _assert_clean_error(code, err, match):
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("mov3d: error:"), err
+    assert match in lines[0], lines[0]
+    assert "Traceback" not in err
+
+
+@pytest.mark.parametrize("args,match", [
+    (["shapes", "make", "chiar", "--out", "{tmp}/o"], "unknown shape category"),
+    (["shapes", "make", "chair", "--res", "3", "--out", "{tmp}/o"], "between 4 and 256"),
+    (["shapes", "make", "chair", "--res", "100000", "--out", "{tmp}/o"], "between 4 and 256"),
+    (["shapes", "make", "chair", "--seed", "-2", "--out", "{tmp}/o"], "non-negative"),
+    (["voxelize", "{tmp}/missing.off", "--out", "{tmp}/o.npz"], "not found"),
+    (["voxelize", "{tmp}/trunc.off", "--out", "{tmp}/o.npz"], "truncated"),
+    (["voxelize", "{tmp}/empty.off", "--out", "{tmp}/o.npz"], "empty"),
+    (["voxelize", "{tmp}/holes.off", "--out", "{tmp}/o.npz"], "not closed"),
+    (["voxelize", "{tmp}/cube.off", "--out", "{tmp}/o.vox"], ".npz or .binvox"),
+])
+def test_bad_input_is_one_line_and_writes_nothing(capsys, tmp_path, args, match):
+    cube = trimesh.creation.box((1.0, 1.0, 1.0))
+    save_mesh(tmp_path / "cube.off", cube)
+    text = (tmp_path / "cube.off").read_text()
+    (tmp_path / "trunc.off").write_text(text[: len(text) // 2])
+    (tmp_path / "empty.off").write_text("OFF\n0 0 0\n")
+    holed = trimesh.Trimesh(cube.vertices, cube.faces[:-2])
+    save_mesh(tmp_path / "holes.off", holed)
+    before = sorted(p.name for p in tmp_path.iterdir())
+    code, _, err = run(capsys, *[a.replace("{tmp}", str(tmp_path)) for a in args])
+    _assert_clean_error(code, err, match)
+    assert sorted(p.name for p in tmp_path.iterdir()) == before, "something was written"
+
+
+def test_flood_fill_accepts_a_mesh_with_a_small_hole(capsys, tmp_path):
+    ball = trimesh.creation.icosphere(3)
+    save_mesh(tmp_path / "holed.off", trimesh.Trimesh(ball.vertices, ball.faces[1:]))  # one small face gone
+    code, _, err = run(capsys, "voxelize", str(tmp_path / "holed.off"), "--res", "16", "--out", str(tmp_path / "p.npz"))
+    _assert_clean_error(code, err, "not closed")
+    code, _, err = run(capsys, "voxelize", str(tmp_path / "holed.off"), "--res", "16", "--fill", "flood",
+                       "--out", str(tmp_path / "h.npz"))
+    assert code == 0, err
+    save_mesh(tmp_path / "ball.off", ball)
+    assert run(capsys, "voxelize", str(tmp_path / "ball.off"), "--res", "16", "--out", str(tmp_path / "b.npz"))[0] == 0
+    flooded, exact = VoxelGrid.load(tmp_path / "h.npz").occupancy, VoxelGrid.load(tmp_path / "b.npz").occupancy
+    # flood keeps every voxel the exact interior has, plus the voxels the surface touches
+    assert not (exact & ~flooded).any()
+    assert (flooded & exact).sum() / (flooded | exact).sum() > 0.8
+
+
+def test_existing_output_survives_a_failed_run(capsys, tmp_path):
+    out_dir = tmp_path / "o"
+    out_dir.mkdir()
+    (out_dir / "keep.txt").write_text("mine")
+    code, _, err = run(capsys, "shapes", "make", "nope", "--out", str(out_dir))
+    assert code == 2
+    assert [p.name for p in out_dir.iterdir()] == ["keep.txt"]
+    code, _, _ = run(capsys, "shapes", "make", "mug", "--res", "8", "--out", str(out_dir))
+    assert code == 0 and (out_dir / "keep.txt").read_text() == "mine" and (out_dir / "voxels.npz").exists()
+
+
+def test_console_entry_point_exits_nonzero_without_traceback(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "mov3d", "shapes", "make", "sofaa", "--out", str(tmp_path / "x")],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.startswith("mov3d: error: unknown shape category 'sofaa'")
+    assert "Traceback" not in proc.stderr
+
+
+def test_bench_list(capsys, monkeypatch):
+    monkeypatch.syspath_prepend(str(__import__("pathlib").Path(__file__).parents[1]))
+    code, out, _ = run(capsys, "bench", "list")
+    assert code == 0 and "voxelize" in out
