@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# Set up mov3d from nothing: a virtual environment in .venv with PyTorch (CPU build, pinned) and the
+# package installed editable. `--dev` adds the test tools. Re-running is cheap: it reinstalls only
+# when pyproject.toml or this script changed.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+TORCH_VERSION=2.13.0  # the CPU build on this machine's disk; a newer range pulls a multi-GB CUDA build
+PYTHON=${PYTHON:-python3}
+extras=""
+[[ "${1:-}" == "--dev" ]] && extras="[dev]"
+
+if ! "$PYTHON" -c 'import sys; sys.exit(sys.version_info < (3, 11))' 2>/dev/null; then
+  echo "mov3d needs Python 3.11 or newer (found: $("$PYTHON" --version 2>&1))" >&2
+  exit 1
+fi
+
+stamp=".venv/.mov3d-setup${extras:+-dev}"
+want="$(cat pyproject.toml scripts/setup.sh | sha256sum | cut -c1-16)"
+if [[ -x .venv/bin/python && -f "$stamp" && "$(cat "$stamp")" == "$want" ]]; then
+  exit 0
+fi
+
+[[ -x .venv/bin/python ]] || "$PYTHON" -m venv .venv
+.venv/bin/python -m pip install --quiet --upgrade pip
+.venv/bin/python -m pip install --quiet "torch==${TORCH_VERSION}"
+.venv/bin/python -m pip install --quiet -e ".${extras}"
+echo "$want" > "$stamp"
+echo "mov3d installed in .venv ($(.venv/bin/mov3d --version))"
