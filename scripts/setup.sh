@@ -25,5 +25,16 @@ fi
 .venv/bin/python -m pip install --quiet --upgrade pip
 .venv/bin/python -m pip install --quiet "torch==${TORCH_VERSION}"
 .venv/bin/python -m pip install --quiet -e ".${extras}"
+# CHOLMOD (scikit-sparse, built against Debian's SuiteSparse) makes modal analysis ~3x faster than
+# SciPy's SuperLU; without it everything still works. scikit-sparse 0.5 does not build against
+# Debian 12's SuiteSparse, 0.4.16 does.
+if [[ "${MOV3D_NO_CHOLMOD:-0}" != 1 ]] && ! .venv/bin/python -c "import sksparse.cholmod" 2>/dev/null; then
+  if command -v apt-get >/dev/null && [[ "$(id -u)" == 0 ]] && ! dpkg -s libsuitesparse-dev >/dev/null 2>&1; then
+    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libsuitesparse-dev \
+      libopenblas0-pthread >/dev/null) || echo "could not apt-get install SuiteSparse" >&2
+  fi
+  .venv/bin/python -m pip install --quiet "scikit-sparse==0.4.16" \
+    || echo "CHOLMOD not installed: modal analysis uses SciPy's SuperLU (slower, same results)" >&2
+fi
 echo "$want" > "$stamp"
 echo "mov3d installed in .venv ($(.venv/bin/mov3d --version))"

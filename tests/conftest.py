@@ -20,3 +20,17 @@ def assert_close(actual, expected, *, atol=1e-12, rtol=0.0, what="value"):
         i = np.unravel_index(np.argmax(diff - tol), diff.shape)
         raise AssertionError(f"{what}: {bad.sum()} of {bad.size} differ; worst at {i}: "
                              f"{actual[i]!r} vs {expected[i]!r} (|diff| {diff[i]:.3g} > tol {tol[i]:.3g})")
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _isolated_cache(tmp_path_factory):
+    """Modal solves cache to a per-session folder, never to the user's ~/.cache."""
+    import os
+
+    old = os.environ.get("MOV3D_CACHE")
+    os.environ["MOV3D_CACHE"] = str(tmp_path_factory.mktemp("mov3d-cache"))
+    yield
+    if old is None:
+        os.environ.pop("MOV3D_CACHE", None)
+    else:
+        os.environ["MOV3D_CACHE"] = old

@@ -134,3 +134,64 @@ def test_bench_list(capsys, monkeypatch):
     monkeypatch.syspath_prepend(str(__import__("pathlib").Path(__file__).parents[1]))
     code, out, _ = run(capsys, "bench", "list")
     assert code == 0 and "voxelize" in out
+
+
+# -- sound ----------------------------------------------------------------------------------------
+
+def _slab_file(tmp_path):
+    occ = np.zeros((12, 12, 12), bool)
+    occ[1:11, 3:9, 4:8] = True
+    VoxelGrid(occ, 0.3).save(tmp_path / "slab.npz")
+    return tmp_path / "slab.npz"
+
+
+def test_sound_modes_and_hit(capsys, tmp_path, monkeypatch):
+    import soundfile as sf
+
+    monkeypatch.setenv("MOV3D_CACHE", str(tmp_path / "cache"))
+    voxels = _slab_file(tmp_path)
+    code, out, err = run(capsys, "sound", "modes", str(voxels), "--material", "glass", "--out", str(tmp_path / "m.npz"))
+    assert code == 0, err
+    with np.load(tmp_path / "m.npz") as d:
+        assert {"frequencies_hz", "damping", "mode_shapes"} <= set(d.files)
+        assert np.all(np.diff(d["frequencies_hz"]) >= 0) and d["mode_shapes"].shape[1] == 3
+    code, out, err = run(capsys, "sound", "hit", str(tmp_path / "m.npz"), "--point", "0,0,0.05", "--direction",
+                         "0,0,-1", "--impulse", "0.02", "--duration", "1.5", "--out", str(tmp_path / "h.wav"),
+                         "--png", str(tmp_path / "h.png"))
+    assert code == 0, err
+    y, sr = sf.read(tmp_path / "h.wav")
+    assert sr == 44100 and len(y) == int(1.5 * 44100) and np.abs(y).max() > 0
+    assert (tmp_path / "h.png").stat().st_size > 10_000
+
+
+def test_sound_materials(capsys):
+    code, out, _ = run(capsys, "sound", "materials")
+    assert code == 0 and "polycarbonate" in out and "granite" in out
+
+
+@pytest.mark.parametrize("args,match", [
+    (["sound", "modes", "{tmp}/slab.npz", "--material", "mithril", "--out", "{tmp}/m.npz"], "unknown material"),
+    (["sound", "modes", "{tmp}/empty.npz", "--material", "steel", "--out", "{tmp}/m.npz"], "empty"),
+    (["sound", "modes", "{tmp}/missing.npz", "--material", "steel", "--out", "{tmp}/m.npz"], "not found"),
+    (["sound", "hit", "{tmp}/slab.npz", "--point", "0,0,0", "--direction", "0,0,1", "--out", "{tmp}/h.wav"],
+     "not a modes file"),
+])
+def test_sound_bad_input(capsys, tmp_path, args, match):
+    _slab_file(tmp_path)
+    VoxelGrid(np.zeros((8, 8, 8), bool)).save(tmp_path / "empty.npz")
+    before = sorted(p.name for p in tmp_path.iterdir())
+    code, _, err = run(capsys, *[a.replace("{tmp}", str(tmp_path)) for a in args])
+    _assert_clean_error(code, err, match)
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+@pytest.mark.parametrize("point,impulse,match", [("nan,0,0", "0.01", "finite"), ("0,0,0.05", "0", "impulse"),
+                                                 ("0,0,3", "0.01", "voxel edges from")])
+def test_sound_hit_bad_hits(capsys, tmp_path, monkeypatch, point, impulse, match):
+    monkeypatch.setenv("MOV3D_CACHE", str(tmp_path / "cache"))
+    voxels = _slab_file(tmp_path)
+    assert run(capsys, "sound", "modes", str(voxels), "--material", "steel", "--out", str(tmp_path / "m.npz"))[0] == 0
+    code, _, err = run(capsys, "sound", "hit", str(tmp_path / "m.npz"), "--point", point, "--direction", "0,0,1",
+                       "--impulse", impulse, "--out", str(tmp_path / "h.wav"))
+    _assert_clean_error(code, err, match)
+    assert not (tmp_path / "h.wav").exists()

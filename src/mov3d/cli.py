@@ -146,6 +146,74 @@ def _contact_sheet(pngs: list[Path], path: Path, atomic_file) -> None:
         sheet.save(tmp, format="PNG")
 
 
+# -- sound --------------------------------------------------------------------------------------
+
+def _vector(text: str) -> tuple[float, float, float]:
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected X,Y,Z (three numbers), got {text!r}") from None
+    if len(values) != 3:
+        raise argparse.ArgumentTypeError(f"expected X,Y,Z (three numbers), got {text!r}")
+    return values  # type: ignore[return-value]
+
+
+def cmd_sound_materials(args) -> int:
+    from mov3d.acoustics.materials import MATERIALS
+
+    if args.json:
+        print(json.dumps({n: m.to_dict() for n, m in MATERIALS.items()}, indent=2))
+        return 0
+    print(f"{'id':>2}  {'material':<14}{'rho kg/m3':>10}{'E GPa':>8}{'nu':>6}{'alpha 1/s':>10}{'beta s':>9}  source")
+    for name, m in MATERIALS.items():
+        print(f"{m.id:>2}  {name:<14}{m.density_kg_m3:>10.0f}{m.youngs_modulus_pa / 1e9:>8.1f}{m.poisson_ratio:>6.2f}"
+              f"{m.alpha:>10.3g}{m.beta:>9.1e}  {m.source}")
+    return 0
+
+
+def cmd_sound_modes(args) -> int:
+    from mov3d.acoustics.modal import modal_model
+    from mov3d.shapes.io import load_voxels
+
+    grid = load_voxels(args.voxels)
+    start = time.perf_counter()
+    model = modal_model(grid, args.material, size_m=args.size_m, max_modes=args.max_modes,
+                        use_cache=not args.no_cache)
+    model.save(args.out)
+    f = model.frequencies_hz
+    span = f"{f[0]:.1f}-{f[-1]:.1f} Hz" if len(f) else "none in the audible band"
+    print(f"wrote {args.out}: {model.n_modes} modes ({span}), {model.material.name}, grid edge "
+          f"{model.size_m:.3f} m, in {time.perf_counter() - start:.1f} s")
+    return 0
+
+
+def cmd_sound_hit(args) -> int:
+    import soundfile as sf
+
+    from mov3d.acoustics.modal import ModalModel
+    from mov3d.acoustics.spectrogram import save_spectrogram_png
+    from mov3d.acoustics.synthesis import Hit, synthesize
+    from mov3d.fileio import atomic_file
+
+    out = Path(args.out)
+    if out.suffix.lower() != ".wav":
+        raise ParameterError(f"--out must end in .wav, got {out.name!r}")
+    model = ModalModel.load(args.modes)
+    if model.n_modes == 0:
+        raise MovError(f"{args.modes} has no modes in the audible band: nothing would sound")
+    hit = Hit(args.time, args.point, args.direction, args.impulse)
+    y = synthesize(model, [hit], sr=args.sr, duration_s=args.duration, radiation=args.radiation,
+                   normalize=args.normalize)
+    if args.png:
+        save_spectrogram_png(args.png, y, sr=args.sr, markers_s=[args.time],
+                             title=f"{model.material.name}, impulse {args.impulse} N·s")
+    with atomic_file(out) as tmp:
+        sf.write(tmp, y, args.sr, subtype="FLOAT", format="WAV")
+    print(f"wrote {out} ({len(y) / args.sr:.2f} s at {args.sr} Hz, peak {abs(y).max():.3g})"
+          + (f" and {args.png}" if args.png else ""))
+    return 0
+
+
 # -- bench ----------------------------------------------------------------------------------------
 
 def cmd_bench(args) -> int:
@@ -211,6 +279,42 @@ def build_parser() -> argparse.ArgumentParser:
     vox.add_argument("--size-m", type=_positive_float, default=None,
                      help="grid edge to record (default: the mesh's longest side, in its own units)")
     vox.set_defaults(func=cmd_voxelize)
+
+    sound = sub.add_parser("sound", help="modal analysis and impact sounds",
+                           description="Modes of a voxel object, impact sounds from them, the material table.")
+    sound_sub = sound.add_subparsers(dest="sound_command", metavar="SUBCOMMAND", required=True)
+    mats = sound_sub.add_parser("materials", help="the material table with sources")
+    mats.add_argument("--json", action="store_true", help="print JSON")
+    mats.set_defaults(func=cmd_sound_materials)
+    modes = sound_sub.add_parser("modes", help="modal analysis of a voxel file -> MODES.npz",
+                                 description="Hex8 FEM modal analysis (free-free) of VOXELS (.npz or .binvox); "
+                                             "keeps the modes in 20 Hz-20 kHz. Solves are cached by content.")
+    modes.add_argument("voxels", metavar="VOXELS", help="a .npz (mov3d) or .binvox file")
+    modes.add_argument("--material", required=True, help="a name from `mov3d sound materials`")
+    modes.add_argument("--size-m", type=_positive_float, default=None,
+                       help="grid edge in metres (default: the file's size_m)")
+    modes.add_argument("--max-modes", type=int, default=60, help="modes to compute (default: %(default)s)")
+    modes.add_argument("--no-cache", action="store_true", help="neither read nor write the modal cache")
+    modes.add_argument("--out", required=True, help="MODES.npz")
+    modes.set_defaults(func=cmd_sound_modes)
+    hit = sound_sub.add_parser("hit", help="the sound of one impact -> HIT.wav (+ spectrogram PNG)",
+                               description="Synthesize an impact at POINT (metres, object frame: origin at the "
+                                           "grid centre, z up) along DIRECTION with IMPULSE N·s. A point off the "
+                                           "surface snaps to the nearest surface voxel within 2 voxels.")
+    hit.add_argument("modes", metavar="MODES.npz", help="written by `mov3d sound modes`")
+    hit.add_argument("--point", type=_vector, required=True, help="X,Y,Z in metres")
+    hit.add_argument("--direction", type=_vector, required=True, help="X,Y,Z (normalised)")
+    hit.add_argument("--impulse", type=float, default=0.01, help="N·s, > 0 (default: %(default)s)")
+    hit.add_argument("--time", type=float, default=0.0, help="hit time in the clip, s (default: %(default)s)")
+    hit.add_argument("--duration", type=_positive_float, default=None,
+                     help="clip length in s (default: until the last mode dies out)")
+    hit.add_argument("--sr", type=int, default=44100, help="sample rate (default: %(default)s)")
+    hit.add_argument("--radiation", choices=["none", "acceleration"], default="none",
+                     help="mode weighting: none (modal velocity, default) or acceleration")
+    hit.add_argument("--normalize", action="store_true", help="scale the peak to 1")
+    hit.add_argument("--png", default=None, help="also write a labelled spectrogram PNG here")
+    hit.add_argument("--out", required=True, help="HIT.wav (32-bit float)")
+    hit.set_defaults(func=cmd_sound_hit)
 
     bench = sub.add_parser("bench", help="run a benchmark from benchmarks/ (prints JSON)",
                            description="Run benchmarks/NAME.py; `mov3d bench list` names them.")

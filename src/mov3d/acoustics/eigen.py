@@ -1,0 +1,242 @@
+"""The lowest elastic modes of ``K φ = λ M φ`` for free-free voxel solids.
+
+Method: a block Krylov space of the shift-inverted operator ``(K - σM)⁻¹ M`` (σ < 0, so
+``K - σM`` is symmetric positive definite and has a sparse Cholesky factor), kept M-orthogonal to the
+six rigid-body modes (deflated analytically instead of found), fully reorthogonalised, with
+Rayleigh–Ritz on ``(K, M)`` and a residual test. One factorization, about twenty solves with
+sixteen right-hand sides each, instead of ARPACK's ~250 single-vector solves.
+
+Factorization: CHOLMOD (``scikit-sparse``) when it is installed, else SciPy's SuperLU; both use the
+node numbering of :func:`mov3d.acoustics.fem.hex_mesh` (nested dissection) as it is, which for CHOLMOD
+beat its own AMD/METIS orderings on voxel solids (measured in ``benchmarks/modal.py``).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as la
+import scipy.sparse as sp
+
+from mov3d.errors import MovError
+
+
+def _factor_cholmod(a: sp.csc_matrix) -> Callable[[np.ndarray], np.ndarray]:
+    from sksparse.cholmod import cholesky
+
+    factor = cholesky(a, ordering_method="natural")
+    return factor
+
+
+def _factor_superlu(a: sp.csc_matrix) -> Callable[[np.ndarray], np.ndarray]:
+    from scipy.sparse.linalg import splu
+
+    lu = splu(a, permc_spec="NATURAL", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    return lu.solve
+
+
+def _threads(count: int | None):
+    import contextlib
+
+    if count is None:
+        return contextlib.nullcontext()
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(count)
+
+
+def available_factorizations() -> list[str]:
+    names = []
+    try:
+        import sksparse.cholmod  # noqa: F401
+
+        names.append("cholmod")
+    except ImportError:
+        pass
+    names.append("superlu")
+    return names
+
+
+def factorize(a: sp.spmatrix, method: str = "auto") -> tuple[Callable[[np.ndarray], np.ndarray], str]:
+    """A solver ``x = solve(b)`` for the SPD matrix ``a`` (b: (n,) or (n, k)) and the method used."""
+    if method == "auto":
+        method = available_factorizations()[0]
+    a = sp.csc_matrix(a)
+    if method == "cholmod":
+        return _factor_cholmod(a), method
+    if method == "superlu":
+        return _factor_superlu(a), method
+    raise MovError(f"unknown factorization {method!r}; available: {', '.join(available_factorizations())}")
+
+
+@dataclass
+class EigenResult:
+    """Eigenpairs in ascending order: ``values`` (k,), ``vectors`` (n, k) M-orthonormal, plus the
+    relative residuals ``||K x - λ M x|| / (λ ||M x||)`` (k,) and solver statistics."""
+
+    values: np.ndarray
+    vectors: np.ndarray
+    residuals: np.ndarray
+    solves: int
+    columns: int
+    factorization: str
+    seconds: dict[str, float]
+
+
+def _m_orthonormalize(x: np.ndarray, m: sp.spmatrix, drop: float = 1e-10, return_factor: bool = False):
+    """Columns Q spanning x, orthonormal in the M inner product (rank-deficient directions dropped).
+
+    With ``return_factor``, also S with ``x ≈ Q S`` (Q: (n, b'), S: (b', b)).
+    """
+    g = x.T @ (m @ x)
+    g = 0.5 * (g + g.T)
+    w, u = la.eigh(g)
+    keep = w > drop * max(w.max(), 1e-300)
+    q = x @ (u[:, keep] / np.sqrt(w[keep]))
+    if return_factor:
+        return q, np.sqrt(w[keep])[:, None] * u[:, keep].T
+    return q
+
+
+def _banded_top(t: np.ndarray, bandwidth: int, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ``count`` largest eigenpairs of the symmetric band matrix ``t`` (lower bandwidth
+    ``bandwidth``; block Lanczos with b-wide blocks gives at most 2b - 1), largest first."""
+    size = t.shape[0]
+    u = min(bandwidth, size - 1)
+    sym = 0.5 * (t + t.T)
+    band = np.zeros((u + 1, size))
+    for d in range(u + 1):
+        band[d, : size - d] = np.diagonal(sym, -d)
+    mu, y = la.eig_banded(band, lower=True, select="i", select_range=(size - count, size - 1))
+    return mu[::-1], y[:, ::-1]
+
+
+def lowest_modes(k: sp.spmatrix, m: sp.spmatrix, n_modes: int, *, deflate: np.ndarray | None = None,
+                 sigma: float | None = None, block: int = 16, tol: float = 1e-5, max_columns: int | None = None,
+                 factorization: str = "auto", seed: int = 0, factor_threads: int | None = None) -> EigenResult:
+    """The ``n_modes`` smallest eigenpairs of ``K x = λ M x`` outside ``span(deflate)``.
+
+    Args:
+        k, m: symmetric sparse (n, n); M positive definite, K positive semi-definite.
+        n_modes: how many eigenpairs.
+        deflate: (n, r) known null-space vectors of K (the rigid-body modes), kept out.
+        sigma: the (negative) shift; default ``-1e-6 · tr(K) / tr(M)``.
+        block: right-hand sides per solve.
+        tol: relative residual at which a pair counts as converged (eigenvalue error ~ tol²).
+        max_columns: bound on the Krylov basis size (default: ``max(12 * n_modes, 400)``).
+        factor_threads: BLAS threads for the factorization only (default: leave as is). The rest
+            runs best single-threaded when CHOLMOD's BLAS and numpy's differ (see modal.py).
+
+    Returns:
+        :class:`EigenResult`.
+    """
+    n = k.shape[0]
+    if n_modes <= 0:
+        raise MovError("n_modes must be positive")
+    r_count = 0 if deflate is None else deflate.shape[1]
+    if n_modes > n - r_count:
+        raise MovError(f"the mesh has {n - r_count} elastic degrees of freedom, fewer than the {n_modes} "
+                       "modes asked for; use a finer grid or fewer modes")
+    rng = np.random.default_rng(seed)
+    max_columns = max_columns or max(12 * n_modes, 400)
+    max_columns = min(max_columns, n - r_count)
+    if deflate is not None:
+        rigid = _m_orthonormalize(np.asarray(deflate, dtype=np.float64), m)
+        m_rigid = m @ rigid
+
+        def project(x):
+            return x - rigid @ (m_rigid.T @ x)
+    else:
+        def project(x):
+            return x
+
+    # Shift: tiny next to the lowest elastic eigenvalue (which keeps the inverted spectrum spread
+    # out) yet well away from the rigid-body zeros (which keeps K - σM well conditioned).
+    # tr(K)/tr(M) is of the order of the largest eigenvalue.
+    solves = 0
+    if sigma is None:
+        sigma = -1e-6 * k.diagonal().sum() / m.diagonal().sum()
+    if sigma >= 0:
+        raise MovError("the shift must be negative so that K - σM is positive definite")
+    clock = time.perf_counter()
+    with _threads(factor_threads):
+        solve, used = factorize(k - sigma * m, factorization)
+    seconds = {"factor": time.perf_counter() - clock, "solve": 0.0, "orthogonalize": 0.0, "ritz": 0.0}
+
+    # Basis V (M-orthonormal), with M V and K V kept beside it and H = Vᵀ K V grown block by block.
+    # Block Lanczos in the M inner product with full reorthogonalisation. The basis V = [Q_1 ... Q_j]
+    # is M-orthonormal; T = Vᵀ M Op V (block tridiagonal in exact arithmetic) is filled from the
+    # orthogonalisation coefficients, so Rayleigh-Ritz costs no products with K. Op's eigenvalues
+    # μ = 1 / (λ - σ), so λ = σ + 1 / μ, and the lowest λ are the largest μ.
+    capacity = min(max_columns + block, 6 * n_modes + 2 * block)
+    v = np.empty((n, capacity), order="F")
+    mv = np.empty_like(v)
+    t = np.zeros((capacity + block, capacity + block))
+
+    def grow(need: int) -> None:
+        nonlocal v, mv, t
+        size = min(max_columns + block, max(need, int(1.5 * v.shape[1])))
+        for name in ("v", "mv"):
+            old = v if name == "v" else mv
+            new = np.empty((n, size), order="F")
+            new[:, :cols] = old[:, :cols]
+            if name == "v":
+                v = new
+            else:
+                mv = new
+        t_new = np.zeros((size + block, size + block))
+        t_new[: t.shape[0], : t.shape[1]] = t
+        t = t_new
+
+    q0 = _m_orthonormalize(project(rng.standard_normal((n, block))), m)
+    cols = q0.shape[1]
+    v[:, :cols] = q0
+    mv[:, :cols] = m @ q0
+    last = slice(0, cols)
+    while True:
+        clock = time.perf_counter()
+        w = project(solve(mv[:, last]))
+        solves += 1
+        seconds["solve"] += time.perf_counter() - clock
+        clock = time.perf_counter()
+        coeff = mv[:, :cols].T @ w
+        w -= v[:, :cols] @ coeff
+        again = mv[:, :cols].T @ w  # classical Gram-Schmidt twice ("twice is enough")
+        w -= v[:, :cols] @ again
+        w = project(w)
+        q, s_factor = _m_orthonormalize(w, m, return_factor=True)
+        b = q.shape[1]
+        t[:cols, last] = coeff + again
+        t[cols:cols + b, last] = s_factor
+        seconds["orthogonalize"] += time.perf_counter() - clock
+        clock = time.perf_counter()
+        if cols >= 2 * n_modes + block:  # no pair converges much earlier; skip the small eigh until then
+            mu, y = _banded_top(t[:cols, :cols], 2 * block, n_modes)
+            mu, y = mu[::-1], y[:, ::-1]  # largest μ first = lowest λ
+            # ||Op x - μ x||_M for Ritz vector x = V y is ||S y_last|| (the next block's coupling).
+            estimate = np.linalg.norm(s_factor @ y[last, :], axis=0) / np.abs(mu)
+            if np.all(estimate < 0.1 * tol) or cols + b > max_columns or b == 0:
+                x = v[:, :cols] @ y
+                kx, mx = k @ x, m @ x
+                # Rayleigh quotients of the Ritz vectors: their error is of the order of res².
+                theta = np.einsum("ij,ij->j", x, kx) / np.einsum("ij,ij->j", x, mx)
+                res = np.linalg.norm(kx - mx * theta, axis=0) / (np.abs(theta) * np.linalg.norm(mx, axis=0))
+                seconds["ritz"] += time.perf_counter() - clock
+                if np.all(res < tol):
+                    order = np.argsort(theta)
+                    return EigenResult(theta[order], x[:, order], res[order], solves, cols, used, seconds)
+                if cols + b > max_columns or b == 0:
+                    raise MovError(f"modal solve did not converge in {cols} basis vectors (worst residual "
+                                   f"{res.max():.2e}); the shape may have many near-zero modes (loose parts)")
+        seconds["ritz"] += time.perf_counter() - clock
+        if b == 0:
+            raise MovError("the Krylov space stopped growing before the modes converged")
+        if cols + b > v.shape[1]:
+            grow(cols + b)
+        v[:, cols:cols + b] = q
+        mv[:, cols:cols + b] = m @ q
+        last = slice(cols, cols + b)
+        cols += b

@@ -1,0 +1,279 @@
+"""Modal analysis of voxel objects: the shape's modes once, scaled to any material and size.
+
+:func:`shape_modes` solves the dimensionless problem ``K̂(ν) φ = λ̂ M̂ φ`` (E = ρ = 1, voxel edge 1;
+see :mod:`mov3d.acoustics.fem`) for the lowest elastic modes; the result depends only on the
+occupancy and Poisson's ratio, and is cached on disk by content hash. :func:`modal_model` turns it
+into physical modes for a material and a size:
+
+    ω² = λ̂ · (E / ρ) / h²,   h = size_m / N,   φ = φ̂ / sqrt(ρ h³)   (so that φᵀ M φ = 1 with M in kg),
+
+keeps the modes whose damped frequency lies in [f_min, f_max] (20 Hz – 20 kHz by default) and
+gives each its decay ``d = (α + β ω²) / 2`` (:mod:`mov3d.acoustics.materials`).
+
+Disconnected voxels: the grid is split into face-connected pieces (voxels that share only an edge
+or a corner are not joined: a hinge is no solid). Each piece of at least ``min_piece_voxels`` voxels
+is analysed on its own (free-free, six rigid modes removed per piece) and the modes of all pieces
+are merged by frequency; smaller crumbs are left out and counted in ``dropped_voxels``. A grid
+with no piece that large raises :class:`~mov3d.errors.MovError`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy import ndimage
+
+from mov3d.acoustics.eigen import lowest_modes
+from mov3d.acoustics.fem import HexMesh, assemble, hex_mesh, rigid_body_modes
+from mov3d.acoustics.materials import Material, get_material
+from mov3d.errors import MovError, ParameterError
+from mov3d.shapes.grid import VoxelGrid, write_npz
+
+SOLVER_VERSION = 1  # bump when a change alters the numbers: it invalidates the cache
+DEFAULT_MAX_MODES = 60
+AUDIBLE_HZ = (20.0, 20000.0)
+
+
+def default_cache_dir() -> Path:
+    """``$MOV3D_CACHE`` or ``~/.cache/mov3d``; the modal cache lives in its ``modes/`` folder."""
+    root = os.environ.get("MOV3D_CACHE")
+    return Path(root) if root else Path.home() / ".cache" / "mov3d"
+
+
+@dataclass
+class ShapeModes:
+    """Dimensionless modes of a voxel shape (E = ρ = 1, voxel edge 1).
+
+    Attributes:
+        eigenvalues: λ̂ (n,), ascending, > 0.
+        shapes: (V, 3, n) float32 M̂-normalised displacement of every node, per mode (zero on the
+            nodes of other pieces).
+        nodes: (V, 3) int lattice coordinates of the nodes (0..N).
+        res: N.
+        poisson_ratio: ν of the solve.
+        piece: (n,) index of the piece each mode belongs to.
+        dropped_voxels: voxels in pieces too small to analyse.
+    """
+
+    eigenvalues: np.ndarray
+    shapes: np.ndarray
+    nodes: np.ndarray
+    res: int
+    poisson_ratio: float
+    piece: np.ndarray
+    dropped_voxels: int = 0
+    stats: dict = field(default_factory=dict)
+
+    def save(self, path: str | os.PathLike) -> None:
+        write_npz(path, {"eigenvalues": self.eigenvalues, "shapes": self.shapes, "nodes": self.nodes,
+                         "res": np.int64(self.res), "poisson_ratio": np.float64(self.poisson_ratio),
+                         "piece": self.piece, "dropped_voxels": np.int64(self.dropped_voxels)})
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> ShapeModes:
+        with np.load(path, allow_pickle=False) as d:
+            return cls(d["eigenvalues"], d["shapes"], d["nodes"], int(d["res"]), float(d["poisson_ratio"]),
+                       d["piece"], int(d["dropped_voxels"]), {"cached": True})
+
+
+def occupancy_key(occupancy: np.ndarray, poisson_ratio: float, max_modes: int) -> str:
+    """Content hash of a modal solve's inputs (the cache key)."""
+    occ = np.ascontiguousarray(occupancy, dtype=bool)
+    h = hashlib.sha256()
+    h.update(f"v{SOLVER_VERSION}|{occ.shape}|{float(poisson_ratio)!r}|{int(max_modes)}|".encode())
+    h.update(np.packbits(occ).tobytes())
+    return h.hexdigest()[:32]
+
+
+def pieces(occupancy: np.ndarray) -> tuple[np.ndarray, int]:
+    """Face-connected components: (labels (N, N, N) int, count)."""
+    labels, count = ndimage.label(np.asarray(occupancy, dtype=bool))  # 6-connectivity
+    return labels, int(count)
+
+
+def _solve_piece(mesh: HexMesh, poisson_ratio: float, n_modes: int, factorization: str):
+    from threadpoolctl import threadpool_limits
+
+    k, m = assemble(mesh, poisson_ratio)
+    n = min(n_modes, mesh.n_dof - 6)
+    # One BLAS thread while CHOLMOD's (system) OpenBLAS and numpy's bundled one alternate call by
+    # call: their spinning worker threads slow each other down (1.5-2x measured on 2 cores). The
+    # factorization alone, with nothing else running, uses every core.
+    with threadpool_limits(1):
+        return lowest_modes(k, m, n, deflate=rigid_body_modes(mesh), factorization=factorization,
+                            factor_threads=os.cpu_count())
+
+
+def shape_modes(occupancy: np.ndarray, poisson_ratio: float, *, max_modes: int = DEFAULT_MAX_MODES,
+                min_piece_voxels: int = 8, cache_dir: str | os.PathLike | None = None, use_cache: bool = True,
+                factorization: str = "auto") -> ShapeModes:
+    """The lowest ``max_modes`` elastic modes of a voxel shape (dimensionless; see module doc).
+
+    Args:
+        occupancy: bool (N, N, N).
+        poisson_ratio: ν in (-1, 0.5).
+        max_modes: modes to compute, over all pieces.
+        min_piece_voxels: smaller face-connected pieces are left out.
+        cache_dir: where solves are cached (default :func:`default_cache_dir`); ``use_cache=False``
+            neither reads nor writes it.
+    """
+    occ = np.asarray(occupancy)
+    if occ.ndim != 3 or len(set(occ.shape)) != 1:
+        raise ParameterError(f"occupancy must be a cube (N, N, N), got shape {occ.shape}")
+    occ = occ.astype(bool)
+    if not occ.any():
+        raise MovError("the voxel grid is empty: there is no solid to analyse")
+    if not isinstance(max_modes, int | np.integer) or max_modes < 1:
+        raise ParameterError(f"max_modes must be a positive integer, got {max_modes!r}")
+    from mov3d.acoustics.fem import lame
+
+    lame(poisson_ratio)  # validates ν
+    key = occupancy_key(occ, poisson_ratio, max_modes)
+    cache_path = Path(cache_dir or default_cache_dir()) / "modes" / f"{key}.npz"
+    if use_cache and cache_path.is_file():
+        try:
+            return ShapeModes.load(cache_path)
+        except (OSError, ValueError, KeyError):
+            pass  # a damaged cache entry is recomputed and rewritten
+
+    labels, count = pieces(occ)
+    sizes = np.bincount(labels.ravel())[1:]
+    keep = [i + 1 for i in range(count) if sizes[i] >= min_piece_voxels]
+    if not keep:
+        raise MovError(f"no connected solid: the largest face-connected piece has {sizes.max()} voxel(s), "
+                       f"fewer than {min_piece_voxels}; voxels that touch only along edges or at corners "
+                       "do not hold together")
+    dropped = int(sizes.sum() - sum(sizes[i - 1] for i in keep))
+    whole = hex_mesh(np.isin(labels, keep), order="lexicographic")
+    n1 = occ.shape[0] + 1
+    whole_keys = (whole.nodes[:, 0] * n1 + whole.nodes[:, 1]) * n1 + whole.nodes[:, 2]
+    values, vectors, owner = [], [], []
+    stats = {"pieces": len(keep), "solves": 0, "columns": 0, "factorization": None}
+    for label in keep:
+        mesh = hex_mesh(labels == label)
+        result = _solve_piece(mesh, poisson_ratio, max_modes, factorization)
+        stats["solves"] += result.solves
+        stats["columns"] += result.columns
+        stats["factorization"] = result.factorization
+        keys = (mesh.nodes[:, 0] * n1 + mesh.nodes[:, 1]) * n1 + mesh.nodes[:, 2]
+        rows = np.searchsorted(whole_keys, keys)
+        full = np.zeros((len(whole.nodes), 3, len(result.values)), dtype=np.float32)
+        full[rows] = result.vectors.reshape(len(mesh.nodes), 3, -1)
+        values.append(result.values)
+        vectors.append(full)
+        owner.append(np.full(len(result.values), label - 1))
+    values_all = np.concatenate(values)
+    order = np.argsort(values_all, kind="stable")[:max_modes]
+    shapes = np.concatenate(vectors, axis=2)[:, :, order]
+    modes = ShapeModes(values_all[order], shapes, whole.nodes, occ.shape[0], float(poisson_ratio),
+                       np.concatenate(owner)[order], dropped, stats)
+    if use_cache:
+        from mov3d.fileio import atomic_file
+
+        try:
+            with atomic_file(cache_path) as tmp:
+                modes.save(tmp)
+        except (OSError, MovError):
+            pass  # an unwritable cache costs time, not correctness
+    return modes
+
+
+@dataclass
+class ModalModel:
+    """Physical modes of an object of one material and size.
+
+    Attributes:
+        frequencies_hz: damped frequencies f_d = ω_d / 2π (n,), ascending, within the band.
+        omega: undamped angular frequencies ω (n,), rad/s.
+        damping: decay rates d (n,), 1/s (the envelope is exp(-d t)).
+        shapes: (V, 3, n) mass-normalised mode shapes at the nodes (φᵀ M φ = 1, M in kg; unit
+            kg^-1/2), so that an impulse J (N·s) along n at node a gives modal velocity φ_a·n J.
+        node_positions_m: (V, 3) node coordinates in the object frame, metres.
+        nodes: (V, 3) integer lattice coordinates of the nodes (0..N).
+        occupancy: the (N, N, N) grid the modes belong to.
+        material: the material.
+        size_m: grid edge, metres.
+        res: N.
+    """
+
+    frequencies_hz: np.ndarray
+    omega: np.ndarray
+    damping: np.ndarray
+    shapes: np.ndarray
+    node_positions_m: np.ndarray
+    nodes: np.ndarray
+    material: Material
+    size_m: float
+    res: int
+    occupancy: np.ndarray
+
+    @property
+    def n_modes(self) -> int:
+        return len(self.frequencies_hz)
+
+    @property
+    def voxel_size_m(self) -> float:
+        return self.size_m / self.res
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write ``.npz`` (keys ``frequencies_hz``, ``damping``, ``omega``, ``mode_shapes`` (V, 3, n),
+        ``node_positions_m``, ``nodes``, ``occupancy``, ``size_m``, ``material``) atomically."""
+        from mov3d.fileio import atomic_file
+
+        with atomic_file(path) as tmp:
+            write_npz(tmp, {
+                "frequencies_hz": self.frequencies_hz, "damping": self.damping, "omega": self.omega,
+                "mode_shapes": self.shapes, "node_positions_m": self.node_positions_m, "nodes": self.nodes,
+                "occupancy": self.occupancy, "size_m": np.float64(self.size_m),
+                "material": np.array(self.material.name)})
+        return Path(path)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> ModalModel:
+        import zipfile
+
+        path = Path(path)
+        if not path.is_file():
+            raise MovError(f"modes file not found: {path}")
+        try:
+            with np.load(path, allow_pickle=False) as d:
+                occ = d["occupancy"]
+                return cls(d["frequencies_hz"], d["omega"], d["damping"], d["mode_shapes"], d["node_positions_m"],
+                           d["nodes"], get_material(str(d["material"])), float(d["size_m"]), occ.shape[0], occ)
+        except KeyError as exc:
+            raise MovError(f"{path} is not a modes file written by `mov3d sound modes` (missing {exc})") from None
+        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+            raise MovError(f"{path} is not a readable modes file ({exc})") from None
+
+
+def modal_model(grid: VoxelGrid, material: str | Material, *, size_m: float | None = None,
+                band_hz: tuple[float, float] = AUDIBLE_HZ, max_modes: int = DEFAULT_MAX_MODES,
+                cache_dir: str | os.PathLike | None = None, use_cache: bool = True,
+                factorization: str = "auto") -> ModalModel:
+    """Modes of ``grid`` made of ``material`` with grid edge ``size_m`` (default ``grid.size_m``).
+
+    Modes with damped frequency outside ``band_hz`` and overdamped modes are dropped.
+    """
+    mat = get_material(material)
+    size = float(grid.size_m if size_m is None else size_m)
+    if not np.isfinite(size) or size <= 0:
+        raise ParameterError(f"size_m must be a positive number of metres, got {size_m!r}")
+    lo, hi = band_hz
+    if not 0 <= lo < hi:
+        raise ParameterError(f"band_hz must be (low, high) with 0 <= low < high, got {band_hz!r}")
+    base = shape_modes(grid.occupancy, mat.poisson_ratio, max_modes=max_modes, cache_dir=cache_dir,
+                       use_cache=use_cache, factorization=factorization)
+    h = size / grid.res
+    omega = np.sqrt(np.maximum(base.eigenvalues, 0.0) * mat.youngs_modulus_pa / mat.density_kg_m3) / h
+    d = mat.decay_rate(omega)
+    under = d < omega
+    omega_d = np.where(under, omega * np.sqrt(np.clip(1 - (d / np.where(omega > 0, omega, 1)) ** 2, 0, 1)), 0.0)
+    f_d = omega_d / (2 * np.pi)
+    keep = under & (f_d >= lo) & (f_d <= hi)
+    shapes = base.shapes[:, :, keep].astype(np.float64) / np.sqrt(mat.density_kg_m3 * h**3)
+    return ModalModel(f_d[keep], omega[keep], d[keep], shapes, (base.nodes / grid.res - 0.5) * size,
+                      base.nodes, mat, size, grid.res, grid.occupancy)

@@ -1,0 +1,173 @@
+"""Log-mel spectrogram patches for the network, and spectrogram pictures for people.
+
+Conventions are librosa's: a Hann window (``scipy.signal.get_window("hann", N, fftbins=True)``), the
+power spectrum ``|X|²`` of an ``n_fft``-point FFT, Slaney mel filters from ``librosa.filters.mel``,
+decibels ``10 log10(S / ref)``. Patches are then mapped to [0, 1]: ``(dB + top_db) / top_db``
+clipped, so silence (and the zero padding to the image size) is 0 and the loudest bin of the
+reference is 1.
+
+Two patch layouts (the paper's Section III-B):
+
+- :func:`clip_patch`: one patch for a whole clip (single-view data: a 3 s impact sound), 25 STFT
+  windows with 25% overlap spanning the clip.
+- :func:`frame_patches`: one patch per video frame. Each column is an STFT of a 0.03 s window; the 25
+  columns step by 0.0225 s (25% overlap) and are centred on the frame's time, so each patch holds the
+  sound around its frame (0.57 s of context) and patches are aligned to frame times exactly.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from mov3d.errors import ParameterError
+
+N_MELS = 64
+N_STEPS = 25
+IMAGE_SIZE = 84
+
+
+def _check_signal(y: np.ndarray, sr: int) -> np.ndarray:
+    y = np.asarray(y)
+    if y.ndim != 1:
+        raise ParameterError(f"audio must be mono, shape (n_samples,), got {y.shape}")
+    if not np.issubdtype(y.dtype, np.floating):
+        raise ParameterError(f"audio must be floating point, got {y.dtype}")
+    if not np.all(np.isfinite(y)):
+        raise ParameterError("audio contains NaN or infinite samples")
+    if not isinstance(sr, int | np.integer) or sr <= 0:
+        raise ParameterError(f"sr must be a positive integer (Hz), got {sr!r}")
+    return y.astype(np.float64)
+
+
+def _mel_power_at(y: np.ndarray, centres: np.ndarray, *, sr: int, win_length: int, n_fft: int, n_mels: int,
+                  fmin: float, fmax: float | None) -> np.ndarray:
+    """Mel power of Hann windows centred on sample positions ``centres`` (M,) -> (n_mels, M).
+    Samples outside the signal are zeros."""
+    import librosa
+    from scipy.signal import get_window
+
+    window = get_window("hann", win_length, fftbins=True)
+    starts = np.round(np.asarray(centres, dtype=np.float64) - win_length / 2).astype(np.int64)
+    idx = starts[:, None] + np.arange(win_length)[None, :]
+    valid = (idx >= 0) & (idx < len(y))
+    frames = np.where(valid, y[np.clip(idx, 0, max(len(y) - 1, 0))], 0.0) * window
+    power = np.abs(np.fft.rfft(frames, n=n_fft, axis=1)) ** 2  # (M, 1 + n_fft/2)
+    mel = librosa.filters.mel(sr=sr, n_fft=n_fft, n_mels=n_mels, fmin=fmin, fmax=fmax)
+    return mel @ power.T
+
+
+def to_unit_db(mel_power: np.ndarray, *, ref: float, top_db: float = 80.0, amin: float = 1e-10) -> np.ndarray:
+    """``(10 log10(max(S, amin) / ref) + top_db) / top_db`` clipped to [0, 1]."""
+    db = 10.0 * np.log10(np.maximum(mel_power, amin) / max(ref, amin))
+    return np.clip((db + top_db) / top_db, 0.0, 1.0)
+
+
+def clip_patch(y: np.ndarray, *, sr: int = 44100, n_mels: int = N_MELS, n_steps: int = N_STEPS,
+               overlap: float = 0.25, fmin: float = 0.0, fmax: float | None = None, top_db: float = 80.0,
+               ref: float | None = None) -> np.ndarray:
+    """One log-mel patch for a whole clip.
+
+    The ``n_steps`` windows of length ``w`` and hop ``(1 - overlap) w`` tile the clip exactly:
+    ``w = len(y) / (1 + (n_steps - 1)(1 - overlap))``.
+
+    Args:
+        y: mono audio [shape=(n_samples,)].
+        ref: power mapped to 1 (default: the patch's maximum).
+
+    Returns:
+        float32 [shape=(n_mels, n_steps)] in [0, 1].
+    """
+    y = _check_signal(y, sr)
+    if not 0 <= overlap < 1:
+        raise ParameterError(f"overlap must be in [0, 1), got {overlap!r}")
+    win = int(round(len(y) / (1 + (n_steps - 1) * (1 - overlap))))
+    if win < 16:
+        raise ParameterError(f"the clip ({len(y)} samples) is too short for {n_steps} windows")
+    hop = win * (1 - overlap)
+    centres = win / 2 + hop * np.arange(n_steps)
+    n_fft = 1 << int(np.ceil(np.log2(win)))
+    power = _mel_power_at(y, centres, sr=sr, win_length=win, n_fft=n_fft, n_mels=n_mels, fmin=fmin, fmax=fmax)
+    return to_unit_db(power, ref=power.max() if ref is None else ref, top_db=top_db).astype(np.float32)
+
+
+def frame_patches(y: np.ndarray, frame_times_s: np.ndarray, *, sr: int = 44100, window_s: float = 0.03,
+                  overlap: float = 0.25, n_mels: int = N_MELS, n_steps: int = N_STEPS, fmin: float = 0.0,
+                  fmax: float | None = None, top_db: float = 80.0, ref: float | None = None) -> np.ndarray:
+    """One log-mel patch per video frame, centred on the frame's time.
+
+    Args:
+        y: mono audio [shape=(n_samples,)].
+        frame_times_s: (F,) frame times in seconds (from the video's timestamps).
+        window_s: STFT window length (the paper: 0.03 s); columns step by ``(1 - overlap) window_s``.
+        ref: power mapped to 1 (default: the maximum over all patches of this call, so relative
+            loudness between frames is kept).
+
+    Returns:
+        float32 [shape=(F, n_mels, n_steps)] in [0, 1].
+    """
+    y = _check_signal(y, sr)
+    times = np.asarray(frame_times_s, dtype=np.float64)
+    if times.ndim != 1 or not np.all(np.isfinite(times)):
+        raise ParameterError("frame_times_s must be a 1-D array of finite times")
+    if not 0 <= overlap < 1:
+        raise ParameterError(f"overlap must be in [0, 1), got {overlap!r}")
+    win = int(round(window_s * sr))
+    if win < 16:
+        raise ParameterError(f"window_s={window_s} is too short at sr={sr}")
+    hop = win * (1 - overlap)
+    offsets = (np.arange(n_steps) - (n_steps - 1) / 2) * hop
+    centres = (times[:, None] * sr + offsets[None, :]).ravel()
+    n_fft = 1 << int(np.ceil(np.log2(win)))
+    power = _mel_power_at(y, centres, sr=sr, win_length=win, n_fft=n_fft, n_mels=n_mels, fmin=fmin, fmax=fmax)
+    power = power.reshape(n_mels, len(times), n_steps).transpose(1, 0, 2)
+    reference = (power.max() if power.size else 1.0) if ref is None else ref
+    return to_unit_db(power, ref=reference, top_db=top_db).astype(np.float32)
+
+
+def pad_to_image(patch: np.ndarray, size: int = IMAGE_SIZE) -> np.ndarray:
+    """Zero-pad a patch (..., H, W) at the bottom and right to (..., size, size), so that audio and
+    images share an encoder's input shape."""
+    patch = np.asarray(patch)
+    h, w = patch.shape[-2:]
+    if h > size or w > size:
+        raise ParameterError(f"patch {h}x{w} is larger than the image size {size}")
+    pad = [(0, 0)] * (patch.ndim - 2) + [(0, size - h), (0, size - w)]
+    return np.pad(patch, pad)
+
+
+def save_spectrogram_png(path: str | os.PathLike, y: np.ndarray, *, sr: int = 44100, title: str = "",
+                         markers_s: list[float] | None = None, n_mels: int = 128) -> Path:
+    """A labelled log-mel spectrogram (time in s, frequency in Hz, colour in dB) as PNG, with
+    optional vertical markers (impact times)."""
+    import librosa
+    import librosa.display
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    from mov3d.fileio import atomic_file
+
+    y = _check_signal(y, sr)
+    n_fft = 2048
+    mel = librosa.feature.melspectrogram(y=y, sr=sr, n_fft=n_fft, hop_length=512, n_mels=n_mels, window="hann")
+    db = librosa.power_to_db(mel, ref=np.max, top_db=80.0)
+    fig, ax = plt.subplots(figsize=(8, 4), dpi=100)
+    try:
+        img = librosa.display.specshow(db, sr=sr, hop_length=512, x_axis="s", y_axis="mel", ax=ax, cmap="magma")
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel("frequency (Hz)")
+        fig.colorbar(img, ax=ax, format="%+2.0f dB")
+        for t in markers_s or []:
+            ax.axvline(t, color="cyan", lw=1, ls="--")
+        if title:
+            ax.set_title(title)
+        fig.tight_layout()
+        with atomic_file(path) as tmp:
+            fig.savefig(tmp, format="png")
+    finally:
+        plt.close(fig)
+    return Path(path)

@@ -1,0 +1,176 @@
+"""Impact sounds: damped sinusoids excited by hits on a modal model.
+
+A hit is an impulse ``J`` (N·s) along a unit direction ``n`` at a surface point ``p`` at time
+``t0``. For mass-normalised modes (φᵀ M φ = 1) it sets mode i moving with modal velocity
+``g_i J``, ``g_i = φ_i(p) · n``, and mode i then rings as
+
+    q_i(t) = a_i e^{-d_i (t - t0)} sin(ω_d,i (t - t0)),   t >= t0,
+
+with ``a_i = g_i J`` (``radiation="none"``, the default: the paper's and DESIGN.md's form), or
+``a_i = g_i J ω_i`` (``radiation="acceleration"``: weights each mode by its surface acceleration,
+which is what a small radiator's far-field pressure follows). The sound is ``Σ_i q_i``; a mode is
+stopped once its envelope falls under ``threshold`` (1e-5) of its start. Several hits add linearly.
+
+Hit points: ``φ(p)`` is interpolated trilinearly from the eight corner nodes of the surface voxel
+nearest to ``p``. A point off the surface is **snapped** to the nearest surface voxel when it lies
+within ``snap_distance`` voxel edges of it (default 2; the contact points of a simulator sit on a
+smooth surface, not on the voxels); farther away it is an error.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from mov3d.acoustics.modal import ModalModel
+from mov3d.errors import ParameterError
+
+DEFAULT_SR = 44100
+ENVELOPE_THRESHOLD = 1e-5
+
+
+@dataclass(frozen=True)
+class Hit:
+    """One impact on an object, in its own frame.
+
+    Attributes:
+        time_s: when, seconds from the start of the clip (>= 0).
+        point_m: (3,) where, metres in the object frame.
+        direction: (3,) the impulse's direction (normalised here; its sign does not change the
+            sound's energy, only its polarity).
+        impulse_ns: the impulse's magnitude, N·s (> 0).
+    """
+
+    time_s: float
+    point_m: tuple[float, float, float]
+    direction: tuple[float, float, float]
+    impulse_ns: float
+
+    def __post_init__(self):
+        p = np.asarray(self.point_m, dtype=np.float64)
+        n = np.asarray(self.direction, dtype=np.float64)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise ParameterError(f"hit point must be three finite numbers (metres), got {self.point_m!r}")
+        if n.shape != (3,) or not np.all(np.isfinite(n)) or np.linalg.norm(n) == 0:
+            raise ParameterError(f"hit direction must be a non-zero finite 3-vector, got {self.direction!r}")
+        if not np.isfinite(self.impulse_ns) or self.impulse_ns <= 0:
+            raise ParameterError(f"impulse must be a positive number of N·s, got {self.impulse_ns!r}")
+        if not np.isfinite(self.time_s) or self.time_s < 0:
+            raise ParameterError(f"hit time must be a non-negative number of seconds, got {self.time_s!r}")
+
+
+def surface_voxels(occupancy: np.ndarray) -> np.ndarray:
+    """Occupied voxels with at least one empty (or out-of-grid) face neighbour: (S, 3) indices."""
+    occ = np.asarray(occupancy, dtype=bool)
+    interior = ndimage.binary_erosion(np.pad(occ, 1), border_value=0)[1:-1, 1:-1, 1:-1]
+    return np.argwhere(occ & ~interior)
+
+
+def snap_to_surface(model: ModalModel, point_m: np.ndarray, *, snap_distance: float = 2.0) -> tuple[np.ndarray,
+                                                                                                     np.ndarray]:
+    """The surface voxel nearest ``point_m`` and the point clamped into it.
+
+    Returns:
+        ``(voxel (3,) int, point (3,) metres)``. Raises :class:`ParameterError` when the point is
+        farther than ``snap_distance`` voxel edges from every surface voxel.
+    """
+    from scipy.spatial import cKDTree
+
+    surf = surface_voxels(model.occupancy)
+    h = model.voxel_size_m
+    centres = ((surf + 0.5) / model.res - 0.5) * model.size_m
+    dist, idx = cKDTree(centres).query(np.asarray(point_m, dtype=np.float64))
+    voxel = surf[idx]
+    lo = (voxel / model.res - 0.5) * model.size_m
+    clamped = np.clip(point_m, lo, lo + h)
+    gap = np.linalg.norm(np.asarray(point_m) - clamped)
+    if gap > snap_distance * h:
+        raise ParameterError(
+            f"hit point {np.round(point_m, 4).tolist()} m is {gap / h:.1f} voxel edges from the object's surface "
+            f"(more than {snap_distance}); points are in metres in the object frame, origin at the grid centre")
+    return voxel, clamped
+
+
+def mode_gains(model: ModalModel, point_m, direction, *, snap_distance: float = 2.0) -> np.ndarray:
+    """``g_i = φ_i(p) · n̂`` for every mode (n,), kg^-1/2, at the (snapped) hit point."""
+    point = np.asarray(point_m, dtype=np.float64)
+    n = np.asarray(direction, dtype=np.float64)
+    if point.shape != (3,) or not np.all(np.isfinite(point)):
+        raise ParameterError(f"hit point must be three finite numbers (metres), got {point_m!r}")
+    if n.shape != (3,) or not np.all(np.isfinite(n)) or np.linalg.norm(n) == 0:
+        raise ParameterError(f"hit direction must be a non-zero finite 3-vector, got {direction!r}")
+    n = n / np.linalg.norm(n)
+    voxel, p = snap_to_surface(model, point, snap_distance=snap_distance)
+    # Trilinear weights of the voxel's corners at p (local coordinates in [0, 1]³).
+    local = (p / model.size_m + 0.5) * model.res - voxel
+    from mov3d.acoustics.fem import CORNERS
+
+    weights = np.prod(np.where(CORNERS == 1, local, 1 - local), axis=1)  # (8,)
+    n1 = model.res + 1
+    keys = ((model.nodes[:, 0] * n1 + model.nodes[:, 1]) * n1 + model.nodes[:, 2])
+    corner = voxel + CORNERS
+    want = (corner[:, 0] * n1 + corner[:, 1]) * n1 + corner[:, 2]
+    order = np.argsort(keys)
+    rows = order[np.searchsorted(keys[order], want)]
+    phi = np.einsum("c,cdn->dn", weights, model.shapes[rows])  # (3, n)
+    return n @ phi
+
+
+def synthesize(model: ModalModel, hits: Sequence[Hit], *, sr: int = DEFAULT_SR, duration_s: float | None = None,
+               radiation: str = "none", normalize: bool = False, threshold: float = ENVELOPE_THRESHOLD,
+               snap_distance: float = 2.0) -> np.ndarray:
+    """The sound of ``hits`` on ``model``.
+
+    Args:
+        model: physical modes (:func:`mov3d.acoustics.modal.modal_model`).
+        hits: impacts; several add linearly.
+        sr: sample rate, Hz.
+        duration_s: clip length (default: until the last mode of the last hit has died out).
+        radiation: ``"none"`` or ``"acceleration"`` (see module doc).
+        normalize: scale so that the peak is 1 (only when asked; off by default, so loudness
+            follows the impulse).
+        threshold: a mode stops once its envelope is under this fraction of its start.
+
+    Returns:
+        float32 waveform [shape=(n_samples,)].
+    """
+    if not isinstance(sr, int | np.integer) or sr <= 0:
+        raise ParameterError(f"sr must be a positive integer (Hz), got {sr!r}")
+    if radiation not in ("none", "acceleration"):
+        raise ParameterError(f"radiation must be 'none' or 'acceleration', got {radiation!r}")
+    if not 0 < threshold < 1:
+        raise ParameterError(f"threshold must be in (0, 1), got {threshold!r}")
+    hits = list(hits)
+    if not hits:
+        raise ParameterError("no hits to synthesize")
+    nyquist_ok = model.frequencies_hz < sr / 2
+    freq = model.frequencies_hz[nyquist_ok]
+    damping = model.damping[nyquist_ok]
+    omega_d = 2 * np.pi * freq
+    ring_s = np.log(1.0 / threshold) / damping  # envelope e^{-d t} reaches threshold
+    if duration_s is None:
+        duration_s = max(h.time_s for h in hits) + (ring_s.max() if len(ring_s) else 0.0)
+    if not np.isfinite(duration_s) or duration_s <= 0:
+        raise ParameterError(f"duration_s must be positive, got {duration_s!r}")
+    n_samples = int(round(duration_s * sr))
+    out = np.zeros(n_samples, dtype=np.float64)
+    for hit in hits:
+        gains = mode_gains(model, hit.point_m, hit.direction, snap_distance=snap_distance)[nyquist_ok]
+        amp = gains * hit.impulse_ns
+        if radiation == "acceleration":
+            amp = amp * model.omega[nyquist_ok]
+        start = int(np.ceil(hit.time_s * sr - 1e-9))
+        for a, d, w, ring in zip(amp, damping, omega_d, ring_s, strict=True):
+            stop = min(n_samples, int(np.floor((hit.time_s + ring) * sr)) + 1)
+            if stop <= start or a == 0:
+                continue
+            t = np.arange(start, stop) / sr - hit.time_s
+            out[start:stop] += a * np.exp(-d * t) * np.sin(w * t)
+    if normalize:
+        peak = np.abs(out).max()
+        if peak > 0:
+            out /= peak
+    return out.astype(np.float32)

@@ -1,0 +1,142 @@
+import numpy as np
+import pytest
+import scipy.sparse.linalg as sla
+
+from mov3d.acoustics.fem import assemble, hex_mesh
+from mov3d.acoustics.materials import MATERIAL_NAMES, Material, get_material
+from mov3d.acoustics.modal import modal_model, shape_modes
+from mov3d.errors import MovError, UnknownNameError
+from mov3d.shapes.grid import VoxelGrid
+
+STEEL = get_material("steel")
+
+
+@pytest.fixture(scope="module")
+def bar():
+    """A free-free steel bar 4 x 4 x 60 voxels of 1 cm (0.04 x 0.04 x 0.6 m) in a 64³ grid."""
+    occ = np.zeros((64, 64, 64), bool)
+    occ[30:34, 30:34, 2:62] = True
+    grid = VoxelGrid(occ, 0.64)
+    return grid, modal_model(grid, STEEL, use_cache=False)
+
+
+def _axial_fraction(model) -> np.ndarray:
+    """Share of each mode's (unweighted) displacement along the bar's axis, z."""
+    s = model.shapes
+    return (s[:, 2, :] ** 2).sum(0) / (s**2).sum(axis=(0, 1))
+
+
+def test_longitudinal_modes_of_a_bar(bar):
+    _, model = bar
+    c = np.sqrt(STEEL.youngs_modulus_pa / STEEL.density_kg_m3)
+    axial = model.frequencies_hz[_axial_fraction(model) > 0.9]
+    for n in (1, 2):
+        theory = n / (2 * 0.6) * c  # f_n = n / (2L) sqrt(E / rho)
+        assert np.min(np.abs(axial - theory)) / theory < 0.02, (n, theory, axial)
+
+
+def test_bending_modes_of_a_bar(bar):
+    _, model = bar
+    e, rho, a, length = STEEL.youngs_modulus_pa, STEEL.density_kg_m3, 0.04, 0.6
+    ei_over_rho_a = e * a**4 / 12 / (rho * a * a)
+    f = model.frequencies_hz
+    for beta_l in (4.730040745, 7.853204624):  # free-free Euler-Bernoulli roots
+        theory = beta_l**2 / (2 * np.pi * length**2) * np.sqrt(ei_over_rho_a)
+        # bending comes in pairs (x and y) by symmetry
+        close = np.abs(f - theory) / theory < 0.05
+        assert close.sum() >= 2, (theory, f[:10])
+
+
+def test_rigid_modes_are_removed_and_match_plain_eigsh():
+    occ = np.zeros((12, 12, 12), bool)
+    occ[2:10, 3:7, 1:5] = True
+    grid = VoxelGrid(occ, 1.0)
+    ours = shape_modes(occ, 0.3, max_modes=12, use_cache=False)
+    k, m = assemble(hex_mesh(occ), 0.3)
+    plain = np.sort(sla.eigsh(k, k=18, M=m, sigma=-1e-4, which="LM", return_eigenvectors=False))
+    assert np.all(np.abs(plain[:6]) < 1e-8 * plain[6])
+    assert np.allclose(ours.eigenvalues, plain[6:], rtol=1e-9)
+    assert modal_model(grid, "glass", use_cache=False).frequencies_hz.min() > 20
+
+
+def test_frequencies_scale_exactly_with_material_and_size():
+    occ = np.zeros((10, 10, 10), bool)
+    occ[1:9, 2:7, 2:5] = True
+    a = Material("a", 1000.0, 1e9, 0.3, 1.0, 1e-7, "test")
+    b = Material("b", 4000.0, 9e9, 0.3, 1.0, 1e-7, "test")  # E/rho 2.25x -> frequencies 1.5x
+    wide = (0.0, 1e9)
+    fa = modal_model(VoxelGrid(occ, 0.1), a, band_hz=wide, use_cache=False).omega
+    fb = modal_model(VoxelGrid(occ, 0.2), b, band_hz=wide, use_cache=False).omega  # twice the size
+    assert np.allclose(fb / fa, 1.5 / 2.0, rtol=1e-12, atol=0)
+    # against a solve of the physical matrices (K = E h K̂, M = rho h³ M̂) by ARPACK
+    h = 0.2 / 10
+    k, m = assemble(hex_mesh(occ), 0.3)
+    # shift near the lowest eigenvalue, so that ARPACK resolves the elastic modes next to the
+    # rigid ones to full precision
+    sigma = -0.5 * fb[0] ** 2
+    lam = np.sort(sla.eigsh(k * b.youngs_modulus_pa * h, k=16, M=m * b.density_kg_m3 * h**3, sigma=sigma,
+                            which="LM", return_eigenvectors=False))[6:]
+    assert np.allclose(fb[:10], np.sqrt(lam), rtol=1e-9)
+
+
+def test_damping_convention():
+    occ = np.zeros((8, 8, 8), bool)
+    occ[1:7, 2:6, 3:5] = True
+    model = modal_model(VoxelGrid(occ, 0.05), "wood", use_cache=False)
+    wood = get_material("wood")
+    assert np.allclose(model.damping, 0.5 * (wood.alpha + wood.beta * model.omega**2), rtol=1e-14)
+    xi = model.damping / model.omega
+    assert np.allclose(2 * np.pi * model.frequencies_hz, model.omega * np.sqrt(1 - xi**2), rtol=1e-12)
+    assert np.all((model.frequencies_hz >= 20) & (model.frequencies_hz <= 20000))
+
+
+def test_cache_makes_the_second_request_free(tmp_path):
+    occ = np.zeros((10, 10, 10), bool)
+    occ[1:9, 1:9, 3:6] = True
+    first = shape_modes(occ, 0.25, max_modes=10, cache_dir=tmp_path)
+    assert "cached" not in first.stats and len(list((tmp_path / "modes").iterdir())) == 1
+    second = shape_modes(occ, 0.25, max_modes=10, cache_dir=tmp_path)
+    assert second.stats.get("cached") and np.array_equal(first.eigenvalues, second.eigenvalues)
+    other = shape_modes(occ, 0.3, max_modes=10, cache_dir=tmp_path)  # another ν is another solve
+    assert "cached" not in other.stats
+    (next((tmp_path / "modes").iterdir())).write_bytes(b"garbage")  # a damaged entry is recomputed
+    assert len(shape_modes(occ, 0.25, max_modes=10, cache_dir=tmp_path).eigenvalues) == 10
+
+
+def test_disconnected_pieces_are_analysed_separately():
+    occ = np.zeros((16, 16, 16), bool)
+    occ[1:15, 2:4, 2:4] = True  # a long bar
+    occ[4:8, 10:14, 10:13] = True  # a block, not touching it
+    occ[12, 12, 12] = True  # a crumb: dropped
+    together = shape_modes(occ, 0.3, max_modes=20, use_cache=False)
+    one = occ.copy()
+    one[4:16, 10:16, 10:16] = False
+    bar = shape_modes(one, 0.3, max_modes=20, use_cache=False)
+    two = occ.copy()
+    two[:, :8, :] = False
+    two[12, 12, 12] = False
+    block = shape_modes(two, 0.3, max_modes=20, use_cache=False)
+    expected = np.sort(np.concatenate([bar.eigenvalues, block.eigenvalues]))[:20]
+    assert np.allclose(together.eigenvalues, expected, rtol=1e-9)
+    assert together.dropped_voxels == 1 and together.stats["pieces"] == 2
+
+
+def test_bad_input():
+    with pytest.raises(MovError, match="empty"):
+        shape_modes(np.zeros((8, 8, 8), bool), 0.3)
+    checker = np.indices((8, 8, 8)).sum(0) % 2 == 0  # voxels touch only along edges
+    with pytest.raises(MovError, match="no connected solid"):
+        shape_modes(checker, 0.3, use_cache=False)
+    with pytest.raises(UnknownNameError, match="known:"):
+        modal_model(VoxelGrid(np.ones((4, 4, 4), bool)), "adamantium")
+
+
+def test_material_table():
+    assert {"ceramic", "glass", "wood", "plastic", "iron", "polycarbonate", "steel", "aluminium", "granite",
+            "marble", "slate", "oak"} <= set(MATERIAL_NAMES)
+    # the KleinPAT rows, as the issue quotes them
+    assert get_material("ceramic") == Material("ceramic", 2700, 7.2e10, 0.19, 6.0, 1e-7, get_material("ceramic").source)
+    assert get_material("Polycarbonate").beta == 4e-7 and get_material("aluminum").name == "aluminium"
+    for name in MATERIAL_NAMES:
+        mat = get_material(name)
+        assert mat.source and 0 < mat.poisson_ratio < 0.5 and mat.id == MATERIAL_NAMES.index(name)

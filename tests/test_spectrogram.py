@@ -1,0 +1,70 @@
+import librosa
+import numpy as np
+import pytest
+
+from mov3d.acoustics.spectrogram import (
+    _mel_power_at,
+    clip_patch,
+    frame_patches,
+    pad_to_image,
+    save_spectrogram_png,
+)
+from mov3d.errors import ParameterError
+
+SR = 44100
+
+
+def test_matches_librosa_melspectrogram(rng):
+    """Our windows at chosen centres against librosa's own centred STFT (zero padding)."""
+    y = rng.standard_normal(SR // 2)
+    n_fft, hop = 2048, 512
+    ref = librosa.feature.melspectrogram(y=y, sr=SR, n_fft=n_fft, hop_length=hop, n_mels=64, window="hann",
+                                         center=True, pad_mode="constant", power=2.0)
+    ours = _mel_power_at(y, hop * np.arange(ref.shape[1]), sr=SR, win_length=n_fft, n_fft=n_fft, n_mels=64,
+                         fmin=0.0, fmax=None)
+    assert np.allclose(ours, ref, rtol=1e-6, atol=1e-10 * ref.max())
+
+
+def test_clip_patch_of_a_tone():
+    t = np.arange(3 * SR) / SR
+    y = np.sin(2 * np.pi * 1000.0 * t)
+    patch = clip_patch(y, sr=SR)
+    assert patch.shape == (64, 25) and patch.dtype == np.float32
+    assert 0.0 <= patch.min() and patch.max() == pytest.approx(1.0)
+    centres = librosa.mel_frequencies(n_mels=66, fmin=0.0, fmax=SR / 2)[1:-1]
+    assert abs(centres[np.argmax(patch.mean(axis=1))] - 1000.0) < 150.0
+
+
+def test_frame_patches_are_aligned_to_frame_times():
+    y = np.zeros(2 * SR)
+    click = int(1.0 * SR)
+    y[click] = 1.0
+    times = np.arange(60) / 30.0
+    patches = frame_patches(y, times, sr=SR)
+    assert patches.shape == (60, 64, 25)
+    at_click = patches[30]  # the frame at t = 1.0 s
+    assert np.argmax(at_click.sum(axis=0)) == 12  # the click sits in the centre column
+    assert not patches[:10].any() and not patches[-10:].any()  # 0.33 s away: silence
+
+
+def test_pad_to_image():
+    patch = np.ones((64, 25), np.float32)
+    img = pad_to_image(patch)
+    assert img.shape == (84, 84) and img[:64, :25].all() and img.sum() == 64 * 25
+    assert pad_to_image(np.ones((5, 64, 25))).shape == (5, 84, 84)
+    with pytest.raises(ParameterError):
+        pad_to_image(np.ones((90, 25)))
+
+
+@pytest.mark.parametrize("y", [np.zeros((2, 100)), np.array([0.0, np.nan] * 1000), np.zeros(1000, np.int16)])
+def test_bad_audio(y):
+    with pytest.raises(ParameterError):
+        clip_patch(y)
+
+
+def test_png(tmp_path, rng):
+    from PIL import Image
+
+    path = save_spectrogram_png(tmp_path / "s.png", rng.standard_normal(SR) * 0.1, title="noise", markers_s=[0.5])
+    img = Image.open(path)
+    assert img.size[0] >= 600 and np.asarray(img.convert("L")).std() > 5
