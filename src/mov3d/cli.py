@@ -214,6 +214,60 @@ def cmd_sound_hit(args) -> int:
     return 0
 
 
+# -- synth / view -------------------------------------------------------------------------------
+
+def _range(text: str) -> tuple[int, int]:
+    try:
+        parts = [int(v) for v in text.split("-")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected N or LOW-HIGH, got {text!r}") from None
+    if len(parts) == 1:
+        parts = parts * 2
+    if len(parts) != 2:
+        raise argparse.ArgumentTypeError(f"expected N or LOW-HIGH, got {text!r}")
+    return parts[0], parts[1]
+
+
+def cmd_synth(args) -> int:
+    from mov3d.datasets.synth import _config_class, parse_shard, synth
+
+    cls = _config_class(args.kind)
+    data = {}
+    if args.config:
+        try:
+            data = json.loads(Path(args.config).read_text())
+        except FileNotFoundError:
+            raise MovError(f"config file not found: {args.config}") from None
+        except json.JSONDecodeError as exc:
+            raise MovError(f"{args.config} is not valid JSON ({exc})") from None
+    if args.kind == "scenes":
+        for key, value in (("objects", args.objects), ("duration_s", args.duration), ("fps", args.fps)):
+            if value is not None:
+                data[key] = value
+        if args.size is not None:
+            data["width"], data["height"] = args.size
+    if args.categories:
+        data["categories"] = args.categories.split(",")
+    if args.materials:
+        data["materials"] = args.materials.split(",")
+    config = cls.from_dict(data) if data else cls().validate()
+    shard = parse_shard(args.shard)
+    summary = synth(args.kind, args.out, n=args.n, seed=args.seed, config=config, workers=args.workers,
+                    shard=shard, progress=not args.quiet)
+    stages = ", ".join(f"{k[:-2]} {v:.1f} s" for k, v in summary["stage_seconds"].items() if k != "total_s")
+    print(f"{summary['made']} samples made, {summary['already_there']} already there, in "
+          f"{summary['seconds']:.1f} s -> {args.out}/" + (f"\nper stage (summed over samples): {stages}" if stages else ""))
+    return 0
+
+
+def cmd_view(args) -> int:
+    from mov3d.scenes.view import contact_sheet
+
+    path = contact_sheet(args.sample, args.out)
+    print(f"wrote {path}")
+    return 0
+
+
 # -- bench ----------------------------------------------------------------------------------------
 
 def cmd_bench(args) -> int:
@@ -315,6 +369,31 @@ def build_parser() -> argparse.ArgumentParser:
     hit.add_argument("--png", default=None, help="also write a labelled spectrogram PNG here")
     hit.add_argument("--out", required=True, help="HIT.wav (32-bit float)")
     hit.set_defaults(func=cmd_sound_hit)
+
+    synth = sub.add_parser("synth", help="generate a dataset: scenes (video) or single (views + sounds)",
+                           description="Generate, extend or resume a dataset folder (one folder per sample, "
+                                       "manifest.json with the config and the split of every sample).")
+    synth.add_argument("kind", choices=["scenes", "single"])
+    synth.add_argument("--n", type=int, required=True, help="number of samples in the dataset")
+    synth.add_argument("--out", required=True, help="dataset folder (new, empty, or this dataset's own)")
+    synth.add_argument("--seed", type=int, default=0, help="base seed (default: %(default)s)")
+    synth.add_argument("--objects", type=_range, default=None, help="scenes: objects per scene, N or LOW-HIGH (1-3)")
+    synth.add_argument("--duration", type=_positive_float, default=None, help="scenes: seconds (default 3)")
+    synth.add_argument("--fps", type=int, default=None, help="scenes: frames per second (default 30)")
+    synth.add_argument("--size", type=lambda t: tuple(int(v) for v in t.lower().split("x")), default=None,
+                       help="scenes: WIDTHxHEIGHT (default 256x256)")
+    synth.add_argument("--categories", default=None, help="comma-separated categories (default: all)")
+    synth.add_argument("--materials", default=None, help="comma-separated materials")
+    synth.add_argument("--config", default=None, help="a JSON file of config fields (flags override it)")
+    synth.add_argument("--workers", type=int, default=1, help="processes (default: %(default)s)")
+    synth.add_argument("--shard", default="0/1", help="make only samples with index %% N == i (default 0/1)")
+    synth.add_argument("--quiet", action="store_true", help="no progress bar")
+    synth.set_defaults(func=cmd_synth)
+
+    view = sub.add_parser("view", help="contact sheet PNG of a sample (frames, boxes, spectrogram, voxels)")
+    view.add_argument("sample", metavar="SAMPLE", help="a sample folder")
+    view.add_argument("--out", default=None, help="PNG path (default: SAMPLE/contact_sheet.png)")
+    view.set_defaults(func=cmd_view)
 
     bench = sub.add_parser("bench", help="run a benchmark from benchmarks/ (prints JSON)",
                            description="Run benchmarks/NAME.py; `mov3d bench list` names them.")

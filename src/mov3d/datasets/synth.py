@@ -1,0 +1,138 @@
+"""``mov3d synth``: generate, extend and resume scene and single-view datasets.
+
+A dataset folder holds ``manifest.json`` (kind, generator version, config, base seed, and the split
+of every sample) and one folder per sample, ``scene_000123`` or ``shape_000123``. Sample ``i`` is
+drawn from ``sample_seed(seed, i)`` alone, so any worker count and any sharding (``--shard i/N``
+takes the samples with ``index % N == i``) give the same bytes for ``audio.wav``, sources, voxels and
+meta. Samples are written under a temporary name and renamed, so a killed run leaves no partial
+sample, and running the same command again only makes what is missing.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from mov3d.errors import MovError, ParameterError
+from mov3d.fileio import atomic_file
+from mov3d.scenes.sample import GENERATOR_VERSION, SceneConfig, _scene_split, sample_seed
+
+KINDS = ("scenes", "single")
+
+
+def _config_class(kind: str):
+    from mov3d.scenes.single import SingleConfig
+
+    return SceneConfig if kind == "scenes" else SingleConfig
+
+
+def sample_name(kind: str, index: int) -> str:
+    return f"{'scene' if kind == 'scenes' else 'shape'}_{index:06d}"
+
+
+def parse_shard(text: str) -> tuple[int, int]:
+    try:
+        i, n = (int(v) for v in text.split("/"))
+    except ValueError:
+        raise ParameterError(f"--shard must look like i/N (e.g. 0/4), got {text!r}") from None
+    if n < 1 or not 0 <= i < n:
+        raise ParameterError(f"--shard i/N needs 0 <= i < N, got {text!r}")
+    return i, n
+
+
+def prepare(out: Path, kind: str, n: int, seed: int, config) -> dict:
+    """Create or check the dataset folder and its manifest; returns the manifest."""
+    if kind not in KINDS:
+        raise ParameterError(f"kind must be one of {KINDS}, got {kind!r}")
+    if n < 1:
+        raise ParameterError(f"--n must be at least 1, got {n}")
+    splits = {sample_name(kind, i): _scene_split(np.random.default_rng(sample_seed(seed, i)),
+                                                 config.split_fractions) for i in range(n)}
+    manifest = {"kind": kind, "generator_version": GENERATOR_VERSION, "seed": int(seed), "n": int(n),
+                "config": config.to_dict(), "splits": splits}
+    path = out / "manifest.json"
+    if out.exists() and not out.is_dir():
+        raise MovError(f"{out} is a file, not a dataset folder")
+    if path.is_file():
+        try:
+            old = json.loads(path.read_text())
+        except json.JSONDecodeError:
+            raise MovError(f"{path} is damaged; move the folder away or repair the manifest") from None
+        same = {k: old.get(k) for k in ("kind", "generator_version", "seed", "config")}
+        want = json.loads(json.dumps({k: manifest[k] for k in same}))
+        if same != want:
+            diff = [k for k in same if same[k] != want[k]]
+            raise MovError(f"{out} holds another dataset (its {', '.join(diff)} differ); choose another --out, "
+                           "or repeat that dataset's own command to extend or resume it")
+        if old.get("n", 0) > n:  # never shrink: keep the larger listing
+            manifest["n"] = old["n"]
+            manifest["splits"] = {**splits, **old.get("splits", {})}
+    elif out.is_dir() and any(out.iterdir()):
+        raise MovError(f"{out} is not empty and has no manifest.json: not a mov3d dataset; choose an empty "
+                       "or new folder")
+    out.mkdir(parents=True, exist_ok=True)
+    with atomic_file(path) as tmp:
+        tmp.write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n")
+    return manifest
+
+
+def _make_one(job: tuple[str, str, dict, int, int]) -> dict:
+    kind, out, config_dict, seed, index = job
+    config = _config_class(kind).from_dict(config_dict)
+    target = Path(out) / sample_name(kind, index)
+    clock = time.perf_counter()
+    s = sample_seed(seed, index)
+    if kind == "scenes":
+        from mov3d.scenes.sample import generate_scene, write_scene
+
+        result = generate_scene(config, s)
+        timings = dict(result.timings)
+        timings.update(write_scene(target, result))
+    else:
+        from mov3d.scenes.single import generate_single, write_single
+
+        write_single(target, generate_single(config, s))
+        timings = {}
+    timings["total_s"] = time.perf_counter() - clock
+    return timings
+
+
+def synth(kind: str, out: str | Path, *, n: int, seed: int = 0, config=None, workers: int = 1,
+          shard: tuple[int, int] = (0, 1), progress: bool = True) -> dict:
+    """Generate the missing samples of a dataset; returns counts and per-stage timings."""
+    from tqdm import tqdm
+
+    out = Path(out)
+    config = (config or _config_class(kind)()).validate()
+    prepare(out, kind, n, seed, config)
+    i, count = shard
+    todo = [j for j in range(n) if j % count == i and not (out / sample_name(kind, j)).is_dir()]
+    done_before = len([j for j in range(n) if j % count == i]) - len(todo)
+    jobs = [(kind, str(out), config.to_dict(), seed, j) for j in todo]
+    totals: dict[str, float] = {}
+    start = time.perf_counter()
+    bar = tqdm(total=len(jobs), desc=f"synth {kind}", unit="sample", disable=not progress)
+    try:
+        if workers > 1 and len(jobs) > 1:
+            import multiprocessing as mp
+
+            with mp.get_context("spawn").Pool(workers) as pool:
+                for timings in pool.imap_unordered(_make_one, jobs):
+                    _add(totals, timings)
+                    bar.update()
+        else:
+            for job in jobs:
+                _add(totals, _make_one(job))
+                bar.update()
+    finally:
+        bar.close()
+    return {"made": len(jobs), "already_there": done_before, "seconds": time.perf_counter() - start,
+            "stage_seconds": {k: round(v, 3) for k, v in sorted(totals.items())}}
+
+
+def _add(totals: dict, timings: dict) -> None:
+    for k, v in timings.items():
+        totals[k] = totals.get(k, 0.0) + v

@@ -1,0 +1,296 @@
+"""One Sound20K-style scene sample: objects fall, collide, ring; a video, the sounds and the truth.
+
+A sample is drawn entirely from ``(config, seed)``: objects (category, shape seed, material, size),
+their initial poses and velocities, then simulation, rendering, impacts and synthesis. It is
+written as one folder (DESIGN.md, "Data contracts"), atomically::
+
+    video.mp4  audio.wav  sources/objK.wav  sources/floor.wav  voxels/objK.npz  meta.json
+
+``audio.wav`` is exactly the float32 sum of the files in ``sources/`` (the floor rings too; it is
+never reconstructed).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from mov3d import __version__
+from mov3d.acoustics.materials import MATERIAL_NAMES, get_material
+from mov3d.acoustics.modal import modal_model
+from mov3d.acoustics.synthesis import Hit, synthesize
+from mov3d.errors import ParameterError
+from mov3d.scenes.build import MAX_OBJECTS, BodySpec, CameraSpec, box_decomposition, mass_properties, scene_xml
+from mov3d.scenes.simulate import Impact, boxes_from_masks, simulate
+from mov3d.shapes.categories import category_names, get_category, make_shape
+from mov3d.shapes.grid import VoxelGrid
+
+GENERATOR_VERSION = 1
+OBJECT_MATERIALS = ["ceramic", "glass", "wood", "plastic", "iron", "polycarbonate", "steel"]  # Sound20K-like
+SPLITS = ("train", "val", "test")
+
+
+@dataclass
+class SceneConfig:
+    """What a scene dataset is made of. Every field has a sensible default (a 3 s, 30 fps, 256²
+    video of 1-3 objects); ``to_dict``/``from_dict`` round-trip it through JSON."""
+
+    objects: tuple[int, int] = (1, 3)
+    duration_s: float = 3.0
+    fps: int = 30
+    width: int = 256
+    height: int = 256
+    res: int = 32
+    sr: int = 44100
+    categories: list[str] = field(default_factory=category_names)
+    materials: list[str] = field(default_factory=lambda: list(OBJECT_MATERIALS))
+    size_range_m: tuple[float, float] = (0.12, 0.3)
+    floor_material: str = "wood"
+    timestep_s: float = 0.002
+    mesh_res: int = 40
+    split_fractions: tuple[float, float, float] = (0.8, 0.1, 0.1)
+
+    def validate(self) -> SceneConfig:
+        lo, hi = self.objects
+        if not (isinstance(lo, int) and isinstance(hi, int)) or lo < 1 or hi < lo or hi > MAX_OBJECTS:
+            raise ParameterError(f"objects must be a range within 1-{MAX_OBJECTS}, got {lo}-{hi}")
+        for name in self.categories:
+            get_category(name)
+        if not self.categories:
+            raise ParameterError("categories must not be empty")
+        if not self.materials:
+            raise ParameterError("materials must not be empty")
+        for name in [*self.materials, self.floor_material]:
+            get_material(name)
+        if self.duration_s <= 0 or self.fps <= 0 or self.sr <= 0:
+            raise ParameterError("duration_s, fps and sr must be positive")
+        if self.width % 2 or self.height % 2 or min(self.width, self.height) < 16:
+            raise ParameterError(f"video size must be even and at least 16, got {self.width}x{self.height}")
+        if not 0 < self.size_range_m[0] <= self.size_range_m[1]:
+            raise ParameterError(f"size_range_m must be (low, high) > 0, got {self.size_range_m}")
+        if abs(sum(self.split_fractions) - 1.0) > 1e-9 or min(self.split_fractions) < 0:
+            raise ParameterError("split_fractions must be three non-negative numbers summing to 1")
+        return self
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> SceneConfig:
+        known = {f for f in cls.__dataclass_fields__}
+        unknown = set(data) - known
+        if unknown:
+            raise ParameterError(f"unknown scene config keys: {', '.join(sorted(unknown))}")
+        data = dict(data)
+        for key in ("objects", "size_range_m", "split_fractions"):
+            if key in data:
+                data[key] = tuple(data[key])
+        return cls(**data).validate()
+
+
+def split_of_shape(category: str, shape_seed: int, fractions=(0.8, 0.1, 0.1)) -> str:
+    """The split a shape belongs to, from a hash of its identity: no shape is in two splits."""
+    import hashlib
+
+    digest = hashlib.sha256(f"{category}:{shape_seed}".encode()).digest()
+    u = int.from_bytes(digest[:8], "little") / 2**64
+    edges = np.cumsum(fractions)
+    return SPLITS[int(np.searchsorted(edges, u, side="right"))] if u < edges[-1] else SPLITS[-1]
+
+
+def sample_seed(base_seed: int, index: int) -> int:
+    """Seed of sample ``index`` of a dataset: independent of workers and shards."""
+    return int(np.random.SeedSequence([int(base_seed), int(index)]).generate_state(1, np.uint32)[0])
+
+
+def _scene_split(rng: np.random.Generator, fractions) -> str:
+    return SPLITS[int(rng.choice(3, p=np.asarray(fractions) / np.sum(fractions)))]
+
+
+def _draw_shape_seed(rng: np.random.Generator, category: str, split: str, fractions) -> int:
+    while True:  # rejection: a shape seed whose hash puts it in this scene's split
+        seed = int(rng.integers(0, 2**31 - 1))
+        if split_of_shape(category, seed, fractions) == split:
+            return seed
+
+
+def _random_quat(rng: np.random.Generator) -> np.ndarray:
+    q = rng.standard_normal(4)
+    return q / np.linalg.norm(q)
+
+
+@dataclass
+class SceneResult:
+    meta: dict
+    frames: np.ndarray
+    mix: np.ndarray
+    sources: dict[str, np.ndarray]
+    grids: list[VoxelGrid]
+    timings: dict
+
+
+def generate_scene(config: SceneConfig, seed: int) -> SceneResult:
+    """Draw, simulate, render and sound one scene (nothing is written)."""
+    config.validate()
+    rng = np.random.default_rng(seed)
+    timings: dict[str, float] = {}
+    clock = time.perf_counter()
+    split = _scene_split(rng, config.split_fractions)
+    n_obj = int(rng.integers(config.objects[0], config.objects[1] + 1))
+    bodies, objects, grids = [], [], []
+    top = 0.0
+    for k in range(n_obj):
+        category = str(rng.choice(config.categories))
+        shape_seed = _draw_shape_seed(rng, category, split, config.split_fractions)
+        material = get_material(str(rng.choice(config.materials)))
+        size = float(rng.uniform(*config.size_range_m))
+        shape = make_shape(category, shape_seed)
+        grid = shape.voxelize(config.res, size_m=size).with_material(material.id)
+        mesh = shape.mesh(config.mesh_res)
+        coarse = grid.occupancy.reshape(config.res // 2, 2, config.res // 2, 2, config.res // 2, 2).any(axis=(1, 3, 5))
+        mass, com, inertia = mass_properties(grid.occupancy, size, material.density_kg_m3)
+        mode = str(rng.choice(["drop", "throw", "tip"]))
+        angle = rng.uniform(0, 2 * np.pi)
+        radius = rng.uniform(0.0, 0.18)
+        # Stack the start positions so that no two objects' bounding spheres overlap.
+        extent = np.ptp(np.argwhere(grid.occupancy), axis=0) + 1
+        bound = 0.5 * np.linalg.norm(extent) * grid.voxel_size_m
+        z = (top + bound + 0.03 + rng.uniform(0, 0.1)) if k else bound + rng.uniform(0.05, 0.25)
+        top = z + bound
+        pos = np.array([radius * np.cos(angle), radius * np.sin(angle), z])
+        v = np.zeros(3)
+        w = np.zeros(3)
+        if mode == "throw":
+            v = np.array([-pos[0], -pos[1], 0.0]) * rng.uniform(1.0, 3.0) + np.array([0, 0, rng.uniform(0, 1.0)])
+            w = rng.normal(0, 3.0, 3)
+        elif mode == "tip":
+            w = rng.normal(0, 8.0, 3)
+        quat = _random_quat(rng) if mode != "drop" or rng.random() < 0.7 else np.array([1.0, 0, 0, 0])
+        bodies.append(BodySpec(f"obj{k}", material, mesh.vertices * size, mesh.faces, box_decomposition(coarse),
+                               config.res // 2, size, mass, com, inertia, pos, quat, v, w))
+        grids.append(grid)
+        objects.append({"name": f"obj{k}", "category": category, "shape_seed": shape_seed,
+                        "shape_params": shape.params, "material": material.name, "material_id": material.id,
+                        "size_m": size, "mass_kg": mass, "voxels": grid.count,
+                        "initial": {"mode": mode, "position_m": pos.tolist(), "quaternion_wxyz": quat.tolist(),
+                                    "velocity_m_s": v.tolist(), "angular_velocity_rad_s": w.tolist()}})
+    timings["shapes_s"] = time.perf_counter() - clock
+    floor = get_material(config.floor_material)
+    xml = scene_xml(bodies, floor=floor, camera=CameraSpec(), timestep=config.timestep_s, width=config.width,
+                    height=config.height)
+    sim = simulate(xml, len(bodies), duration_s=config.duration_s, fps=config.fps, width=config.width,
+                   height=config.height, velocities=[(b.linear_velocity, b.angular_velocity) for b in bodies])
+    timings["simulate_s"] = sim.timings["simulate_s"]
+    timings["render_s"] = sim.timings["render_s"]
+
+    # Sound: each object's modes excited by its impacts; the floor by its own.
+    clock = time.perf_counter()
+    models = [modal_model(g, b.material) for g, b in zip(grids, bodies, strict=True)]
+    floor_model = modal_model(floor_plate(config.res), floor)
+    timings["modal_s"] = time.perf_counter() - clock
+    clock = time.perf_counter()
+    sources: dict[str, np.ndarray] = {}
+    n_samples = int(round(config.duration_s * config.sr))
+    for k, model in enumerate(models):
+        hits = [Hit(i.time_s, tuple(i.point_obj), tuple(i.normal_obj), i.impulse_ns)
+                for i in sim.impacts if i.body == k]
+        sources[f"obj{k}"] = _sound(model, hits, config)
+    floor_hits = [Hit(i.time_s, _floor_point(i, floor_model), (0.0, 0.0, -1.0), i.impulse_ns)
+                  for i in sim.impacts if i.body == -1]
+    sources["floor"] = _sound(floor_model, floor_hits, config)
+    mix = np.sum([s.astype(np.float64) for s in sources.values()], axis=0).astype(np.float32)
+    assert len(mix) == n_samples
+    timings["synthesis_s"] = time.perf_counter() - clock
+
+    # Truth per frame: visible and amodal boxes, visible fraction, poses.
+    for k, obj in enumerate(objects):
+        visible, _ = boxes_from_masks(sim.segmentation == k)
+        amodal, in_view = boxes_from_masks(sim.solo_masks[:, k])
+        area_visible = (sim.segmentation == k).sum(axis=(1, 2))
+        area_alone = sim.solo_masks[:, k].sum(axis=(1, 2))
+        obj["boxes"] = visible.tolist()
+        obj["amodal_boxes"] = amodal.tolist()
+        obj["in_view"] = in_view.tolist()
+        obj["visible_fraction"] = np.round(np.where(area_alone > 0, area_visible / np.maximum(area_alone, 1), 0.0),
+                                           4).tolist()
+        obj["poses"] = np.round(sim.poses[:, k], 6).tolist()
+        obj["impacts"] = [_impact_dict(i) for i in sim.impacts if i.body == k]
+    meta = {
+        "generator": "mov3d.scenes", "generator_version": GENERATOR_VERSION, "mov3d_version": __version__,
+        "seed": int(seed), "split": split, "config": config.to_dict(), "fps": config.fps,
+        "duration_s": config.duration_s, "sr": config.sr, "n_frames": int(len(sim.frames)),
+        "camera": sim.camera, "floor": {"material": floor.name, "impacts": [_impact_dict(i) for i in sim.impacts
+                                                                           if i.body == -1]},
+        "objects": objects, "material_names": MATERIAL_NAMES,
+    }
+    return SceneResult(meta, sim.frames, mix, sources, grids, timings)
+
+
+def floor_plate(res: int = 32) -> VoxelGrid:
+    """The floor's sounding body: a 1 m square plate, 3 voxels (9.4 cm at 32³) thick."""
+    occ = np.zeros((res, res, res), bool)
+    mid = res // 2
+    occ[:, :, mid - 3:mid] = True  # top face at z = 0 of the plate's frame
+    return VoxelGrid(occ, 1.0)
+
+
+def _floor_point(impact: Impact, floor_model) -> tuple[float, float, float]:
+    half = 0.5 - 0.5 / floor_model.res
+    x, y = np.clip(impact.point_world[:2], -half, half)
+    return (float(x), float(y), 0.0)
+
+
+def _sound(model, hits: list[Hit], config: SceneConfig) -> np.ndarray:
+    n_samples = int(round(config.duration_s * config.sr))
+    if not hits or model.n_modes == 0:
+        return np.zeros(n_samples, np.float32)
+    # Contacts lie on the collision boxes (a 16³ max-pooled grid: up to one 32³ voxel proud of the
+    # surface), midway between touching bodies, and deeper when a fast body penetrates within a
+    # step: every contact is a real hit on the object, so it always snaps to the nearest surface.
+    return synthesize(model, hits, sr=config.sr, duration_s=config.duration_s, snap_distance=np.inf)
+
+
+def _impact_dict(i: Impact) -> dict:
+    other = "floor" if i.other < 0 else f"obj{i.other}"
+    out = {"time_s": round(i.time_s, 6), "other": other, "impulse_ns": float(f"{i.impulse_ns:.6g}"),
+           "point_world_m": np.round(i.point_world, 6).tolist(), "normal_world": np.round(i.normal_world, 6).tolist()}
+    if i.point_obj is not None:
+        out["point_m"] = np.round(i.point_obj, 6).tolist()
+        out["normal"] = np.round(i.normal_obj, 6).tolist()
+    return out
+
+
+def write_scene(out_dir: str | Path, result: SceneResult) -> dict:
+    """Write a sample folder atomically; returns the encoding time."""
+    import soundfile as sf
+
+    from mov3d.fileio import atomic_dir
+    from mov3d.scenes.video import write_video
+
+    timings = {}
+    with atomic_dir(out_dir) as tmp:
+        (tmp / "sources").mkdir()
+        (tmp / "voxels").mkdir()
+        sr = result.meta["sr"]
+        sf.write(tmp / "audio.wav", result.mix, sr, subtype="FLOAT", format="WAV")
+        for name, y in result.sources.items():
+            sf.write(tmp / "sources" / f"{name}.wav", y, sr, subtype="FLOAT", format="WAV")
+        for k, grid in enumerate(result.grids):
+            grid.save(tmp / "voxels" / f"obj{k}.npz")
+        clock = time.perf_counter()
+        write_video(tmp / "video.mp4", result.frames, result.meta["fps"], result.mix, sr)
+        timings["encode_s"] = time.perf_counter() - clock
+        (tmp / "meta.json").write_text(json.dumps(result.meta, indent=1, sort_keys=True, default=_json_default) + "\n")
+    return timings
+
+
+def _json_default(value):
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")

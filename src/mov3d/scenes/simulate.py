@@ -1,0 +1,232 @@
+"""Simulate a scene with MuJoCo, render its frames, and find its impacts.
+
+Impacts: at every physics step the normal impulse of each contacting pair of bodies is summed
+(``mj_contactForce`` × timestep). An impact starts when a pair's impulse jumps: the pair was not
+in contact at the previous step, or its impulse is ``jump_ratio`` times the previous step's. Its
+impulse is the excess over the pre-impact level summed over ``window_s`` (10 ms), its point the
+force-weighted mean contact point, its normal the force-weighted mean normal. A pair is quiet for
+``cooldown_s`` after an impact, so that one collision is one event. Resting contact produces a
+steady impulse and no events.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mov3d.errors import MovError
+
+
+def ensure_gl() -> None:
+    """MuJoCo's offscreen renderer needs a GL backend on a machine without a display."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+@dataclass
+class Impact:
+    """A collision, as it drives sound synthesis.
+
+    Attributes:
+        time_s: when it starts.
+        body: index of the object (0..n-1), or -1 for the floor.
+        other: the other body's index (-1: floor).
+        point_world: (3,) contact point, metres.
+        normal_world: (3,) unit normal pointing from ``other`` into ``body`` (the impulse's
+            direction on ``body``).
+        impulse_ns: N·s.
+        point_obj, normal_obj: the same in ``body``'s own frame at the impact (None for the floor).
+    """
+
+    time_s: float
+    body: int
+    other: int
+    point_world: np.ndarray
+    normal_world: np.ndarray
+    impulse_ns: float
+    point_obj: np.ndarray | None = None
+    normal_obj: np.ndarray | None = None
+
+
+@dataclass
+class Simulation:
+    """Everything the sample writer needs from one simulated scene."""
+
+    frames: np.ndarray  # (F, H, W, 3) uint8
+    frame_times_s: np.ndarray  # (F,)
+    segmentation: np.ndarray  # (F, H, W) int8: object index, -1 background
+    solo_masks: np.ndarray  # (F, n_objects, H, W) bool: each object rendered alone (amodal)
+    poses: np.ndarray  # (F, n_objects, 7): position (3) + quaternion wxyz (4) of each object frame
+    impacts: list[Impact]
+    camera: dict
+    timings: dict = field(default_factory=dict)
+
+
+def simulate(xml: str, n_objects: int, *, duration_s: float, fps: int, width: int, height: int,
+             jump_ratio: float = 3.0, window_s: float = 0.01, cooldown_s: float = 0.03,
+             min_impulse_ns: float = 1e-5, render: bool = True,
+             velocities: list[tuple[np.ndarray, np.ndarray]] | None = None) -> Simulation:
+    """Step the scene for ``duration_s`` and render ``fps`` frames per second.
+
+    ``velocities``: per object, the initial linear (m/s, world) and angular (rad/s, body frame)
+    velocity of its free joint (MJCF has no attribute for them).
+    """
+    import time
+
+    ensure_gl()
+    import mujoco
+
+    try:
+        model = mujoco.MjModel.from_xml_string(xml)
+    except ValueError as exc:
+        raise MovError(f"MuJoCo rejected the scene: {exc}") from None
+    data = mujoco.MjData(model)
+    for k, (v, w) in enumerate(velocities or []):
+        adr = model.jnt_dofadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"obj{k}_joint")]
+        data.qvel[adr:adr + 3] = v
+        data.qvel[adr + 3:adr + 6] = w
+    mujoco.mj_forward(model, data)  # poses and camera of the first frame
+    dt = model.opt.timestep
+    n_steps = int(round(duration_s / dt))
+    n_frames = int(round(duration_s * fps))
+    frame_steps = np.round(np.arange(n_frames) / fps / dt).astype(int)
+    body_ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"obj{k}") for k in range(n_objects)]
+    body_to_obj = {b: k for k, b in enumerate(body_ids)}
+    geom_obj = np.array([body_to_obj.get(int(b), -1) for b in model.geom_bodyid])  # -1: world (floor)
+    renderer = mujoco.Renderer(model, height, width) if render else None
+    cam_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "cam")
+    frames = np.zeros((n_frames, height, width, 3), np.uint8)
+    seg = np.full((n_frames, height, width), -1, np.int8)
+    solo = np.zeros((n_frames, n_objects, height, width), bool)
+    poses = np.zeros((n_frames, n_objects, 7))
+    timings = {"simulate_s": 0.0, "render_s": 0.0}
+    impacts: list[Impact] = []
+    prev: dict[tuple[int, int], float] = {}
+    open_events: dict[tuple[int, int], dict] = {}
+    quiet_until: dict[tuple[int, int], float] = {}
+    force = np.zeros(6)
+    window_steps = max(1, int(round(window_s / dt)))
+    next_frame = 0
+    for step in range(n_steps + 1):
+        clock = time.perf_counter()
+        if step:
+            mujoco.mj_step(model, data)
+        t = data.time
+        # Per-pair normal impulse this step, with force-weighted point and normal.
+        now: dict[tuple[int, int], list] = {}
+        for c in range(data.ncon):
+            con = data.contact[c]
+            a, b = int(geom_obj[con.geom1]), int(geom_obj[con.geom2])
+            if a == b:
+                continue
+            mujoco.mj_contactForce(model, data, c, force)
+            fn = max(force[0], 0.0)
+            if fn <= 0:
+                continue
+            normal = np.array(con.frame[:3])  # from geom1 to geom2
+            key, sign = ((a, b), 1.0) if a < b else ((b, a), -1.0)
+            acc = now.setdefault(key, [0.0, np.zeros(3), np.zeros(3)])
+            acc[0] += fn * dt
+            acc[1] += fn * np.array(con.pos)
+            acc[2] += fn * sign * normal  # normal from key[0] towards key[1]
+        for key, (imp, pw, nw) in now.items():
+            before = prev.get(key, 0.0)
+            event = open_events.get(key)
+            if event is not None:  # inside an impact's window: gather its impulse
+                event["impulse"] += max(imp - event["base"], 0.0)
+            elif (t >= quiet_until.get(key, -1.0) and imp > min_impulse_ns
+                  and (before == 0.0 or imp > jump_ratio * before)):
+                f_total = imp / dt
+                open_events[key] = {"step": step, "time": t, "base": before, "impulse": imp - before,
+                                    "point": pw / f_total, "normal": nw / max(np.linalg.norm(nw), 1e-12),
+                                    "key": key, "frames": {o: (np.array(data.xpos[body_ids[o]]),
+                                                              np.array(data.xmat[body_ids[o]]).reshape(3, 3))
+                                                          for o in key if o >= 0}}
+                quiet_until[key] = t + cooldown_s
+        for key in [k for k, ev in open_events.items() if step - ev["step"] >= window_steps - 1]:
+            _emit(impacts, open_events.pop(key))
+        prev = {k: v[0] for k, v in now.items()}
+        timings["simulate_s"] += time.perf_counter() - clock
+        while next_frame < n_frames and frame_steps[next_frame] == step:
+            clock = time.perf_counter()
+            for k, bid in enumerate(body_ids):
+                poses[next_frame, k, :3] = data.xpos[bid]
+                poses[next_frame, k, 3:] = data.xquat[bid]
+            if renderer is not None:
+                _render_frame(mujoco, renderer, data, cam_id, geom_obj, n_objects, frames, seg, solo, next_frame)
+            timings["render_s"] += time.perf_counter() - clock
+            next_frame += 1
+    for ev in open_events.values():
+        _emit(impacts, ev)
+    impacts.sort(key=lambda e: (e.time_s, e.body, e.other))
+    camera = camera_parameters(model, data, cam_id, width, height)
+    if renderer is not None:
+        renderer.close()
+    return Simulation(frames, np.arange(n_frames) / fps, seg, solo, poses, impacts, camera, timings)
+
+
+def _emit(impacts: list[Impact], ev: dict) -> None:
+    a, b = ev["key"]  # a < b; the normal points from a to b; the impulse on b is along it
+    if ev["impulse"] <= 0:
+        return
+    for body, other, sign in ((b, a, 1.0), (a, b, -1.0)):
+        normal = sign * ev["normal"]
+        p_obj = n_obj = None
+        if body >= 0:
+            pos, rot = ev["frames"][body]
+            p_obj, n_obj = rot.T @ (ev["point"] - pos), rot.T @ normal
+        impacts.append(Impact(float(ev["time"]), body, other, ev["point"].copy(), normal, float(ev["impulse"]),
+                              p_obj, n_obj))
+
+
+def _render_frame(mujoco, renderer, data, cam_id, geom_obj, n_objects, frames, seg, solo, f) -> None:
+    option = mujoco.MjvOption()
+    renderer.update_scene(data, camera=cam_id, scene_option=option)
+    frames[f] = renderer.render()
+    renderer.enable_segmentation_rendering()
+    renderer.update_scene(data, camera=cam_id, scene_option=option)
+    ids = renderer.render()
+    geom = ids[..., 0]
+    is_geom = ids[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)
+    seg[f] = np.where(is_geom & (geom >= 0), geom_obj[np.clip(geom, 0, len(geom_obj) - 1)], -1)
+    for k in range(n_objects):  # each object alone: its amodal mask
+        only = mujoco.MjvOption()
+        only.geomgroup[:] = 0
+        only.geomgroup[1 + k] = 1
+        renderer.update_scene(data, camera=cam_id, scene_option=only)
+        ids = renderer.render()
+        solo[f, k] = (ids[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)) & (ids[..., 0] >= 0)
+    renderer.disable_segmentation_rendering()
+
+
+def camera_parameters(model, data, cam_id: int, width: int, height: int) -> dict:
+    """Pinhole intrinsics (pixels) and extrinsics (world→camera) of MuJoCo camera ``cam_id``.
+
+    MuJoCo cameras look along their -z axis with +y up; the returned ``R_world_to_cam`` maps to
+    OpenCV's convention (x right, y down, z forward).
+    """
+    fovy = np.deg2rad(model.cam_fovy[cam_id])
+    f = 0.5 * height / np.tan(fovy / 2)
+    pos = np.array(data.cam_xpos[cam_id])
+    r_cam_to_world = np.array(data.cam_xmat[cam_id]).reshape(3, 3)  # columns: camera x, y, z in world
+    flip = np.diag([1.0, -1.0, -1.0])  # MuJoCo (x right, y up, looking -z) -> OpenCV
+    r = flip @ r_cam_to_world.T
+    return {"width": width, "height": height, "fx": f, "fy": f, "cx": width / 2, "cy": height / 2,
+            "fovy_deg": float(model.cam_fovy[cam_id]), "position": pos.tolist(),
+            "R_world_to_cam": r.tolist(), "t_world_to_cam": (-r @ pos).tolist()}
+
+
+def boxes_from_masks(masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Tight pixel boxes ``[x0, y0, x1, y1]`` (x1, y1 exclusive) of boolean masks (..., H, W), and
+    whether each mask is non-empty. Empty masks give ``[0, 0, 0, 0]``."""
+    rows = masks.any(axis=-1)
+    cols = masks.any(axis=-2)
+    present = rows.any(axis=-1)
+    h, w = masks.shape[-2:]
+    y0 = np.argmax(rows, axis=-1)
+    y1 = h - np.argmax(rows[..., ::-1], axis=-1)
+    x0 = np.argmax(cols, axis=-1)
+    x1 = w - np.argmax(cols[..., ::-1], axis=-1)
+    boxes = np.stack([x0, y0, x1, y1], axis=-1)
+    return np.where(present[..., None], boxes, 0), present

@@ -1,0 +1,102 @@
+"""``mov3d view SAMPLE``: one contact sheet PNG to check a sample at a glance."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from mov3d.errors import MovError
+
+BOX_COLOURS = [(230, 60, 60), (60, 200, 80), (70, 120, 240)]
+
+
+def contact_sheet(sample: str | Path, out: str | Path | None = None, n_frames: int = 6) -> Path:
+    """Scene sample: frames with their boxes, the mix's spectrogram with impact markers, each
+    object's voxels. Single-view sample: its views, a hit's spectrogram, the voxels."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+    import soundfile as sf
+
+    from mov3d.fileio import atomic_file
+    from mov3d.shapes.grid import VoxelGrid
+    from mov3d.shapes.voxelize import occupancy_to_mesh
+    from mov3d.viz import draw_mesh
+
+    sample = Path(sample)
+    meta_path = sample / "meta.json"
+    if not meta_path.is_file():
+        raise MovError(f"{sample} is not a mov3d sample (no meta.json)")
+    meta = json.loads(meta_path.read_text())
+    out = Path(out) if out else sample / "contact_sheet.png"
+    single = meta.get("generator") == "mov3d.scenes.single"
+    if single:
+        from PIL import Image
+
+        frames = [np.asarray(Image.open(p).convert("RGB")) for p in sorted((sample / "views").glob("*.png"))]
+        picks = np.linspace(0, len(frames) - 1, min(n_frames, len(frames))).round().astype(int)
+        images = [frames[i] for i in picks]
+        audio, sr = sf.read(sample / "audio" / "hit0.wav")
+        markers = [0.0]
+        grids = [VoxelGrid.load(sample / "voxels.npz")]
+        labels = [f"{meta['object']['category']} ({meta['object']['material']})"]
+    else:
+        import av
+
+        with av.open(str(sample / "video.mp4")) as container:
+            frames = [f.to_ndarray(format="rgb24") for f in container.decode(video=0)]
+        if not frames:
+            raise MovError(f"{sample}/video.mp4 has no frames")
+        picks = np.linspace(0, len(frames) - 1, n_frames).round().astype(int)
+        images = []
+        for f in picks:
+            img = frames[f].copy()
+            for k, obj in enumerate(meta["objects"]):
+                x0, y0, x1, y1 = obj["boxes"][f]
+                if x1 > x0 and y1 > y0:
+                    c = BOX_COLOURS[k % 3]
+                    img[y0:y1, [x0, x1 - 1]] = c
+                    img[[y0, y1 - 1], x0:x1] = c
+            images.append(img)
+        audio, sr = sf.read(sample / "audio.wav")
+        markers = sorted({i["time_s"] for o in meta["objects"] for i in o["impacts"]})
+        grids = [VoxelGrid.load(sample / "voxels" / f"{o['name']}.npz") for o in meta["objects"]]
+        labels = [f"{o['name']}: {o['category']} ({o['material']})" for o in meta["objects"]]
+
+    cols = max(len(images), len(grids) + 2)
+    fig = plt.figure(figsize=(2.2 * cols, 5.0), dpi=100)
+    try:
+        for i, img in enumerate(images):
+            ax = fig.add_subplot(2, cols, i + 1)
+            ax.imshow(img)
+            ax.set_axis_off()
+            ax.set_title(f"view {picks[i]}" if single else f"frame {picks[i]}", fontsize=8)
+        ax = fig.add_subplot(2, cols, (cols + 1, cols + 2))
+        import librosa
+        import librosa.display
+
+        mel = librosa.feature.melspectrogram(y=np.asarray(audio, float), sr=sr, n_fft=2048, hop_length=512,
+                                             n_mels=96)
+        librosa.display.specshow(librosa.power_to_db(mel, ref=np.max, top_db=80), sr=sr, hop_length=512,
+                                 x_axis="s", y_axis="mel", ax=ax, cmap="magma")
+        for t in markers:
+            ax.axvline(t, color="cyan", lw=0.6, ls="--")
+        ax.set_title("mix, impacts dashed" if not single else "hit 0", fontsize=8)
+        ax.set_xlabel("time (s)", fontsize=7)
+        ax.set_ylabel("Hz", fontsize=7)
+        ax.tick_params(labelsize=6)
+        for k, (grid, label) in enumerate(zip(grids, labels, strict=True)):
+            ax = fig.add_subplot(2, cols, cols + 3 + k, projection="3d")
+            mesh = occupancy_to_mesh(grid.occupancy)
+            draw_mesh(ax, mesh.vertices, mesh.faces, color=np.array(BOX_COLOURS[k % 3]) / 255)
+            ax.set_title(label, fontsize=7)
+        fig.suptitle(f"{sample.name}  seed {meta['seed']}  split {meta.get('split')}", fontsize=9)
+        fig.tight_layout()
+        with atomic_file(out) as tmp:
+            fig.savefig(tmp, format="png")
+    finally:
+        plt.close(fig)
+    return out
