@@ -123,3 +123,17 @@ def test_material_changes_the_sound(slab):
     # wood is softer and lighter: lower ringing, and far more damped
     assert wood.frequencies_hz[0] < ceramic.frequencies_hz[0]
     assert wood.damping[0] > 3 * ceramic.damping[0]
+
+
+def test_wav_files_are_reproducible_and_lossless(tmp_path, rng):
+    import soundfile as sf
+
+    from mov3d.acoustics.wav import read_wav, wav_bytes, write_wav
+
+    y = rng.standard_normal(1000).astype(np.float32)
+    write_wav(tmp_path / "a.wav", y, 44100)
+    write_wav(tmp_path / "b.wav", y, 44100)
+    assert (tmp_path / "a.wav").read_bytes() == (tmp_path / "b.wav").read_bytes() == wav_bytes(y, 44100)
+    back, sr = sf.read(tmp_path / "a.wav", dtype="float32")  # another reader (libsndfile)
+    assert sr == 44100 and np.array_equal(back, y)
+    assert np.array_equal(read_wav(tmp_path / "a.wav")[0], y)

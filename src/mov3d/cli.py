@@ -188,12 +188,10 @@ def cmd_sound_modes(args) -> int:
 
 
 def cmd_sound_hit(args) -> int:
-    import soundfile as sf
-
     from mov3d.acoustics.modal import ModalModel
     from mov3d.acoustics.spectrogram import save_spectrogram_png
     from mov3d.acoustics.synthesis import Hit, synthesize
-    from mov3d.fileio import atomic_file
+    from mov3d.acoustics.wav import write_wav
 
     out = Path(args.out)
     if out.suffix.lower() != ".wav":
@@ -207,8 +205,7 @@ def cmd_sound_hit(args) -> int:
     if args.png:
         save_spectrogram_png(args.png, y, sr=args.sr, markers_s=[args.time],
                              title=f"{model.material.name}, impulse {args.impulse} N·s")
-    with atomic_file(out) as tmp:
-        sf.write(tmp, y, args.sr, subtype="FLOAT", format="WAV")
+    write_wav(out, y, args.sr)
     print(f"wrote {out} ({len(y) / args.sr:.2f} s at {args.sr} Hz, peak {abs(y).max():.3g})"
           + (f" and {args.png}" if args.png else ""))
     return 0
@@ -250,13 +247,17 @@ def cmd_synth(args) -> int:
         data["categories"] = args.categories.split(",")
     if args.materials:
         data["materials"] = args.materials.split(",")
+    if args.meshes:
+        data["meshes"] = [str(Path(p).resolve()) for p in args.meshes.split(",")]
     config = cls.from_dict(data) if data else cls().validate()
     shard = parse_shard(args.shard)
     summary = synth(args.kind, args.out, n=args.n, seed=args.seed, config=config, workers=args.workers,
                     shard=shard, progress=not args.quiet)
     stages = ", ".join(f"{k[:-2]} {v:.1f} s" for k, v in summary["stage_seconds"].items() if k != "total_s")
     print(f"{summary['made']} samples made, {summary['already_there']} already there, in "
-          f"{summary['seconds']:.1f} s -> {args.out}/" + (f"\nper stage (summed over samples): {stages}" if stages else ""))
+          f"{summary['seconds']:.1f} s -> {args.out}/")
+    if stages:
+        print(f"per stage (summed over samples): {stages}")
     return 0
 
 
@@ -384,6 +385,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="scenes: WIDTHxHEIGHT (default 256x256)")
     synth.add_argument("--categories", default=None, help="comma-separated categories (default: all)")
     synth.add_argument("--materials", default=None, help="comma-separated materials")
+    synth.add_argument("--meshes", default=None, help="scenes: comma-separated mesh files drawn beside the categories")
     synth.add_argument("--config", default=None, help="a JSON file of config fields (flags override it)")
     synth.add_argument("--workers", type=int, default=1, help="processes (default: %(default)s)")
     synth.add_argument("--shard", default="0/1", help="make only samples with index %% N == i (default 0/1)")

@@ -101,6 +101,22 @@ def _m_orthonormalize(x: np.ndarray, m: sp.spmatrix, drop: float = 1e-10, return
     return q
 
 
+DENSE_LIMIT = 1500  # below this many DOF a dense generalized eigh is faster and exact
+
+
+def _dense_modes(k: sp.spmatrix, m: sp.spmatrix, n_modes: int, deflate: np.ndarray | None) -> EigenResult:
+    """All eigenpairs of a small problem by LAPACK, the deflated (rigid-body) ones removed."""
+    clock = time.perf_counter()
+    kd, md = k.toarray(), m.toarray()
+    if deflate is not None:  # push the rigid-body modes to the top of the spectrum
+        rigid = _m_orthonormalize(np.asarray(deflate, dtype=np.float64), m)
+        mr = md @ rigid
+        kd = kd + mr @ mr.T * (np.abs(kd).max() * 1e6)
+    theta, x = la.eigh(kd, md, subset_by_index=(0, n_modes - 1))
+    res = np.linalg.norm(k @ x - (m @ x) * theta, axis=0) / (np.abs(theta) * np.linalg.norm(m @ x, axis=0))
+    return EigenResult(theta, x, res, 0, len(theta), "dense", {"dense": time.perf_counter() - clock})
+
+
 def _banded_top(t: np.ndarray, bandwidth: int, count: int) -> tuple[np.ndarray, np.ndarray]:
     """The ``count`` largest eigenpairs of the symmetric band matrix ``t`` (lower bandwidth
     ``bandwidth``; block Lanczos with b-wide blocks gives at most 2b - 1), largest first."""
@@ -140,6 +156,8 @@ def lowest_modes(k: sp.spmatrix, m: sp.spmatrix, n_modes: int, *, deflate: np.nd
     if n_modes > n - r_count:
         raise MovError(f"the mesh has {n - r_count} elastic degrees of freedom, fewer than the {n_modes} "
                        "modes asked for; use a finer grid or fewer modes")
+    if n <= DENSE_LIMIT:
+        return _dense_modes(k, m, n_modes, deflate)
     rng = np.random.default_rng(seed)
     max_columns = max_columns or max(12 * n_modes, 400)
     max_columns = min(max_columns, n - r_count)
@@ -213,7 +231,7 @@ def lowest_modes(k: sp.spmatrix, m: sp.spmatrix, n_modes: int, *, deflate: np.nd
         t[cols:cols + b, last] = s_factor
         seconds["orthogonalize"] += time.perf_counter() - clock
         clock = time.perf_counter()
-        if cols >= 2 * n_modes + block:  # no pair converges much earlier; skip the small eigh until then
+        if cols >= min(2 * n_modes + block, max_columns - block):  # no pair converges much earlier
             mu, y = _banded_top(t[:cols, :cols], 2 * block, n_modes)
             mu, y = mu[::-1], y[:, ::-1]  # largest μ first = lowest λ
             # ||Op x - μ x||_M for Ritz vector x = V y is ||S y_last|| (the next block's coupling).

@@ -74,6 +74,10 @@ def prepare(out: Path, kind: str, n: int, seed: int, config) -> dict:
         raise MovError(f"{out} is not empty and has no manifest.json: not a mov3d dataset; choose an empty "
                        "or new folder")
     out.mkdir(parents=True, exist_ok=True)
+    import shutil
+
+    for stale in out.glob(".*.tmp-*"):  # what a killed run was writing: never a finished sample
+        shutil.rmtree(stale, ignore_errors=True) if stale.is_dir() else stale.unlink(missing_ok=True)
     with atomic_file(path) as tmp:
         tmp.write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n")
     return manifest

@@ -53,6 +53,7 @@ class SceneConfig:
     timestep_s: float = 0.002
     mesh_res: int = 40
     split_fractions: tuple[float, float, float] = (0.8, 0.1, 0.1)
+    meshes: list[str] = field(default_factory=list)  # mesh files drawn alongside the categories
 
     def validate(self) -> SceneConfig:
         lo, hi = self.objects
@@ -74,6 +75,8 @@ class SceneConfig:
             raise ParameterError(f"size_range_m must be (low, high) > 0, got {self.size_range_m}")
         if abs(sum(self.split_fractions) - 1.0) > 1e-9 or min(self.split_fractions) < 0:
             raise ParameterError("split_fractions must be three non-negative numbers summing to 1")
+        for path in self.meshes:
+            _mesh_object(path, self.res)  # a missing or broken mesh fails here, before anything runs
         return self
 
     def to_dict(self) -> dict:
@@ -90,6 +93,20 @@ class SceneConfig:
             if key in data:
                 data[key] = tuple(data[key])
         return cls(**data).validate()
+
+
+def _mesh_object(path: str, res: int):
+    """A mesh file as a scene object: (occupancy (res³), grid-unit mesh). Closed meshes are filled by
+    ray parity, open ones by flood fill."""
+    from mov3d.errors import MeshError
+    from mov3d.shapes.io import load_mesh
+    from mov3d.shapes.voxelize import normalize_mesh, voxelize_mesh
+
+    mesh = normalize_mesh(load_mesh(path))
+    occ = voxelize_mesh(mesh, res, fill="parity" if mesh.is_watertight else "flood")
+    if not occ.any():
+        raise MeshError(f"{path}: no voxel is occupied at {res}³")
+    return occ, mesh
 
 
 def split_of_shape(category: str, shape_seed: int, fractions=(0.8, 0.1, 0.1)) -> str:
@@ -131,6 +148,7 @@ class SceneResult:
     sources: dict[str, np.ndarray]
     grids: list[VoxelGrid]
     timings: dict
+    segmentation: np.ndarray | None = None  # (F, H, W) int8 object index, -1 background (not written)
 
 
 def generate_scene(config: SceneConfig, seed: int) -> SceneResult:
@@ -144,13 +162,20 @@ def generate_scene(config: SceneConfig, seed: int) -> SceneResult:
     bodies, objects, grids = [], [], []
     top = 0.0
     for k in range(n_obj):
-        category = str(rng.choice(config.categories))
-        shape_seed = _draw_shape_seed(rng, category, split, config.split_fractions)
+        pool = [*config.categories, *[f"mesh:{p}" for p in config.meshes]]
+        category = str(pool[int(rng.integers(len(pool)))])
         material = get_material(str(rng.choice(config.materials)))
         size = float(rng.uniform(*config.size_range_m))
-        shape = make_shape(category, shape_seed)
-        grid = shape.voxelize(config.res, size_m=size).with_material(material.id)
-        mesh = shape.mesh(config.mesh_res)
+        if category.startswith("mesh:"):  # a user's mesh: its identity is the file
+            shape_seed, params = -1, {"path": category[5:]}
+            occ, mesh = _mesh_object(category[5:], config.res)
+            grid = VoxelGrid(occ, size).with_material(material.id)
+        else:
+            shape_seed = _draw_shape_seed(rng, category, split, config.split_fractions)
+            shape = make_shape(category, shape_seed)
+            params = shape.params
+            grid = shape.voxelize(config.res, size_m=size).with_material(material.id)
+            mesh = shape.mesh(config.mesh_res)
         coarse = grid.occupancy.reshape(config.res // 2, 2, config.res // 2, 2, config.res // 2, 2).any(axis=(1, 3, 5))
         mass, com, inertia = mass_properties(grid.occupancy, size, material.density_kg_m3)
         mode = str(rng.choice(["drop", "throw", "tip"]))
@@ -174,7 +199,7 @@ def generate_scene(config: SceneConfig, seed: int) -> SceneResult:
                                config.res // 2, size, mass, com, inertia, pos, quat, v, w))
         grids.append(grid)
         objects.append({"name": f"obj{k}", "category": category, "shape_seed": shape_seed,
-                        "shape_params": shape.params, "material": material.name, "material_id": material.id,
+                        "shape_params": params, "material": material.name, "material_id": material.id,
                         "size_m": size, "mass_kg": mass, "voxels": grid.count,
                         "initial": {"mode": mode, "position_m": pos.tolist(), "quaternion_wxyz": quat.tolist(),
                                     "velocity_m_s": v.tolist(), "angular_velocity_rad_s": w.tolist()}})
@@ -227,7 +252,7 @@ def generate_scene(config: SceneConfig, seed: int) -> SceneResult:
                                                                            if i.body == -1]},
         "objects": objects, "material_names": MATERIAL_NAMES,
     }
-    return SceneResult(meta, sim.frames, mix, sources, grids, timings)
+    return SceneResult(meta, sim.frames, mix, sources, grids, timings, sim.segmentation)
 
 
 def floor_plate(res: int = 32) -> VoxelGrid:
@@ -266,8 +291,7 @@ def _impact_dict(i: Impact) -> dict:
 
 def write_scene(out_dir: str | Path, result: SceneResult) -> dict:
     """Write a sample folder atomically; returns the encoding time."""
-    import soundfile as sf
-
+    from mov3d.acoustics.wav import write_wav
     from mov3d.fileio import atomic_dir
     from mov3d.scenes.video import write_video
 
@@ -276,9 +300,9 @@ def write_scene(out_dir: str | Path, result: SceneResult) -> dict:
         (tmp / "sources").mkdir()
         (tmp / "voxels").mkdir()
         sr = result.meta["sr"]
-        sf.write(tmp / "audio.wav", result.mix, sr, subtype="FLOAT", format="WAV")
+        write_wav(tmp / "audio.wav", result.mix, sr)
         for name, y in result.sources.items():
-            sf.write(tmp / "sources" / f"{name}.wav", y, sr, subtype="FLOAT", format="WAV")
+            write_wav(tmp / "sources" / f"{name}.wav", y, sr)
         for k, grid in enumerate(result.grids):
             grid.save(tmp / "voxels" / f"obj{k}.npz")
         clock = time.perf_counter()

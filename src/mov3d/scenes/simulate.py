@@ -94,7 +94,11 @@ def simulate(xml: str, n_objects: int, *, duration_s: float, fps: int, width: in
     body_ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"obj{k}") for k in range(n_objects)]
     body_to_obj = {b: k for k, b in enumerate(body_ids)}
     geom_obj = np.array([body_to_obj.get(int(b), -1) for b in model.geom_bodyid])  # -1: world (floor)
-    renderer = mujoco.Renderer(model, height, width) if render else None
+    try:
+        renderer = mujoco.Renderer(model, height, width) if render else None
+    except mujoco.FatalError as exc:
+        raise MovError(f"MuJoCo cannot render offscreen ({exc}); set MUJOCO_GL=egl (or osmesa, after "
+                       "`apt-get install libosmesa6`) before anything imports mujoco") from None
     cam_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "cam")
     frames = np.zeros((n_frames, height, width, 3), np.uint8)
     seg = np.full((n_frames, height, width), -1, np.int8)
@@ -108,7 +112,7 @@ def simulate(xml: str, n_objects: int, *, duration_s: float, fps: int, width: in
     force = np.zeros(6)
     window_steps = max(1, int(round(window_s / dt)))
     next_frame = 0
-    for step in range(n_steps + 1):
+    for step in range(n_steps):  # impacts at t < duration: the audio ends there
         clock = time.perf_counter()
         if step:
             mujoco.mj_step(model, data)

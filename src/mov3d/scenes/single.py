@@ -147,9 +147,9 @@ def generate_single(config: SingleConfig, seed: int) -> dict:
 
 
 def write_single(out_dir, sample: dict) -> None:
-    import soundfile as sf
     from PIL import Image
 
+    from mov3d.acoustics.wav import write_wav
     from mov3d.fileio import atomic_dir
 
     with atomic_dir(out_dir) as tmp:
@@ -158,6 +158,6 @@ def write_single(out_dir, sample: dict) -> None:
         for v, img in enumerate(sample["images"]):
             Image.fromarray(img, mode="L").save(tmp / "views" / f"{v:02d}.png")
         for k, y in enumerate(sample["sounds"]):
-            sf.write(tmp / "audio" / f"hit{k}.wav", y, sample["meta"]["sr"], subtype="FLOAT", format="WAV")
+            write_wav(tmp / "audio" / f"hit{k}.wav", y, sample["meta"]["sr"])
         sample["grid"].save(tmp / "voxels.npz")
         (tmp / "meta.json").write_text(json.dumps(sample["meta"], indent=1, sort_keys=True) + "\n")

@@ -1,0 +1,241 @@
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import soundfile as sf
+
+from mov3d.acoustics.materials import get_material
+from mov3d.datasets.synth import synth
+from mov3d.errors import MeshError, MovError, ParameterError, UnknownNameError
+from mov3d.scenes.build import BodySpec, box_decomposition, mass_properties, scene_xml
+from mov3d.scenes.sample import SceneConfig, generate_scene, split_of_shape, write_scene
+from mov3d.scenes.simulate import boxes_from_masks, simulate
+from mov3d.scenes.video import probe_video
+from mov3d.shapes.grid import VoxelGrid
+
+SMALL = dict(width=64, height=64, duration_s=1.0, fps=15, res=16, mesh_res=24,
+             categories=["chair", "table", "mug", "hollow_box", "bowl"])
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    config = SceneConfig(objects=(3, 3), **SMALL)
+    result = generate_scene(config, 11)
+    out = tmp_path_factory.mktemp("scene") / "scene"
+    write_scene(out, result)
+    return config, result, out
+
+
+def test_box_decomposition_covers_exactly(rng):
+    occ = rng.random((10, 10, 10)) < 0.4
+    boxes = box_decomposition(occ)
+    cover = np.zeros(occ.shape, int)
+    for i0, j0, k0, i1, j1, k1 in boxes:
+        cover[i0:i1, j0:j1, k0:k1] += 1
+    assert np.array_equal(cover, occ.astype(int))  # every voxel once, nothing else
+    assert len(box_decomposition(np.ones((6, 6, 6), bool))) == 1
+
+
+def test_mass_properties_of_a_box_by_hand():
+    occ = np.zeros((8, 8, 8), bool)
+    occ[0:8, 2:6, 3:5] = True  # 8 x 4 x 2 voxels of 0.1 m: 0.8 x 0.4 x 0.2 m
+    mass, com, inertia = mass_properties(occ, 0.8, 1000.0)
+    assert np.isclose(mass, 0.8 * 0.4 * 0.2 * 1000)
+    assert np.allclose(com, [0.0, 0.0, -0.0])
+    a, b, c = 0.8, 0.4, 0.2
+    assert np.allclose(np.diag(inertia), mass / 12 * np.array([b * b + c * c, a * a + c * c, a * a + b * b]))
+
+
+def test_dropped_box_hits_the_floor_when_physics_says():
+    occ = np.zeros((16, 16, 16), bool)
+    occ[4:12, 4:12, 4:12] = True  # a 0.1 m cube in a 0.2 m grid
+    steel = get_material("steel")
+    mass, com, inertia = mass_properties(occ, 0.2, steel.density_kg_m3)
+    height = 0.5  # the cube's bottom starts 0.5 m above the floor
+    body = BodySpec("obj0", steel, np.zeros((4, 3)) + [[0, 0, 0], [0.01, 0, 0], [0, 0.01, 0], [0, 0, 0.01]],
+                    np.array([[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]]), box_decomposition(occ[::2, ::2, ::2]),
+                    8, 0.2, mass, com, inertia, np.array([0, 0, height + 0.05]), np.array([1.0, 0, 0, 0]),
+                    np.zeros(3), np.zeros(3))
+    sim = simulate(scene_xml([body], floor=get_material("wood")), 1, duration_s=0.6, fps=10, width=32,
+                   height=32, render=False)
+    first = [i for i in sim.impacts if i.body == 0][0]
+    t_fall = np.sqrt(2 * height / 9.81)  # free fall
+    assert abs(first.time_s - t_fall) < 0.01
+    v = 9.81 * t_fall
+    assert mass * v * 0.8 < first.impulse_ns < mass * v * 2.05  # between inelastic and fully elastic
+    assert first.normal_world[2] > 0.99  # the floor pushes the cube up
+    assert abs(first.point_obj[2] + 0.05) < 0.02  # on the cube's bottom face, in its own frame
+
+
+def test_sample_folder_contract(scene):
+    config, result, out = scene
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["audio.wav", "meta.json", "sources", "video.mp4", "voxels"]
+    info = probe_video(out / "video.mp4")
+    assert info["frames"] == config.fps * config.duration_s and info["audio"] and info["audio_rate"] == 44100
+    assert (info["width"], info["height"]) == (64, 64)
+    mix, sr = sf.read(out / "audio.wav", dtype="float32")
+    assert sr == 44100 and len(mix) == 44100
+    total = np.zeros_like(mix, dtype=np.float64)
+    for name in ["obj0", "obj1", "obj2", "floor"]:
+        y, _ = sf.read(out / "sources" / f"{name}.wav", dtype="float32")
+        total += y
+    assert np.abs(total - mix).max() <= 1e-6 * max(1.0, np.abs(mix).max())
+    meta = json.loads((out / "meta.json").read_text())
+    for k, obj in enumerate(meta["objects"]):
+        grid = VoxelGrid.load(out / "voxels" / f"obj{k}.npz")
+        assert grid.count == obj["voxels"] and np.isclose(grid.size_m, obj["size_m"])
+        assert len(obj["boxes"]) == len(obj["visible_fraction"]) == info["frames"]
+    assert {"fx", "fy", "cx", "cy", "R_world_to_cam", "t_world_to_cam"} <= set(meta["camera"])
+
+
+def test_boxes_lie_in_the_frame_and_match_the_segmentation(scene):
+    _, result, _ = scene
+    seg = result.segmentation
+    for k, obj in enumerate(result.meta["objects"]):
+        for f, box in enumerate(obj["boxes"]):
+            ys, xs = np.nonzero(seg[f] == k)  # the naive reference
+            expected = [xs.min(), ys.min(), xs.max() + 1, ys.max() + 1] if len(xs) else [0, 0, 0, 0]
+            assert box == expected
+            assert 0 <= box[0] <= box[2] <= 64 and 0 <= box[1] <= box[3] <= 64
+        vis = np.asarray(obj["visible_fraction"])
+        assert np.all((vis >= 0) & (vis <= 1))
+
+
+def test_every_impact_is_audible_in_its_source(scene):
+    _, result, _ = scene
+    for k, obj in enumerate(result.meta["objects"]):
+        y = result.sources[f"obj{k}"].astype(np.float64)
+        if not obj["impacts"] or not np.any(y):
+            continue  # an object whose every mode is above 20 kHz is silent by design
+        first = int(np.ceil(obj["impacts"][0]["time_s"] * 44100))
+        assert not np.any(y[:first]), "sound before the first impact"
+        for imp in obj["impacts"]:
+            start = int(np.ceil(imp["time_s"] * 44100))
+            assert np.sum(y[start:start + 441] ** 2) > 0, f"impact at {imp['time_s']} s is silent"
+
+
+def test_boxes_from_masks_handles_empty():
+    masks = np.zeros((2, 5, 7), bool)
+    masks[1, 1:3, 2:6] = True
+    boxes, present = boxes_from_masks(masks)
+    assert boxes.tolist() == [[0, 0, 0, 0], [2, 1, 6, 3]] and present.tolist() == [False, True]
+
+
+def _bytes(folder):
+    out = {}
+    for p in sorted(folder.rglob("*")):
+        if p.is_file() and p.suffix in (".wav", ".npz", ".json") and p.name != "manifest.json":
+            out[str(p.relative_to(folder))] = p.read_bytes()
+    return out
+
+
+@pytest.mark.slow
+def test_same_bytes_whatever_workers_and_shards(tmp_path):
+    config = SceneConfig(objects=(1, 2), **SMALL)
+    synth("scenes", tmp_path / "a", n=3, seed=5, config=config, workers=1, progress=False)
+    synth("scenes", tmp_path / "b", n=3, seed=5, config=config, workers=2, progress=False)
+    synth("scenes", tmp_path / "c", n=3, seed=5, config=config, shard=(1, 2), progress=False)
+    synth("scenes", tmp_path / "c", n=3, seed=5, config=config, shard=(0, 2), progress=False)
+    a = _bytes(tmp_path / "a")
+    assert len(a) >= 3 * 4 and a == _bytes(tmp_path / "b") == _bytes(tmp_path / "c")
+
+
+def test_split_has_no_shape_leakage(tmp_path):
+    config = SceneConfig(objects=(1, 1), **{**SMALL, "duration_s": 0.3})
+    synth("scenes", tmp_path / "d", n=8, seed=3, config=config, progress=False)
+    manifest = json.loads((tmp_path / "d" / "manifest.json").read_text())
+    seen = {}
+    for name, split in manifest["splits"].items():
+        meta = json.loads((tmp_path / "d" / name / "meta.json").read_text())
+        assert meta["split"] == split
+        for obj in meta["objects"]:
+            key = (obj["category"], obj["shape_seed"])
+            assert split_of_shape(*key) == split
+            assert seen.setdefault(key, split) == split
+
+
+def test_kill_and_resume(tmp_path):
+    out = tmp_path / "r"
+    cmd = [sys.executable, "-m", "mov3d", "synth", "scenes", "--n", "3", "--out", str(out), "--seed", "9",
+           "--size", "64x64", "--duration", "0.5", "--fps", "10", "--objects", "1", "--categories", "table,mug",
+           "--quiet"]
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline and not (out / "scene_000000").is_dir():
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    done = sorted(p.name for p in out.iterdir() if p.name.startswith("scene_"))
+    assert len(done) < 3, "the run finished before it could be killed"
+    for name in done:  # what is there is complete
+        assert (out / name / "meta.json").is_file() and (out / name / "video.mp4").is_file()
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "scene_000000", "scene_000001", "scene_000002"]
+    assert f"{len(done)} already there" in proc.stdout
+
+
+def test_bad_input_leaves_existing_data_alone(tmp_path):
+    with pytest.raises(UnknownNameError):
+        SceneConfig(materials=["vibranium"]).validate()
+    with pytest.raises(UnknownNameError):
+        SceneConfig(categories=["spaceship"]).validate()
+    with pytest.raises(ParameterError, match="objects"):
+        SceneConfig(objects=(0, 0)).validate()
+    with pytest.raises(MeshError, match="not found"):
+        SceneConfig(meshes=[str(tmp_path / "nope.obj")]).validate()
+    (tmp_path / "junk.off").write_text("this is not a mesh")
+    with pytest.raises(MeshError):
+        SceneConfig(meshes=[str(tmp_path / "junk.off")]).validate()
+    config = SceneConfig(objects=(1, 1), **{**SMALL, "duration_s": 0.2})
+    synth("scenes", tmp_path / "ds", n=1, seed=1, config=config, progress=False)
+    before = _bytes(tmp_path / "ds") | {"manifest": (tmp_path / "ds" / "manifest.json").read_bytes()}
+    with pytest.raises(MovError, match="holds another dataset"):
+        synth("scenes", tmp_path / "ds", n=1, seed=2, config=config, progress=False)
+    with pytest.raises(MovError, match="holds another dataset"):
+        synth("single", tmp_path / "ds", n=1, seed=1, progress=False)
+    assert _bytes(tmp_path / "ds") | {"manifest": (tmp_path / "ds" / "manifest.json").read_bytes()} == before
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "thesis.tex").write_text("mine")
+    with pytest.raises(MovError, match="not a mov3d dataset"):
+        synth("scenes", tmp_path / "other", n=1, config=config, progress=False)
+    assert [p.name for p in (tmp_path / "other").iterdir()] == ["thesis.tex"]
+
+
+def test_mesh_files_as_objects(tmp_path):
+    import trimesh
+
+    from mov3d.shapes.io import save_mesh
+
+    save_mesh(tmp_path / "box.off", trimesh.creation.box((0.3, 0.2, 0.1)))
+    config = SceneConfig(objects=(1, 1), **{**SMALL, "duration_s": 0.5, "categories": ["mug"]},
+                         meshes=[str(tmp_path / "box.off")])
+    cats = {generate_scene(config, s).meta["objects"][0]["category"] for s in range(6)}
+    assert any(c.startswith("mesh:") for c in cats)
+
+
+def test_single_view_sample(tmp_path):
+    from PIL import Image
+
+    from mov3d.scenes.single import SingleConfig, generate_single, write_single
+
+    config = SingleConfig(views=3, hits=2, image_size=48, res=16, mesh_res=24, categories=["mug"])
+    write_single(tmp_path / "s", generate_single(config, 4))
+    views = sorted((tmp_path / "s" / "views").iterdir())
+    assert [p.name for p in views] == ["00.png", "01.png", "02.png"]
+    img = Image.open(views[0])
+    assert img.mode == "L" and img.size == (48, 48) and np.asarray(img).std() > 5
+    for k in range(2):
+        y, sr = sf.read(tmp_path / "s" / "audio" / f"hit{k}.wav")
+        assert sr == 44100 and len(y) == 3 * 44100
+    meta = json.loads((tmp_path / "s" / "meta.json").read_text())
+    assert [v["hit"] for v in meta["views"]] == [0, 1, 0]
+    assert all(25 <= v["elevation_deg"] <= 30 for v in meta["views"])
+    assert VoxelGrid.load(tmp_path / "s" / "voxels.npz").res == 16
