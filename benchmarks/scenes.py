@@ -1,0 +1,90 @@
+"""Seconds per Sound20K-style scene (3 s, 3 objects, 256², 30 fps), broken down by stage, against
+MuJoCo's own bare step-and-render loop for the same scene in the same run (the overhead ratio).
+
+Stages: shapes (program, voxels, mesh), simulate (physics + impact detection), render (RGB,
+segmentation, one amodal mask per object), modal solves cold (empty cache) and cached (second run
+of the same scene), synthesis, encoding (H.264 + AAC) and writing. The bare loop steps the same
+MJCF and renders one RGB frame per video frame, nothing else. Scenes per hour and the time of a
+20,000-scene run follow from the mean cold time (every scene draws new shapes, so its solves are
+cold).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+
+import numpy as np
+
+
+def _bare_loop(xml: str, duration_s: float, fps: int, width: int, height: int) -> float:
+    import mujoco
+
+    model = mujoco.MjModel.from_xml_string(xml)
+    data = mujoco.MjData(model)
+    renderer = mujoco.Renderer(model, height, width)
+    steps_per_frame = int(round(1 / fps / model.opt.timestep))
+    start = time.perf_counter()
+    for _ in range(int(round(duration_s * fps))):
+        for _ in range(steps_per_frame):
+            mujoco.mj_step(model, data)
+        renderer.update_scene(data, camera="cam")
+        renderer.render()
+    seconds = time.perf_counter() - start
+    renderer.close()
+    return seconds
+
+
+def run(argv: list[str]) -> dict:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from mov3d.scenes import sample as scene_sample
+
+    parser = argparse.ArgumentParser(prog="python -m benchmarks scenes", description=__doc__)
+    parser.add_argument("--scenes", type=int, default=3)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+
+    config = scene_sample.SceneConfig(objects=(3, 3))
+    rows = []
+    with tempfile.TemporaryDirectory() as cache, tempfile.TemporaryDirectory() as out:
+        os.environ["MOV3D_CACHE"] = cache
+        for i in range(args.scenes):
+            seed = scene_sample.sample_seed(args.seed, i)
+            captured = {}
+            original = scene_sample.scene_xml
+
+            def keep_xml(*a, **kw):
+                captured["xml"] = original(*a, **kw)
+                return captured["xml"]
+
+            scene_sample.scene_xml = keep_xml
+            try:
+                start = time.perf_counter()
+                result = scene_sample.generate_scene(config, seed)
+                write = scene_sample.write_scene(os.path.join(out, f"s{i}"), result)
+                total = time.perf_counter() - start
+                again = time.perf_counter()
+                cached = scene_sample.generate_scene(config, seed)
+                cached_total = time.perf_counter() - again
+            finally:
+                scene_sample.scene_xml = original
+            bare = _bare_loop(captured["xml"], config.duration_s, config.fps, config.width, config.height)
+            row = {k: round(v, 3) for k, v in result.timings.items()}
+            row.update({"encode_and_write_s": round(total - sum(result.timings.values()), 3),
+                        "encode_s": round(write["encode_s"], 3), "total_cold_s": round(total, 3),
+                        "modal_cached_s": round(cached.timings["modal_s"], 3),
+                        "total_cached_s": round(cached_total, 3), "bare_mujoco_step_render_s": round(bare, 3),
+                        "overhead_ratio_cold": round(total / bare, 1), "overhead_ratio_cached": round(cached_total / bare, 1),
+                        "categories": [o["category"] for o in result.meta["objects"]],
+                        "impacts": sum(len(o["impacts"]) for o in result.meta["objects"])})
+            rows.append(row)
+    mean_cold = float(np.mean([r["total_cold_s"] for r in rows]))
+    mean_cached = float(np.mean([r["total_cached_s"] for r in rows]))
+    return {"benchmark": "scenes", "config": {"objects": 3, "duration_s": config.duration_s, "fps": config.fps,
+                                              "size": [config.width, config.height]},
+            "scenes": rows, "mean_cold_s": round(mean_cold, 2), "mean_cached_s": round(mean_cached, 2),
+            "scenes_per_hour_one_process": round(3600 / mean_cold),
+            "sound20k_20000_scenes_hours_one_process": round(20000 * mean_cold / 3600, 1),
+            "sound20k_20000_scenes_hours_if_shapes_repeat": round(20000 * mean_cached / 3600, 1)}
