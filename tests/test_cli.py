@@ -195,3 +195,35 @@ def test_sound_hit_bad_hits(capsys, tmp_path, monkeypatch, point, impulse, match
                        "--impulse", impulse, "--out", str(tmp_path / "h.wav"))
     _assert_clean_error(code, err, match)
     assert not (tmp_path / "h.wav").exists()
+
+
+# -- synth / view ---------------------------------------------------------------------------------
+
+def test_synth_and_view(capsys, tmp_path):
+    out = tmp_path / "ds"
+    code, text, err = run(capsys, "synth", "scenes", "--n", "1", "--out", str(out), "--size", "64x64", "--duration",
+                          "0.4", "--fps", "10", "--objects", "1", "--categories", "table", "--quiet")
+    assert code == 0, err
+    assert "1 samples made" in text and "per stage" in text
+    code, text, err = run(capsys, "view", str(out / "scene_000000"), "--out", str(tmp_path / "sheet.png"))
+    assert code == 0, err
+    assert (tmp_path / "sheet.png").stat().st_size > 20_000
+
+
+@pytest.mark.parametrize("args,match", [
+    (["synth", "scenes", "--n", "1", "--out", "{tmp}/x", "--objects", "0"], "objects must be"),
+    (["synth", "scenes", "--n", "1", "--out", "{tmp}/x", "--objects", "1-5"], "objects must be"),
+    (["synth", "scenes", "--n", "1", "--out", "{tmp}/x", "--materials", "cheese"], "unknown material"),
+    (["synth", "scenes", "--n", "1", "--out", "{tmp}/x", "--categories", "spaceship"], "unknown shape category"),
+    (["synth", "scenes", "--n", "1", "--out", "{tmp}/x", "--meshes", "{tmp}/none.obj"], "not found"),
+    (["synth", "scenes", "--n", "1", "--out", "{tmp}/x", "--size", "65x64"], "even"),
+    (["synth", "scenes", "--n", "1", "--out", "{tmp}/x", "--config", "{tmp}/bad.json"], "not valid JSON"),
+    (["synth", "scenes", "--n", "1", "--out", "{tmp}/x", "--shard", "3/2"], "--shard"),
+    (["view", "{tmp}"], "not a mov3d sample"),
+])
+def test_synth_bad_input(capsys, tmp_path, args, match):
+    (tmp_path / "bad.json").write_text("{not json")
+    before = sorted(p.name for p in tmp_path.iterdir())
+    code, _, err = run(capsys, *[a.replace("{tmp}", str(tmp_path)) for a in args])
+    _assert_clean_error(code, err, match)
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
