@@ -52,31 +52,21 @@ def run(argv: list[str]) -> dict:
         os.environ["MOV3D_CACHE"] = cache
         for i in range(args.scenes):
             seed = scene_sample.sample_seed(args.seed, i)
-            captured = {}
-            original = scene_sample.scene_xml
-
-            def keep_xml(*a, **kw):
-                captured["xml"] = original(*a, **kw)
-                return captured["xml"]
-
-            scene_sample.scene_xml = keep_xml
-            try:
-                start = time.perf_counter()
-                result = scene_sample.generate_scene(config, seed)
-                write = scene_sample.write_scene(os.path.join(out, f"s{i}"), result)
-                total = time.perf_counter() - start
-                again = time.perf_counter()
-                cached = scene_sample.generate_scene(config, seed)
-                cached_total = time.perf_counter() - again
-            finally:
-                scene_sample.scene_xml = original
-            bare = _bare_loop(captured["xml"], config.duration_s, config.fps, config.width, config.height)
+            start = time.perf_counter()
+            result = scene_sample.generate_scene(config, seed)
+            write = scene_sample.write_scene(os.path.join(out, f"s{i}"), result)
+            total = time.perf_counter() - start
+            again = time.perf_counter()
+            cached = scene_sample.generate_scene(config, seed)
+            cached_total = time.perf_counter() - again
+            bare = _bare_loop(result.xml, config.duration_s, config.fps, config.width, config.height)
             row = {k: round(v, 3) for k, v in result.timings.items()}
             row.update({"encode_and_write_s": round(total - sum(result.timings.values()), 3),
                         "encode_s": round(write["encode_s"], 3), "total_cold_s": round(total, 3),
                         "modal_cached_s": round(cached.timings["modal_s"], 3),
                         "total_cached_s": round(cached_total, 3), "bare_mujoco_step_render_s": round(bare, 3),
-                        "overhead_ratio_cold": round(total / bare, 1), "overhead_ratio_cached": round(cached_total / bare, 1),
+                        "overhead_ratio_cold": round(total / bare, 1),
+                        "overhead_ratio_cached": round(cached_total / bare, 1),
                         "categories": [o["category"] for o in result.meta["objects"]],
                         "impacts": sum(len(o["impacts"]) for o in result.meta["objects"])})
             rows.append(row)

@@ -23,8 +23,9 @@ from mov3d import __version__
 from mov3d.acoustics.materials import MATERIAL_NAMES, get_material
 from mov3d.acoustics.modal import modal_model
 from mov3d.acoustics.synthesis import Hit, synthesize
+from mov3d.config import config_from_dict
 from mov3d.errors import ParameterError
-from mov3d.scenes.build import MAX_OBJECTS, BodySpec, CameraSpec, box_decomposition, mass_properties, scene_xml
+from mov3d.scenes.build import MAX_OBJECTS, CameraSpec, object_body, scene_xml
 from mov3d.scenes.simulate import Impact, boxes_from_masks, simulate
 from mov3d.shapes.categories import category_names, get_category, make_shape
 from mov3d.shapes.grid import VoxelGrid
@@ -84,15 +85,7 @@ class SceneConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> SceneConfig:
-        known = {f for f in cls.__dataclass_fields__}
-        unknown = set(data) - known
-        if unknown:
-            raise ParameterError(f"unknown scene config keys: {', '.join(sorted(unknown))}")
-        data = dict(data)
-        for key in ("objects", "size_range_m", "split_fractions"):
-            if key in data:
-                data[key] = tuple(data[key])
-        return cls(**data).validate()
+        return config_from_dict(cls, data)
 
 
 def _mesh_object(path: str, res: int):
@@ -149,6 +142,7 @@ class SceneResult:
     grids: list[VoxelGrid]
     timings: dict
     segmentation: np.ndarray | None = None  # (F, H, W) int8 object index, -1 background (not written)
+    xml: str = ""  # the MJCF that was simulated (not written)
 
 
 def generate_scene(config: SceneConfig, seed: int) -> SceneResult:
@@ -176,8 +170,6 @@ def generate_scene(config: SceneConfig, seed: int) -> SceneResult:
             params = shape.params
             grid = shape.voxelize(config.res, size_m=size).with_material(material.id)
             mesh = shape.mesh(config.mesh_res)
-        coarse = grid.occupancy.reshape(config.res // 2, 2, config.res // 2, 2, config.res // 2, 2).any(axis=(1, 3, 5))
-        mass, com, inertia = mass_properties(grid.occupancy, size, material.density_kg_m3)
         mode = str(rng.choice(["drop", "throw", "tip"]))
         angle = rng.uniform(0, 2 * np.pi)
         radius = rng.uniform(0.0, 0.18)
@@ -195,12 +187,12 @@ def generate_scene(config: SceneConfig, seed: int) -> SceneResult:
         elif mode == "tip":
             w = rng.normal(0, 8.0, 3)
         quat = _random_quat(rng) if mode != "drop" or rng.random() < 0.7 else np.array([1.0, 0, 0, 0])
-        bodies.append(BodySpec(f"obj{k}", material, mesh.vertices * size, mesh.faces, box_decomposition(coarse),
-                               config.res // 2, size, mass, com, inertia, pos, quat, v, w))
+        body = object_body(f"obj{k}", grid, mesh, material, pos, quat, v, w)
+        bodies.append(body)
         grids.append(grid)
         objects.append({"name": f"obj{k}", "category": category, "shape_seed": shape_seed,
                         "shape_params": params, "material": material.name, "material_id": material.id,
-                        "size_m": size, "mass_kg": mass, "voxels": grid.count,
+                        "size_m": size, "mass_kg": body.mass, "voxels": grid.count,
                         "initial": {"mode": mode, "position_m": pos.tolist(), "quaternion_wxyz": quat.tolist(),
                                     "velocity_m_s": v.tolist(), "angular_velocity_rad_s": w.tolist()}})
     timings["shapes_s"] = time.perf_counter() - clock
@@ -252,7 +244,7 @@ def generate_scene(config: SceneConfig, seed: int) -> SceneResult:
                                                                            if i.body == -1]},
         "objects": objects, "material_names": MATERIAL_NAMES,
     }
-    return SceneResult(meta, sim.frames, mix, sources, grids, timings, sim.segmentation)
+    return SceneResult(meta, sim.frames, mix, sources, grids, timings, sim.segmentation, xml)
 
 
 def floor_plate(res: int = 32) -> VoxelGrid:

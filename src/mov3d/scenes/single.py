@@ -18,8 +18,9 @@ from mov3d import __version__
 from mov3d.acoustics.materials import MATERIAL_NAMES, get_material
 from mov3d.acoustics.modal import modal_model
 from mov3d.acoustics.synthesis import Hit, surface_voxels, synthesize
+from mov3d.config import config_from_dict
 from mov3d.errors import ParameterError
-from mov3d.scenes.build import BodySpec, CameraSpec, box_decomposition, mass_properties, scene_xml
+from mov3d.scenes.build import CameraSpec, object_body, scene_xml
 from mov3d.scenes.sample import GENERATOR_VERSION, OBJECT_MATERIALS, _draw_shape_seed, _scene_split
 from mov3d.shapes.categories import category_names, get_category, make_shape
 
@@ -57,14 +58,7 @@ class SingleConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> SingleConfig:
-        unknown = set(data) - set(cls.__dataclass_fields__)
-        if unknown:
-            raise ParameterError(f"unknown single-view config keys: {', '.join(sorted(unknown))}")
-        data = dict(data)
-        for key in ("size_range_m", "split_fractions"):
-            if key in data:
-                data[key] = tuple(data[key])
-        return cls(**data).validate()
+        return config_from_dict(cls, data)
 
 
 def _outward_normal(occ: np.ndarray, voxel: np.ndarray) -> np.ndarray:
@@ -94,10 +88,7 @@ def generate_single(config: SingleConfig, seed: int) -> dict:
     shape = make_shape(category, shape_seed)
     grid = shape.voxelize(config.res, size_m=size).with_material(material.id)
     mesh = shape.mesh(config.mesh_res)
-    mass, com, inertia = mass_properties(grid.occupancy, size, material.density_kg_m3)
-    coarse = grid.occupancy.reshape(config.res // 2, 2, config.res // 2, 2, config.res // 2, 2).any(axis=(1, 3, 5))
-    body = BodySpec("obj0", material, mesh.vertices * size, mesh.faces, box_decomposition(coarse), config.res // 2,
-                    size, mass, com, inertia, np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(3), np.zeros(3))
+    body = object_body("obj0", grid, mesh, material, np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(3), np.zeros(3))
     radius = 0.5 * np.sqrt(3) * size
     views, images = [], []
     for v in range(config.views):
@@ -140,7 +131,7 @@ def generate_single(config: SingleConfig, seed: int) -> dict:
     meta = {"generator": "mov3d.scenes.single", "generator_version": GENERATOR_VERSION,
             "mov3d_version": __version__, "seed": int(seed), "split": split, "config": config.to_dict(),
             "object": {"category": category, "shape_seed": shape_seed, "shape_params": shape.params,
-                       "material": material.name, "material_id": material.id, "size_m": size, "mass_kg": mass,
+                       "material": material.name, "material_id": material.id, "size_m": size, "mass_kg": body.mass,
                        "voxels": grid.count, "modes": int(model_modes.n_modes)},
             "views": views, "hits": hits, "sr": config.sr, "material_names": MATERIAL_NAMES}
     return {"meta": meta, "images": images, "sounds": sounds, "grid": grid}
