@@ -227,3 +227,12 @@ def test_synth_bad_input(capsys, tmp_path, args, match):
     code, _, err = run(capsys, *[a.replace("{tmp}", str(tmp_path)) for a in args])
     _assert_clean_error(code, err, match)
     assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+def test_model_summary(capsys):
+    code, out, _ = run(capsys, "model", "summary", "tiny", "--json")
+    rows = __import__("json").loads(out)
+    assert code == 0 and {r["model"] for r in rows} >= {"3d-mov-av (mfb)", "tl+audio", "r2n2", "mean-shape"}
+    assert all(r["parameters"] > 0 for r in rows if r["model"] != "mean-shape")
+    code, _, err = run(capsys, "model", "summary", "huge")
+    _assert_clean_error(code, err, "unknown preset")

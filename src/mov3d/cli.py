@@ -269,6 +269,21 @@ def cmd_view(args) -> int:
     return 0
 
 
+# -- model ----------------------------------------------------------------------------------------
+
+def cmd_model_summary(args) -> int:
+    from mov3d.models.presets import summary
+
+    rows = summary(args.preset)
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    print(f"{'model':<22}{'parameters':>12}{'GFLOP/seq':>11}  (preset {args.preset}, {rows[0]['frames']} frames)")
+    for r in rows:
+        print(f"{r['model']:<22}{r['parameters']:>12,}{r['gflops_per_sequence']:>11.3f}")
+    return 0
+
+
 # -- bench ----------------------------------------------------------------------------------------
 
 def cmd_bench(args) -> int:
@@ -396,6 +411,13 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("sample", metavar="SAMPLE", help="a sample folder")
     view.add_argument("--out", default=None, help="PNG path (default: SAMPLE/contact_sheet.png)")
     view.set_defaults(func=cmd_view)
+
+    model = sub.add_parser("model", help="the networks: parameter counts and FLOPs")
+    model_sub = model.add_subparsers(dest="model_command", metavar="SUBCOMMAND", required=True)
+    msum = model_sub.add_parser("summary", help="parameters and FLOPs of every model at a preset")
+    msum.add_argument("preset", metavar="PRESET", help="3d-mov or tiny")
+    msum.add_argument("--json", action="store_true")
+    msum.set_defaults(func=cmd_model_summary)
 
     bench = sub.add_parser("bench", help="run a benchmark from benchmarks/ (prints JSON)",
                            description="Run benchmarks/NAME.py; `mov3d bench list` names them.")

@@ -1,0 +1,227 @@
+"""The 3D-MOV network (Wilson & Lin, Section IV, Fig. 5) and its baselines.
+
+3D-MOV: an audio and a visual :class:`~mov3d.models.layers.FrameAutoencoder`; the last ConvLSTM
+hidden state of each is flattened into a dense encoding; the encodings are fused (add, concat or
+MFB) and decoded to voxels; the material is classified from the audio encoding alone (one class per
+object, the paper's setting). Variants: ``"av"``, ``"a"`` (audio only), ``"v"`` (visual only).
+
+Inputs: ``frames`` (B, T, 1, 84, 84) grayscale crops in [0, 1] and ``audio`` (B, T, 1, 84, 84):
+64×25 log-mel patches zero-padded to the image size (:func:`mov3d.acoustics.spectrogram.pad_to_image`).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from mov3d.errors import ParameterError
+from mov3d.models.layers import ConvLSTMCell, FrameAutoencoder, Fusion, VoxelDecoder
+
+
+class ThreeDMOV(nn.Module):
+    """3D-MOV.
+
+    Args:
+        variant: ``"av"``, ``"a"`` or ``"v"``.
+        fusion: ``"add"``, ``"concat"`` or ``"mfb"`` (AV only).
+        res: voxels per side of the output (32, or the paper's 30).
+        n_materials: material classes.
+        image_size: input frame size.
+        channels: the autoencoders' (C1, C2, C_lstm).
+        embed_dim: width of each modality's dense encoding.
+
+    ``forward(frames, audio)`` returns a dict: ``occupancy_logits`` (B, N, N, N), ``material_logits``
+    (B, n_materials) (None for ``"v"``), ``frames_recon``/``audio_recon`` (B, T, 1, H, W) or None.
+    """
+
+    def __init__(self, variant: str = "av", fusion: str = "add", res: int = 32, n_materials: int = 12,
+                 image_size: int = 84, channels: tuple[int, int, int] = (32, 64, 64), embed_dim: int = 256):
+        super().__init__()
+        if variant not in ("av", "a", "v"):
+            raise ParameterError(f"variant must be av, a or v, got {variant!r}")
+        self.variant = variant
+        self.visual = FrameAutoencoder(image_size, channels) if variant in ("av", "v") else None
+        self.audio = FrameAutoencoder(image_size, channels) if variant in ("av", "a") else None
+        ref = self.visual or self.audio
+        flat = channels[2] * ref.feature_size**2
+        self.visual_fc = nn.Linear(flat, embed_dim) if self.visual else None
+        self.audio_fc = nn.Linear(flat, embed_dim) if self.audio else None
+        self.fusion = Fusion(fusion, embed_dim) if variant == "av" else None
+        self.decoder = VoxelDecoder(self.fusion.out_dim if self.fusion else embed_dim, res)
+        self.material_head = nn.Linear(embed_dim, n_materials) if self.audio else None
+
+    def encode(self, frames: torch.Tensor | None, audio: torch.Tensor | None) -> dict:
+        out = {"frames_recon": None, "audio_recon": None, "visual_code": None, "audio_code": None}
+        if self.visual is not None:
+            hidden, out["frames_recon"] = self.visual(frames)
+            out["visual_code"] = torch.relu(self.visual_fc(hidden[:, -1].flatten(1)))  # last time step
+        if self.audio is not None:
+            hidden, out["audio_recon"] = self.audio(audio)
+            out["audio_code"] = torch.relu(self.audio_fc(hidden[:, -1].flatten(1)))
+        return out
+
+    def forward(self, frames: torch.Tensor | None = None, audio: torch.Tensor | None = None) -> dict:
+        out = self.encode(frames, audio)
+        if self.variant == "av":
+            code = self.fusion(out["visual_code"], out["audio_code"])
+        else:
+            code = out["visual_code"] if self.variant == "v" else out["audio_code"]
+        out["occupancy_logits"] = self.decoder(code)
+        out["material_logits"] = self.material_head(out["audio_code"]) if self.material_head else None
+        return out
+
+
+class MeanShape(nn.Module):
+    """The floor every method must clear: the mean training occupancy, whatever the input."""
+
+    def __init__(self, res: int = 32):
+        super().__init__()
+        self.register_buffer("mean", torch.full((res, res, res), 0.5))
+
+    @torch.no_grad()
+    def fit(self, occupancies: torch.Tensor) -> MeanShape:
+        """occupancies: (S, N, N, N) training targets."""
+        self.mean.copy_(occupancies.float().mean(dim=0).clamp(1e-4, 1 - 1e-4))
+        return self
+
+    def forward(self, frames: torch.Tensor | None = None, audio: torch.Tensor | None = None) -> dict:
+        ref = frames if frames is not None else audio
+        logits = torch.logit(self.mean).expand(ref.shape[0], *self.mean.shape)
+        return {"occupancy_logits": logits, "material_logits": None}
+
+
+class _Encoder2D(nn.Module):
+    """A small 2D conv encoder for one 84² frame: (B, 1, H, W) -> (B, out_dim)."""
+
+    def __init__(self, out_dim: int, image_size: int = 84):
+        super().__init__()
+        self.net = nn.Sequential(
+            nn.Conv2d(1, 32, 7, stride=2, padding=3), nn.ReLU(), nn.Conv2d(32, 64, 3, stride=2, padding=1), nn.ReLU(),
+            nn.Conv2d(64, 128, 3, stride=2, padding=1), nn.ReLU(), nn.Conv2d(128, 128, 3, stride=2, padding=1),
+            nn.ReLU(), nn.AdaptiveAvgPool2d(3), nn.Flatten(), nn.Linear(128 * 9, out_dim))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net(x)
+
+
+class TLNetwork(nn.Module):
+    """T-L network (Girdhar et al. 2016) fused with audio: a 3D autoencoder with a 64-d embedding
+    (``autoencode(voxels)``); image and audio encoders regress that embedding (their features are
+    added), and the shared 3D decoder turns it into voxels. Uses the last frame of the sequence."""
+
+    def __init__(self, res: int = 32, embed_dim: int = 64, use_audio: bool = True):
+        super().__init__()
+        self.res, self.use_audio = res, use_audio
+        self.voxel_encoder = nn.Sequential(
+            nn.Conv3d(1, 32, 4, stride=2, padding=1), nn.ReLU(), nn.Conv3d(32, 64, 4, stride=2, padding=1), nn.ReLU(),
+            nn.Conv3d(64, 128, 4, stride=2, padding=1), nn.ReLU(), nn.AdaptiveAvgPool3d(2), nn.Flatten(),
+            nn.Linear(128 * 8, embed_dim))
+        self.image_encoder = _Encoder2D(embed_dim)
+        self.audio_encoder = _Encoder2D(embed_dim) if use_audio else None
+        self.decoder = VoxelDecoder(embed_dim, res)
+
+    def autoencode(self, voxels: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """voxels (B, N, N, N) -> (embedding (B, 64), logits (B, N, N, N))."""
+        z = self.voxel_encoder(voxels.float().unsqueeze(1))
+        return z, self.decoder(z)
+
+    def embed(self, frames: torch.Tensor, audio: torch.Tensor | None) -> torch.Tensor:
+        z = self.image_encoder(frames[:, -1])
+        if self.audio_encoder is not None and audio is not None:
+            z = z + self.audio_encoder(audio[:, -1])
+        return z
+
+    def forward(self, frames: torch.Tensor | None = None, audio: torch.Tensor | None = None) -> dict:
+        z = self.embed(frames, audio)
+        return {"occupancy_logits": self.decoder(z), "material_logits": None, "embedding": z}
+
+
+class ConvGRU3d(nn.Module):
+    """3D convolutional GRU on a small grid (3D-R2N2's recurrent core): the input is a (B, D) vector
+    mapped to every cell by a linear layer; the hidden state is (B, C, G, G, G)."""
+
+    def __init__(self, in_features: int, channels: int = 128, grid: int = 4):
+        super().__init__()
+        self.channels, self.grid = channels, grid
+        self.inp = nn.Linear(in_features, 3 * channels * grid**3)
+        self.hid = nn.Conv3d(channels, 3 * channels, 3, padding=1)
+
+    def forward(self, x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
+        b = x.shape[0]
+        xi = self.inp(x).view(b, 3 * self.channels, self.grid, self.grid, self.grid)
+        xu, xr, xn = xi.chunk(3, dim=1)
+        hu, hr, hn = self.hid(h).chunk(3, dim=1)
+        u = torch.sigmoid(xu + hu)
+        r = torch.sigmoid(xr + hr)
+        n = torch.tanh(xn + r * hn)
+        return (1 - u) * h + u * n
+
+
+class R2N2(nn.Module):
+    """3D-R2N2 (Choy et al. 2016) at 84² input: 2D conv encoder per view, a 3D conv GRU on a 4³
+    grid over the views, and a 3D decoder (4³ -> 8 -> 16 -> 32, then to N)."""
+
+    def __init__(self, res: int = 32, channels: int = 128, feature_dim: int = 1024):
+        super().__init__()
+        if res not in (30, 32):
+            raise ParameterError(f"R2N2 makes 30³ or 32³ grids, got {res}")
+        self.encoder = _Encoder2D(feature_dim)
+        self.gru = ConvGRU3d(feature_dim, channels, 4)
+        self.decoder = nn.Sequential(
+            nn.ConvTranspose3d(channels, 64, 4, stride=2, padding=1), nn.ReLU(),
+            nn.ConvTranspose3d(64, 32, 4, stride=2, padding=1), nn.ReLU(),
+            nn.ConvTranspose3d(32, 16, 4, stride=2, padding=1), nn.ReLU(),
+            nn.ConvTranspose3d(16, 1, 3, stride=1, padding=1 if res == 32 else 2))
+        self.channels = channels
+
+    def forward(self, frames: torch.Tensor | None = None, audio: torch.Tensor | None = None) -> dict:
+        b, t = frames.shape[:2]
+        h = frames.new_zeros(b, self.channels, 4, 4, 4)
+        for step in range(t):
+            h = self.gru(self.encoder(frames[:, step]), h)
+        return {"occupancy_logits": self.decoder(h).squeeze(1), "material_logits": None}
+
+
+def build_model(name: str, **kwargs) -> nn.Module:
+    """``"3d-mov"`` (kwargs: variant, fusion, res, ...), ``"tl"``, ``"r2n2"`` or ``"mean"``."""
+    builders = {"3d-mov": ThreeDMOV, "tl": TLNetwork, "r2n2": R2N2, "mean": MeanShape}
+    if name not in builders:
+        raise ParameterError(f"unknown model {name!r}; known: {', '.join(builders)}")
+    return builders[name](**kwargs)
+
+
+def count_parameters(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())
+
+
+def estimate_flops(model: nn.Module, *inputs: torch.Tensor) -> int:
+    """Multiply-accumulates ×2 of the conv and linear layers in one forward pass (hooks count the
+    output elements times the kernel volume times the input channels per group)."""
+    total = 0
+
+    def hook(module, args, output):
+        nonlocal total
+        out = output[0] if isinstance(output, tuple) else output
+        if isinstance(module, nn.Linear):
+            total += 2 * out.numel() * module.in_features
+        elif isinstance(module, nn.Conv2d | nn.Conv3d | nn.ConvTranspose2d | nn.ConvTranspose3d):
+            kernel = int(torch.tensor(module.kernel_size).prod())
+            cin = module.in_channels // module.groups
+            if isinstance(module, nn.ConvTranspose2d | nn.ConvTranspose3d):
+                total += 2 * args[0].numel() * kernel * module.out_channels // module.groups
+            else:
+                total += 2 * out.numel() * kernel * cin
+
+    handles = [m.register_forward_hook(hook) for m in model.modules()
+               if isinstance(m, nn.Linear | nn.Conv2d | nn.Conv3d | nn.ConvTranspose2d | nn.ConvTranspose3d)]
+    try:
+        with torch.no_grad():
+            model(*inputs)
+    finally:
+        for h in handles:
+            h.remove()
+    return total
+
+
+__all__ = ["ThreeDMOV", "MeanShape", "TLNetwork", "R2N2", "ConvGRU3d", "ConvLSTMCell", "build_model",
+           "count_parameters", "estimate_flops"]

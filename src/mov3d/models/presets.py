@@ -1,0 +1,41 @@
+"""Named model settings. ``3d-mov`` keeps the paper's fixed choices (84² grayscale input, strides 4
+and 2, a ConvLSTM, five 3D deconvolutions, 10-frame windows); ``tiny`` shrinks the widths so that a
+model trains in minutes on a laptop CPU (tests and demos)."""
+
+from __future__ import annotations
+
+from mov3d.errors import UnknownNameError
+
+PRESETS: dict[str, dict] = {
+    "3d-mov": {"channels": (32, 64, 64), "embed_dim": 256, "res": 32, "window": 10},
+    "tiny": {"channels": (8, 16, 16), "embed_dim": 64, "res": 32, "window": 4},
+}
+
+
+def get_preset(name: str) -> dict:
+    try:
+        return dict(PRESETS[name])
+    except KeyError:
+        raise UnknownNameError(f"unknown preset {name!r}; known: {', '.join(PRESETS)}") from None
+
+
+def summary(preset: str) -> list[dict]:
+    """Parameter count and FLOPs (one sequence of ``window`` frames) of every model at ``preset``."""
+    import torch
+
+    from mov3d.models.mov3d_net import R2N2, MeanShape, ThreeDMOV, TLNetwork, count_parameters, estimate_flops
+
+    p = get_preset(preset)
+    t = p["window"]
+    frames = torch.zeros(1, t, 1, 84, 84)
+    audio = torch.zeros(1, t, 1, 84, 84)
+    rows = []
+    models = [(f"3d-mov-{v}" + (f" ({f})" if v == "av" else ""),
+               ThreeDMOV(v, f, p["res"], channels=p["channels"], embed_dim=p["embed_dim"]))
+              for v, f in (("av", "add"), ("av", "concat"), ("av", "mfb"), ("a", "add"), ("v", "add"))]
+    models += [("tl+audio", TLNetwork(p["res"])), ("r2n2", R2N2(p["res"])), ("mean-shape", MeanShape(p["res"]))]
+    for name, model in models:
+        model.eval()
+        rows.append({"model": name, "parameters": count_parameters(model),
+                     "gflops_per_sequence": round(estimate_flops(model, frames, audio) / 1e9, 3), "frames": t})
+    return rows

@@ -1,0 +1,116 @@
+import pytest
+import torch
+from torch.nn import functional as F
+
+from mov3d.errors import ParameterError
+from mov3d.models import (
+    MFB,
+    R2N2,
+    ConvLSTM,
+    MeanShape,
+    ThreeDMOV,
+    TLNetwork,
+    build_model,
+    count_parameters,
+    estimate_flops,
+)
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture
+def gen():
+    return torch.Generator().manual_seed(7)
+
+
+def _inputs(gen, b=2, t=3):
+    return torch.rand(b, t, 1, 84, 84, generator=gen), torch.rand(b, t, 1, 84, 84, generator=gen)
+
+
+@pytest.mark.parametrize("t", [1, 10])
+@pytest.mark.parametrize("res", [30, 32])
+def test_shapes_through_every_model(gen, t, res):
+    frames, audio = _inputs(gen, 2, t)
+    for variant in ("av", "a", "v"):
+        out = ThreeDMOV(variant, "add", res, n_materials=5, channels=(8, 16, 16), embed_dim=32)(frames, audio)
+        assert out["occupancy_logits"].shape == (2, res, res, res)
+        assert (out["material_logits"] is None) == (variant == "v")
+        if variant != "a":
+            assert out["frames_recon"].shape == (2, t, 1, 84, 84)
+    for fusion in ("concat", "mfb"):
+        out = ThreeDMOV("av", fusion, res, channels=(8, 16, 16), embed_dim=32)(frames, audio)
+        assert out["occupancy_logits"].shape == (2, res, res, res)
+    assert TLNetwork(res)(frames, audio)["occupancy_logits"].shape == (2, res, res, res)
+    assert R2N2(res, channels=16, feature_dim=64)(frames)["occupancy_logits"].shape == (2, res, res, res)
+    assert MeanShape(res)(frames)["occupancy_logits"].shape == (2, res, res, res)
+
+
+def test_convlstm_matches_a_step_by_step_reference(gen):
+    layer = ConvLSTM(3, 4, 3)
+    x = torch.randn(2, 5, 3, 6, 7, generator=gen)
+    got = layer(x)
+    w, b = layer.cell.gates.weight, layer.cell.gates.bias
+    h = torch.zeros(2, 4, 6, 7)
+    c = torch.zeros(2, 4, 6, 7)
+    for t in range(5):  # the textbook equations, gate by gate
+        z = F.conv2d(torch.cat([x[:, t], h], 1), w, b, padding=1)
+        i, f, o, g = z[:, 0:4], z[:, 4:8], z[:, 8:12], z[:, 12:16]
+        c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
+        h = torch.sigmoid(o) * torch.tanh(c)
+        assert torch.allclose(got[:, t], h, atol=1e-6), f"step {t}"
+
+
+def test_mfb_matches_the_direct_bilinear_form(gen):
+    mfb = MFB(3, 4, out_features=2, factor=3).eval()
+    x = torch.randn(5, 3, generator=gen)
+    y = torch.randn(5, 4, generator=gen)
+    ux, bx = mfb.proj_x.weight.view(2, 3, 3), mfb.proj_x.bias.view(2, 3)  # (o, k, in)
+    vy, by = mfb.proj_y.weight.view(2, 3, 4), mfb.proj_y.bias.view(2, 3)
+    z = torch.zeros(5, 2)
+    for o in range(2):  # z_o = Σ_k (u_ok·x + b) (v_ok·y + b): a rank-k bilinear form
+        for k in range(3):
+            z[:, o] += (x @ ux[o, k] + bx[o, k]) * (y @ vy[o, k] + by[o, k])
+    z = torch.sign(z) * torch.sqrt(z.abs() + 1e-12)
+    assert torch.allclose(mfb(x, y), F.normalize(z, dim=1), atol=1e-6)
+
+
+def test_gradients_reach_every_parameter(gen):
+    model = ThreeDMOV("av", "mfb", 32, n_materials=4, channels=(8, 16, 16), embed_dim=32)
+    frames, audio = _inputs(gen, 2, 2)
+    out = model(frames, audio)
+    target = (torch.rand(2, 32, 32, 32, generator=gen) > 0.7).float()
+    loss = (F.binary_cross_entropy_with_logits(out["occupancy_logits"], target)
+            + F.mse_loss(out["frames_recon"], frames) + F.mse_loss(out["audio_recon"], audio)
+            + F.cross_entropy(out["material_logits"], torch.tensor([1, 3])))
+    loss.backward()
+    missing = [n for n, p in model.named_parameters() if p.grad is None or not torch.any(p.grad != 0)]
+    assert not missing, missing
+
+
+def test_mean_shape_fits_the_training_mean():
+    targets = torch.zeros(4, 30, 30, 30)
+    targets[:2, 10:20] = 1
+    model = MeanShape(30).fit(targets)
+    prob = torch.sigmoid(model(torch.zeros(3, 1, 1, 84, 84))["occupancy_logits"])
+    assert prob.shape == (3, 30, 30, 30)
+    assert torch.allclose(prob[0, 15, 0, 0], torch.tensor(0.5), atol=1e-4)
+    assert prob[0, 0, 0, 0] < 1e-3
+
+
+def test_flop_estimate_by_hand():
+    lin = torch.nn.Linear(10, 7)
+    assert estimate_flops(lin, torch.zeros(3, 10)) == 2 * 3 * 10 * 7
+    conv = torch.nn.Conv2d(2, 5, 3, padding=1)
+    assert estimate_flops(conv, torch.zeros(1, 2, 8, 8)) == 2 * 5 * 8 * 8 * 2 * 9
+    assert count_parameters(lin) == 77
+
+
+def test_bad_names():
+    with pytest.raises(ParameterError):
+        ThreeDMOV("va")
+    with pytest.raises(ParameterError):
+        ThreeDMOV("av", "multiply")
+    with pytest.raises(ParameterError):
+        build_model("resnet")
+    with pytest.raises(ParameterError):
+        ThreeDMOV("av", "add", res=64)
