@@ -1,0 +1,125 @@
+"""torch Datasets over mov3d dataset folders.
+
+Every item is a dict: ``frames`` (T, 1, 84, 84) float in [0, 1], ``audio`` (T, 1, 84, 84) (64×25 log-mel
+patches zero-padded), ``voxels`` (N, N, N) float {0, 1}, ``material`` () long, plus ``sample``.
+
+- :class:`SceneDataset`: per tracked object, windows of ``window`` frames (default 10) taken with
+  frame strides 1, 2 and 3 (the paper's augmentation), from ground-truth boxes; optional crop jitter
+  (random shift/zoom of the crop) when ``augment`` is on.
+- :class:`SingleViewDataset`: per shape, ``views`` views (1..V) each with the impact sound paired
+  with it in the sample's meta.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from mov3d.errors import MovError
+
+
+def _manifest(root: Path, kind: str) -> dict:
+    path = root / "manifest.json"
+    if not path.is_file():
+        raise MovError(f"{root} is not a mov3d dataset (no manifest.json); make one with `mov3d synth {kind}`")
+    manifest = json.loads(path.read_text())
+    if manifest.get("kind") != kind:
+        raise MovError(f"{root} holds a '{manifest.get('kind')}' dataset, not '{kind}'")
+    return manifest
+
+
+def _samples(root: Path, manifest: dict, split: str | None) -> list[str]:
+    names = [n for n, s in sorted(manifest["splits"].items()) if split in (None, s) and (root / n).is_dir()]
+    if not names:
+        raise MovError(f"{root} has no finished samples in split {split!r}")
+    return names
+
+
+class SceneDataset:
+    """Object-track windows of a scene dataset (a torch ``Dataset``: ``len`` and ``[i]``)."""
+
+    def __init__(self, root: str | Path, split: str | None = "train", *, window: int = 10,
+                 strides: tuple[int, ...] = (1, 2, 3), augment: bool = False, seed: int = 0):
+        self.root = Path(root)
+        self.manifest = _manifest(self.root, "scenes")
+        self.window, self.strides, self.augment = window, strides, augment
+        self.rng = np.random.default_rng(seed)
+        self.items: list[tuple[str, int, int, int]] = []  # (sample, object, start, stride)
+        for name in _samples(self.root, self.manifest, split):
+            meta = json.loads((self.root / name / "meta.json").read_text())
+            n_frames = meta["n_frames"]
+            for k, obj in enumerate(meta["objects"]):
+                visible = np.asarray(obj["in_view"], bool)
+                for stride in strides:
+                    span = (window - 1) * stride + 1
+                    for start in range(0, n_frames - span + 1, window * stride // 2 or 1):
+                        if visible[start:start + span:stride].mean() >= 0.5:  # mostly in view
+                            self.items.append((name, k, start, stride))
+        self._cache: dict[str, dict] = {}
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def _arrays(self, name: str) -> dict:
+        from mov3d.datasets.preprocess import scene_arrays
+
+        if name not in self._cache:
+            self._cache = {name: scene_arrays(self.root / name)}  # keep one sample decoded
+        return self._cache[name]
+
+    def __getitem__(self, index: int) -> dict:
+        import torch
+
+        from mov3d.acoustics.spectrogram import pad_to_image
+
+        name, k, start, stride = self.items[index]
+        arrays = self._arrays(name)
+        idx = np.arange(start, start + self.window * stride, stride)
+        crops = arrays["crops"][k, idx].astype(np.float32) / 255.0
+        if self.augment:  # crop jitter: shift up to 4 px, the same for the whole window
+            dy, dx = self.rng.integers(-4, 5, size=2)
+            crops = np.roll(crops, (int(dy), int(dx)), axis=(1, 2))
+        audio = pad_to_image(arrays["patches"][k, idx].astype(np.float32))
+        return {"frames": torch.from_numpy(crops[:, None]), "audio": torch.from_numpy(audio[:, None]),
+                "voxels": torch.from_numpy(arrays["voxels"][k].astype(np.float32)),
+                "material": torch.tensor(int(arrays["materials"][k])), "sample": name}
+
+
+class SingleViewDataset:
+    """Views of a single-view dataset with their paired impact sounds."""
+
+    def __init__(self, root: str | Path, split: str | None = "train", *, views: int = 1, image_size: int = 84):
+        self.root = Path(root)
+        self.manifest = _manifest(self.root, "single")
+        self.views, self.image_size = views, image_size
+        self.names = _samples(self.root, self.manifest, split)
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def __getitem__(self, index: int) -> dict:
+        import torch
+        from PIL import Image
+
+        from mov3d.acoustics.spectrogram import clip_patch, pad_to_image
+        from mov3d.acoustics.wav import read_wav
+        from mov3d.shapes.grid import VoxelGrid
+
+        name = self.names[index]
+        folder = self.root / name
+        meta = json.loads((folder / "meta.json").read_text())
+        frames, audio = [], []
+        for view in meta["views"][: self.views]:
+            v = meta["views"].index(view)
+            img = Image.open(folder / "views" / f"{v:02d}.png").convert("L").resize(
+                (self.image_size, self.image_size), Image.BILINEAR)
+            frames.append(np.asarray(img, np.float32) / 255.0)
+            y, sr = read_wav(folder / "audio" / f"hit{view['hit']}.wav")
+            audio.append(pad_to_image(clip_patch(y, sr=sr), self.image_size))
+        grid = VoxelGrid.load(folder / "voxels.npz")
+        return {"frames": torch.from_numpy(np.stack(frames)[:, None]),
+                "audio": torch.from_numpy(np.stack(audio)[:, None].astype(np.float32)),
+                "voxels": torch.from_numpy(grid.occupancy.astype(np.float32)),
+                "material": torch.tensor(int(meta["object"]["material_id"])), "sample": name}

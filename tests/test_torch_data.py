@@ -1,0 +1,72 @@
+import numpy as np
+import pytest
+import torch
+
+from mov3d.datasets.preprocess import crop_square, preprocess_key, scene_arrays
+from mov3d.datasets.synth import synth
+from mov3d.datasets.torch_data import SceneDataset, SingleViewDataset
+from mov3d.errors import MovError
+from mov3d.scenes.sample import SceneConfig
+from mov3d.scenes.single import SingleConfig
+
+
+def test_crop_keeps_aspect_and_pads():
+    img = np.zeros((40, 60), np.float32)
+    img[10:20, 10:50] = 1.0  # a 40 x 10 bright bar
+    crop = crop_square(img, [10, 10, 50, 20], size=40)
+    assert crop.shape == (40, 40)
+    rows = np.flatnonzero(crop.mean(axis=1) > 0.5)
+    assert 9 <= len(rows) <= 11 and abs(rows.mean() - 19.5) < 1  # a quarter of the height, centred
+    assert crop[:, 5:35].mean(axis=0).min() > 0.2  # the full width
+    assert not crop_square(img, [5, 5, 5, 9]).any()  # empty box
+    edge = crop_square(np.ones((20, 20), np.float32), [15, 0, 20, 20], size=20)  # box off the side
+    assert edge[:, :5].max() == 0 and edge[:, 10:15].min() > 0.99
+
+
+@pytest.fixture(scope="module")
+def scene_root(tmp_path_factory):
+    root = tmp_path_factory.mktemp("scenes") / "ds"
+    config = SceneConfig(objects=(1, 2), width=64, height=64, duration_s=1.0, fps=15, res=16, mesh_res=24,
+                         categories=["table", "mug", "hollow_box"], split_fractions=(1.0, 0.0, 0.0))
+    synth("scenes", root, n=2, seed=1, config=config, progress=False)
+    return root
+
+
+def test_scene_dataset_items(scene_root):
+    data = SceneDataset(scene_root, "train", window=4)
+    assert len(data) > 0
+    item = data[0]
+    assert item["frames"].shape == (4, 1, 84, 84) and item["audio"].shape == (4, 1, 84, 84)
+    assert item["voxels"].shape == (16, 16, 16) and item["material"].dtype == torch.int64
+    assert 0 <= item["frames"].min() and item["frames"].max() <= 1 and item["frames"].max() > 0
+    assert not item["audio"][:, :, 64:, :].any() and not item["audio"][:, :, :, 25:].any()  # zero padding
+    strides = {s for *_, s in data.items}
+    assert strides == {1, 2, 3}
+
+
+def test_preprocess_cache_is_reused(scene_root):
+    sample = sorted(p for p in scene_root.iterdir() if p.name.startswith("scene_"))[0]
+    first = scene_arrays(sample)
+    cache = scene_root / ".preprocess" / preprocess_key({"kind": "scene", "size": 84}) / f"{sample.name}.npz"
+    assert cache.is_file()
+    (sample / "video.mp4").rename(sample / "video.bak")  # a cached sample needs no decoding
+    try:
+        again = scene_arrays(sample)
+    finally:
+        (sample / "video.bak").rename(sample / "video.mp4")
+    assert all(np.array_equal(first[k], again[k]) for k in first)
+    assert preprocess_key({"kind": "scene", "size": 64}) != preprocess_key({"kind": "scene", "size": 84})
+
+
+def test_single_view_dataset(tmp_path):
+    config = SingleConfig(views=3, hits=2, image_size=48, res=16, mesh_res=24, categories=["mug"],
+                          split_fractions=(1.0, 0.0, 0.0))
+    synth("single", tmp_path / "sv", n=1, seed=2, config=config, progress=False)
+    item = SingleViewDataset(tmp_path / "sv", "train", views=2)[0]
+    assert item["frames"].shape == (2, 1, 84, 84) and item["audio"].shape == (2, 1, 84, 84)
+    assert item["voxels"].shape == (16, 16, 16) and item["audio"].max() > 0
+
+
+def test_not_a_dataset(tmp_path):
+    with pytest.raises(MovError, match="not a mov3d dataset"):
+        SceneDataset(tmp_path)
