@@ -19,8 +19,9 @@ def test_crop_keeps_aspect_and_pads():
     assert 9 <= len(rows) <= 11 and abs(rows.mean() - 19.5) < 1  # a quarter of the height, centred
     assert crop[:, 5:35].mean(axis=0).min() > 0.2  # the full width
     assert not crop_square(img, [5, 5, 5, 9]).any()  # empty box
-    edge = crop_square(np.ones((20, 20), np.float32), [15, 0, 20, 20], size=20)  # box off the side
-    assert edge[:, :5].max() == 0 and edge[:, 10:15].min() > 0.99
+    # a tall box at the right edge: its square (x 7..27) runs 7 px past the frame, which stays black
+    edge = crop_square(np.ones((20, 20), np.float32), [15, 0, 20, 20], size=20)
+    assert edge[:, 14:].max() == 0 and edge[:, :12].min() > 0.99
 
 
 @pytest.fixture(scope="module")
