@@ -113,4 +113,6 @@ def test_bad_names():
     with pytest.raises(ParameterError):
         build_model("resnet")
     with pytest.raises(ParameterError):
-        ThreeDMOV("av", "add", res=64)
+        ThreeDMOV("av", "add", res=31)
+    assert ThreeDMOV("a", "add", res=16, channels=(4, 8, 8), embed_dim=8)(
+        None, torch.zeros(1, 1, 1, 84, 84))["occupancy_logits"].shape == (1, 16, 16, 16)

@@ -284,6 +284,24 @@ def cmd_model_summary(args) -> int:
     return 0
 
 
+# -- train ----------------------------------------------------------------------------------------
+
+def cmd_train(args) -> int:
+    from mov3d.models.presets import get_preset
+    from mov3d.train.trainer import TrainConfig, train
+
+    get_preset(args.preset)
+    epochs = tuple(args.epochs) if args.epochs else ((2, 4, 2) if args.preset == "tiny" else (20, 40, 20))
+    config = TrainConfig(data=str(args.data), preset=args.preset, model=args.model, variant=args.variant,
+                         fusion=args.fusion, epochs=epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
+                         device=args.device, views=args.views, max_items=args.max_items)
+    metrics = train(config, args.out, progress=not args.quiet)
+    shown = ", ".join(f"{k} {v:.3f}" for k, v in metrics.items() if k.startswith("iou"))
+    print(f"trained {args.model} ({args.variant}, {args.fusion}) in {metrics['seconds']:.0f} s -> {args.out}/; "
+          f"validation {shown}")
+    return 0
+
+
 # -- bench ----------------------------------------------------------------------------------------
 
 def cmd_bench(args) -> int:
@@ -411,6 +429,27 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("sample", metavar="SAMPLE", help="a sample folder")
     view.add_argument("--out", default=None, help="PNG path (default: SAMPLE/contact_sheet.png)")
     view.set_defaults(func=cmd_view)
+
+    tr = sub.add_parser("train", help="train 3D-MOV or a baseline (three stages, resumable)",
+                        description="Train on a dataset made by `mov3d synth`. Rerunning the same command with the "
+                                    "same --out resumes from the last checkpoint. Multi-process: torchrun "
+                                    "--nproc_per_node N -m mov3d train ...")
+    tr.add_argument("--preset", default="tiny", help="3d-mov (the paper's settings) or tiny (default)")
+    tr.add_argument("--data", required=True, help="dataset folder")
+    tr.add_argument("--out", required=True, help="run folder")
+    tr.add_argument("--model", default="3d-mov", choices=["3d-mov", "tl", "r2n2", "mean"])
+    tr.add_argument("--variant", default="av", choices=["av", "a", "v"])
+    tr.add_argument("--fusion", default="add", choices=["add", "concat", "mfb"])
+    tr.add_argument("--epochs", type=int, nargs=3, metavar=("AE", "DEC", "JOINT"), default=None,
+                    help="epochs per stage (default: 2 4 2 for tiny, 20 40 20 for 3d-mov)")
+    tr.add_argument("--batch-size", type=int, default=16)
+    tr.add_argument("--lr", type=float, default=1e-3)
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--device", default="cpu", help="cpu or cuda")
+    tr.add_argument("--views", type=int, default=1, help="single-view data: views per item")
+    tr.add_argument("--max-items", type=int, default=0, help="use at most this many training items (0: all)")
+    tr.add_argument("--quiet", action="store_true")
+    tr.set_defaults(func=cmd_train)
 
     model = sub.add_parser("model", help="the networks: parameter counts and FLOPs")
     model_sub = model.add_subparsers(dest="model_command", metavar="SUBCOMMAND", required=True)

@@ -146,26 +146,30 @@ class Fusion(nn.Module):
 
 
 class VoxelDecoder(nn.Module):
-    """Dense -> (C, 2, 2, 2) -> five 3D transposed convolutions -> occupancy logits (B, N, N, N).
+    """Dense -> (C, s, s, s) -> five 3D transposed convolutions -> occupancy logits (B, N, N, N).
 
-    Four layers double the grid (2 -> 32); the fifth keeps or trims it (k=3, padding 1 for N=32,
-    padding 2 for the paper's N=30). Sigmoid of the logits is the occupancy probability.
+    Four layers double the grid (s -> 16 s, s = ceil(N / 16)); the fifth (3×3×3, stride 1) keeps or
+    trims it to N: 32 -> 32 (padding 1), 32 -> 30 (the paper's grid, padding 2), 16 -> 16. Sigmoid of
+    the logits is the occupancy probability.
     """
 
     def __init__(self, in_features: int, res: int = 32, channels: tuple[int, ...] = (256, 128, 64, 32, 16)):
         super().__init__()
-        if res not in (30, 32):
-            raise ParameterError(f"the voxel decoder makes 30³ or 32³ grids, got {res}")
-        self.res = res
+        start = -(-res // 16)
+        trim = 16 * start + 2 - res
+        if res < 8 or trim % 2:
+            raise ParameterError(f"the voxel decoder makes even grids of at least 8³ (30³ and 32³ included), "
+                                 f"got {res}")
+        self.res, self.start = res, start
         c = channels
-        self.fc = nn.Linear(in_features, c[0] * 8)
+        self.fc = nn.Linear(in_features, c[0] * start**3)
         layers: list[nn.Module] = []
         for i in range(4):
             layers += [nn.ConvTranspose3d(c[i], c[i + 1], 4, stride=2, padding=1), nn.BatchNorm3d(c[i + 1]), nn.ReLU()]
-        layers.append(nn.ConvTranspose3d(c[4], 1, 3, stride=1, padding=1 if res == 32 else 2))
+        layers.append(nn.ConvTranspose3d(c[4], 1, 3, stride=1, padding=trim // 2))
         self.deconv = nn.Sequential(*layers)
         self.c0 = c[0]
 
     def forward(self, z: torch.Tensor) -> torch.Tensor:
-        x = F.relu(self.fc(z)).view(-1, self.c0, 2, 2, 2)
+        x = F.relu(self.fc(z)).view(-1, self.c0, self.start, self.start, self.start)
         return self.deconv(x).squeeze(1)  # (B, N, N, N) logits

@@ -1,0 +1,108 @@
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from mov3d.datasets.synth import synth
+from mov3d.errors import MovError
+from mov3d.scenes.single import SingleConfig
+from mov3d.train.trainer import TrainConfig, Trainer, load_checkpoint, train
+
+
+@pytest.fixture(scope="module")
+def data_root(tmp_path_factory):
+    root = tmp_path_factory.mktemp("train") / "single"
+    config = SingleConfig(views=2, hits=2, image_size=48, res=16, mesh_res=24, categories=["mug", "table"],
+                          materials=["wood", "steel"], hit_duration_s=1.0, split_fractions=(0.75, 0.25, 0.0))
+    synth("single", root, n=8, seed=4, config=config, progress=False)
+    return root
+
+
+def _config(root, **kw):
+    base = dict(data=str(root), preset="tiny", epochs=(1, 1, 1), batch_size=4, seed=3)
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+def _weights(model):
+    return {k: v.clone() for k, v in model.state_dict().items()}
+
+
+def test_three_stages_write_a_run_folder(data_root, tmp_path):
+    metrics = train(_config(data_root), tmp_path / "run", progress=False)
+    run = tmp_path / "run"
+    assert {"config.json", "env.json", "log.csv", "checkpoints"} <= {p.name for p in run.iterdir()}
+    assert json.loads((run / "config.json").read_text())["preset"] == "tiny"
+    assert [line.split(",")[0] for line in (run / "log.csv").read_text().splitlines()[1:]] == [
+        "autoencoder", "decoder", "joint"]
+    assert 0 <= metrics["iou@0.4"] <= 1
+    model, ckpt = load_checkpoint(run / "checkpoints" / "last.pt")
+    assert ckpt["model_name"] == "3d-mov" and ckpt["stage"] == 3 and ckpt["step"] > 0
+
+
+def test_decoder_stage_freezes_the_encoders(data_root, tmp_path):
+    trainer = Trainer(_config(data_root), tmp_path / "r", progress=False)
+    frozen = {id(p) for e in (trainer.model.visual, trainer.model.audio) for p in e.parameters()}
+    assert frozen and not frozen & {id(p) for p in trainer._trainable("decoder")}
+    assert frozen <= {id(p) for p in trainer._trainable("autoencoder")}
+
+
+def test_interrupted_training_resumes_to_the_same_weights(data_root, tmp_path):
+    straight = Trainer(_config(data_root, epochs=(1, 2, 1)), tmp_path / "a", progress=False)
+    straight.run()
+    # the same run, killed right after the checkpoint of the decoder stage's first epoch, then rerun
+    part = Trainer(_config(data_root, epochs=(1, 2, 1)), tmp_path / "b", progress=False)
+    save = part.save
+
+    def save_then_die(*args, **kwargs):
+        save(*args, **kwargs)
+        if part.state == {"stage": 1, "epoch": 1, "step": part.state["step"]}:
+            raise KeyboardInterrupt("killed")
+
+    part.save = save_then_die
+    with pytest.raises(KeyboardInterrupt):
+        part.run()
+    resumed = Trainer(_config(data_root, epochs=(1, 2, 1)), tmp_path / "b", progress=False)
+    resumed.run()
+    a, b = _weights(straight.model), _weights(resumed.model)
+    assert all(torch.equal(a[k], b[k]) for k in a), "resumed run differs from the uninterrupted one"
+
+
+def test_nan_loss_stops_with_a_clear_message(data_root, tmp_path):
+    with pytest.raises(MovError, match="the loss became"):
+        train(_config(data_root, lr=1e30, epochs=(1, 1, 1)), tmp_path / "nan", progress=False)
+
+
+def test_bad_input(data_root, tmp_path):
+    with pytest.raises(MovError, match="not a mov3d dataset"):
+        train(_config(tmp_path), tmp_path / "x", progress=False)
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(MovError, match="not a readable mov3d checkpoint"):
+        load_checkpoint(tmp_path / "junk.pt")
+    torch.save({"weights": torch.zeros(3)}, tmp_path / "other.pt")
+    with pytest.raises(MovError, match="not a mov3d checkpoint"):
+        load_checkpoint(tmp_path / "other.pt")
+    train(_config(data_root, variant="v"), tmp_path / "v", progress=False)
+    with pytest.raises(MovError, match="another model"):
+        Trainer(_config(data_root, variant="a"), tmp_path / "v", progress=False).run()
+
+
+def test_baselines_train(data_root, tmp_path):
+    for model in ("tl", "mean"):
+        metrics = train(_config(data_root, model=model), tmp_path / model, progress=False)
+        assert 0 <= metrics["iou@0.4"] <= 1
+
+
+@pytest.mark.slow
+def test_two_processes_hold_identical_weights(data_root, tmp_path):
+    out = tmp_path / "ddp"
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29531",
+           "-m", "mov3d", "train", "--data", str(data_root), "--out", str(out), "--epochs", "1", "1", "0",
+           "--batch-size", "2", "--quiet"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    digests = [(out / f"weights_rank{r}.sha256").read_text() for r in (0, 1)]
+    assert digests[0] == digests[1]
