@@ -332,9 +332,9 @@ class Trainer:
                     loss.backward()
                     optimizer.step()
                     self.state["step"] += 1
-                    total += float(loss) * len(batch["voxels"])
+                    total += loss.item() * len(batch["voxels"])
                     count += len(batch["voxels"])
-                    bar.set_postfix(loss=f"{float(loss):.4f}")
+                    bar.set_postfix(loss=f"{loss.item():.4f}")
                 metrics = self.evaluate() if stage != "autoencoder" else {}
                 row = {"stage": stage, "epoch": epoch + 1, "step": self.state["step"],
                        "train_loss": round(total / max(count, 1), 6), **{k: round(v, 5) for k, v in metrics.items()}}
