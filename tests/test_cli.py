@@ -236,3 +236,11 @@ def test_model_summary(capsys):
     assert all(r["parameters"] > 0 for r in rows if r["model"] != "mean-shape")
     code, _, err = run(capsys, "model", "summary", "huge")
     _assert_clean_error(code, err, "unknown preset")
+
+
+def test_train_bad_input(capsys, tmp_path):
+    code, _, err = run(capsys, "train", "--preset", "gigantic", "--data", str(tmp_path), "--out", str(tmp_path / "r"))
+    _assert_clean_error(code, err, "unknown preset")
+    code, _, err = run(capsys, "train", "--data", str(tmp_path), "--out", str(tmp_path / "r"))
+    _assert_clean_error(code, err, "not a mov3d dataset")
+    assert not (tmp_path / "r").exists()

@@ -34,7 +34,8 @@ def _weights(model):
 def test_three_stages_write_a_run_folder(data_root, tmp_path):
     metrics = train(_config(data_root), tmp_path / "run", progress=False)
     run = tmp_path / "run"
-    assert {"config.json", "env.json", "log.csv", "checkpoints"} <= {p.name for p in run.iterdir()}
+    assert {"config.json", "env.json", "log.csv", "checkpoints", "tensorboard"} <= {p.name for p in run.iterdir()}
+    assert any((run / "tensorboard").iterdir())  # event files
     assert json.loads((run / "config.json").read_text())["preset"] == "tiny"
     assert [line.split(",")[0] for line in (run / "log.csv").read_text().splitlines()[1:]] == [
         "autoencoder", "decoder", "joint"]

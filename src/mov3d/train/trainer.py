@@ -326,7 +326,7 @@ class Trainer:
                     loss, parts, _ = self._loss(stage, batch, model)
                     if not torch.isfinite(loss):
                         raise MovError(f"the loss became {loss.item()} at {stage} epoch {epoch + 1}, step "
-                                       f"{self.state['step']} ({ {k: float(v) for k, v in parts.items()} }); "
+                                       f"{self.state['step']} ({ {k: v.item() for k, v in parts.items()} }); "
                                        "lower --lr or check the data")
                     optimizer.zero_grad()
                     loss.backward()
