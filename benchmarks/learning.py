@@ -30,7 +30,7 @@ def run(argv: list[str]) -> dict:
                              epochs=tuple(args.epochs), batch_size=args.batch_size)
         start = time.perf_counter()
         metrics = train(config, f"{out_root}/{name}", progress=False)
-        rows.append({"model": name, **{k: round(v, 4) for k, v in metrics.items() if k.startswith("iou")},
+        rows.append({"model": name, **{k: round(v, 4) for k, v in metrics.items() if k != "seconds"},
                      "seconds": round(time.perf_counter() - start, 1)})
     return {"benchmark": "learning", "data": args.data, "epochs": list(args.epochs), "runs_in": out_root,
             "results": rows}

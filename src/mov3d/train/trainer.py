@@ -272,7 +272,7 @@ class Trainer:
 
         data = self.val_data if self.val_data is not None else self.train_data
         self.model.eval()
-        ious, n = torch.zeros(len(self.config.thresholds)), 0
+        ious, n, correct = torch.zeros(len(self.config.thresholds)), 0, 0
         with torch.no_grad():
             for batch in self._loader(data, 9, 0, shuffle=False):
                 out = self.model(batch["frames"].to(self.device), batch["audio"].to(self.device))
@@ -280,8 +280,13 @@ class Trainer:
                                 list(self.config.thresholds))
                 ious += iou.sum(0)
                 n += iou.shape[0]
+                if out.get("material_logits") is not None:
+                    correct += int((out["material_logits"].argmax(1).cpu() == batch["material"]).sum())
         self.model.train()
-        return {f"iou@{t}": float(v / max(n, 1)) for t, v in zip(self.config.thresholds, ious, strict=True)}
+        metrics = {f"iou@{t}": float(v / max(n, 1)) for t, v in zip(self.config.thresholds, ious, strict=True)}
+        if getattr(self.model, "material_head", None) is not None:
+            metrics["material_accuracy"] = correct / max(n, 1)
+        return metrics
 
     def run(self) -> dict:
         import torch
@@ -368,7 +373,8 @@ class Trainer:
         self.log_rows.append(row)
         path = self.out / "log.csv"
         new = not path.exists()
-        keys = ["stage", "epoch", "step", "train_loss", *[f"iou@{t}" for t in self.config.thresholds]]
+        keys = ["stage", "epoch", "step", "train_loss", *[f"iou@{t}" for t in self.config.thresholds],
+                "material_accuracy"]
         with open(path, "a", newline="") as fh:
             w = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
             if new:
