@@ -116,3 +116,16 @@ def test_bad_names():
         ThreeDMOV("av", "add", res=31)
     assert ThreeDMOV("a", "add", res=16, channels=(4, 8, 8), embed_dim=8)(
         None, torch.zeros(1, 1, 1, 84, 84))["occupancy_logits"].shape == (1, 16, 16, 16)
+
+
+def test_modality_dropout_only_acts_in_training(gen):
+    frames, audio = _inputs(gen, 4, 2)
+    plain = ThreeDMOV("av", "add", 32, channels=(8, 16, 16), embed_dim=16).eval()
+    dropping = ThreeDMOV("av", "add", 32, channels=(8, 16, 16), embed_dim=16, modality_dropout=0.9)
+    dropping.load_state_dict(plain.state_dict())
+    dropping.eval()
+    assert torch.equal(plain(frames, audio)["occupancy_logits"], dropping(frames, audio)["occupancy_logits"])
+    dropping.train()
+    assert dropping(frames, audio)["occupancy_logits"].shape == (4, 32, 32, 32)
+    with pytest.raises(ParameterError):
+        ThreeDMOV("av", modality_dropout=1.0)

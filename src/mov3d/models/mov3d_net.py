@@ -29,14 +29,21 @@ class ThreeDMOV(nn.Module):
         image_size: input frame size.
         channels: the autoencoders' (C1, C2, C_lstm).
         embed_dim: width of each modality's dense encoding.
+        modality_dropout: AV training only: the probability that a sample's audio code, or (as
+            often) its visual code, is zeroed before fusion, so that neither modality is relied
+            on alone.
 
     ``forward(frames, audio)`` returns a dict: ``occupancy_logits`` (B, N, N, N), ``material_logits``
     (B, n_materials) (None for ``"v"``), ``frames_recon``/``audio_recon`` (B, T, 1, H, W) or None.
     """
 
     def __init__(self, variant: str = "av", fusion: str = "add", res: int = 32, n_materials: int = 12,
-                 image_size: int = 84, channels: tuple[int, int, int] = (32, 64, 64), embed_dim: int = 256):
+                 image_size: int = 84, channels: tuple[int, int, int] = (32, 64, 64), embed_dim: int = 256,
+                 modality_dropout: float = 0.0):
         super().__init__()
+        if not 0.0 <= modality_dropout < 1.0:
+            raise ParameterError(f"modality_dropout must be in [0, 1), got {modality_dropout}")
+        self.modality_dropout = modality_dropout
         if variant not in ("av", "a", "v"):
             raise ParameterError(f"variant must be av, a or v, got {variant!r}")
         self.variant = variant
@@ -63,7 +70,13 @@ class ThreeDMOV(nn.Module):
     def forward(self, frames: torch.Tensor | None = None, audio: torch.Tensor | None = None) -> dict:
         out = self.encode(frames, audio)
         if self.variant == "av":
-            code = self.fusion(out["visual_code"], out["audio_code"])
+            visual, audio_code = out["visual_code"], out["audio_code"]
+            if self.training and self.modality_dropout > 0:
+                u = torch.rand(visual.shape[0], 1, device=visual.device)
+                p = self.modality_dropout / 2
+                audio_code = audio_code * (u >= p)
+                visual = visual * ((u < p) | (u >= 2 * p))
+            code = self.fusion(visual, audio_code)
         else:
             code = out["visual_code"] if self.variant == "v" else out["audio_code"]
         out["occupancy_logits"] = self.decoder(code)

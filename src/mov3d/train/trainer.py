@@ -50,6 +50,7 @@ class TrainConfig:
     window: int = 0  # 0: the preset's
     max_items: int = 0  # 0: all (a cap for quick runs and tests)
     thresholds: tuple[float, ...] = (0.3, 0.4, 0.5)
+    modality_dropout: float = 0.0
     extra: dict = field(default_factory=dict)
 
     def validate(self) -> TrainConfig:
@@ -116,7 +117,7 @@ def model_args(config: TrainConfig, res: int) -> dict:
     p = get_preset(config.preset)
     if config.model == "3d-mov":
         return {"variant": config.variant, "fusion": config.fusion, "res": res, "channels": tuple(p["channels"]),
-                "embed_dim": p["embed_dim"]}
+                "embed_dim": p["embed_dim"], "modality_dropout": config.modality_dropout}
     return {"res": res}
 
 
