@@ -60,22 +60,12 @@ class SceneConfig:
         lo, hi = self.objects
         if not (isinstance(lo, int) and isinstance(hi, int)) or lo < 1 or hi < lo or hi > MAX_OBJECTS:
             raise ParameterError(f"objects must be a range within 1-{MAX_OBJECTS}, got {lo}-{hi}")
-        for name in self.categories:
-            get_category(name)
-        if not self.categories:
-            raise ParameterError("categories must not be empty")
-        if not self.materials:
-            raise ParameterError("materials must not be empty")
-        for name in [*self.materials, self.floor_material]:
-            get_material(name)
-        if self.duration_s <= 0 or self.fps <= 0 or self.sr <= 0:
-            raise ParameterError("duration_s, fps and sr must be positive")
+        validate_draws(self)
+        get_material(self.floor_material)
+        if self.duration_s <= 0 or self.fps <= 0:
+            raise ParameterError("duration_s and fps must be positive")
         if self.width % 2 or self.height % 2 or min(self.width, self.height) < 16:
             raise ParameterError(f"video size must be even and at least 16, got {self.width}x{self.height}")
-        if not 0 < self.size_range_m[0] <= self.size_range_m[1]:
-            raise ParameterError(f"size_range_m must be (low, high) > 0, got {self.size_range_m}")
-        if abs(sum(self.split_fractions) - 1.0) > 1e-9 or min(self.split_fractions) < 0:
-            raise ParameterError("split_fractions must be three non-negative numbers summing to 1")
         for path in self.meshes:
             _mesh_object(path, self.res)  # a missing or broken mesh fails here, before anything runs
         return self
@@ -86,6 +76,25 @@ class SceneConfig:
     @classmethod
     def from_dict(cls, data: dict) -> SceneConfig:
         return config_from_dict(cls, data)
+
+
+def validate_draws(config) -> None:
+    """Checks shared by scene and single-view configs: what objects are drawn from, and how."""
+    if not config.categories or not config.materials:
+        raise ParameterError("categories and materials must not be empty")
+    for name in config.categories:
+        get_category(name)
+    for name in config.materials:
+        get_material(name)
+    if not 0 < config.size_range_m[0] <= config.size_range_m[1]:
+        raise ParameterError(f"size_range_m must be (low, high) > 0, got {config.size_range_m}")
+    if len(config.split_fractions) != 3 or abs(sum(config.split_fractions) - 1.0) > 1e-9 \
+            or min(config.split_fractions) < 0:
+        raise ParameterError("split_fractions must be three non-negative numbers summing to 1")
+    if config.res % 2 or not 8 <= config.res <= 128:
+        raise ParameterError(f"res must be even, 8-128, got {config.res}")
+    if config.sr <= 0:
+        raise ParameterError(f"sr must be positive, got {config.sr}")
 
 
 def _mesh_object(path: str, res: int):

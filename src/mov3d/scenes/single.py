@@ -21,8 +21,8 @@ from mov3d.acoustics.synthesis import Hit, surface_voxels, synthesize
 from mov3d.config import config_from_dict
 from mov3d.errors import ParameterError
 from mov3d.scenes.build import CameraSpec, object_body, scene_xml
-from mov3d.scenes.sample import GENERATOR_VERSION, OBJECT_MATERIALS, _draw_shape_seed, _scene_split
-from mov3d.shapes.categories import category_names, get_category, make_shape
+from mov3d.scenes.sample import GENERATOR_VERSION, OBJECT_MATERIALS, _draw_shape_seed, _scene_split, validate_draws
+from mov3d.shapes.categories import category_names, make_shape
 
 
 @dataclass
@@ -45,12 +45,7 @@ class SingleConfig:
             raise ParameterError("views and hits must be at least 1")
         if self.image_size % 2 or self.image_size < 16:
             raise ParameterError(f"image_size must be even and at least 16, got {self.image_size}")
-        for name in self.categories:
-            get_category(name)
-        for name in self.materials:
-            get_material(name)
-        if not self.categories or not self.materials:
-            raise ParameterError("categories and materials must not be empty")
+        validate_draws(self)
         return self
 
     def to_dict(self) -> dict:
