@@ -284,6 +284,10 @@ class Trainer:
                 if out.get("material_logits") is not None:
                     correct += int((out["material_logits"].argmax(1).cpu() == batch["material"]).sum())
         self.model.train()
+        if self.world > 1:  # each rank saw its shard: sum over ranks
+            totals = torch.cat([ious, torch.tensor([float(n), float(correct)])])
+            torch.distributed.all_reduce(totals)
+            ious, n, correct = totals[:-2], int(totals[-2]), int(totals[-1])
         metrics = {f"iou@{t}": float(v / max(n, 1)) for t, v in zip(self.config.thresholds, ious, strict=True)}
         if getattr(self.model, "material_head", None) is not None:
             metrics["material_accuracy"] = correct / max(n, 1)
