@@ -69,3 +69,83 @@ def probe_video(path: str | os.PathLike) -> dict:
             return info
     except av.FFmpegError as exc:
         raise MovError(f"{path}: not a readable video ({exc})") from None
+
+
+class VideoReader:
+    """Stream any video PyAV decodes (mp4, mkv, webm, mov, avi; H.264, VP9, MJPEG, ...).
+
+    Frames come with their presentation times (variable frame rate is handled by the timestamps),
+    one at a time, downscaled so that the longer side is at most ``max_side`` (a 4K video costs
+    the memory of one frame, not of the clip). Audio is mixed to mono and resampled to ``sr``.
+
+    Raises :class:`~mov3d.errors.MovError` for a file that is not a video, has no video stream
+    (audio only), or has no decodable frame.
+    """
+
+    def __init__(self, path, *, max_side: int = 1024):
+        import av
+
+        self.path = str(path)
+        self.max_side = max_side
+        if not os.path.isfile(self.path):
+            raise MovError(f"video not found: {self.path}")
+        try:
+            with av.open(self.path) as container:
+                if not container.streams.video:
+                    kind = "audio only" if container.streams.audio else "no streams"
+                    raise MovError(f"{self.path} has no video stream ({kind}); mov3d needs frames")
+                vs = container.streams.video[0]
+                self.width, self.height = vs.codec_context.width, vs.codec_context.height
+                self.has_audio = bool(container.streams.audio)
+                self.nominal_fps = float(vs.average_rate) if vs.average_rate else None
+        except av.FFmpegError as exc:
+            raise MovError(f"{self.path}: not a readable video ({exc})") from None
+        if not self.width or not self.height:
+            raise MovError(f"{self.path}: the video stream has no frame size")
+        scale = min(1.0, max_side / max(self.width, self.height))
+        self.out_size = tuple(max(2, int(round(side * scale)) // 2 * 2) for side in (self.width, self.height))
+
+    def frames(self):
+        """Yield ``(time_s, rgb (H, W, 3) uint8)`` in presentation order."""
+        import av
+
+        count = 0
+        try:
+            with av.open(self.path) as container:
+                vs = container.streams.video[0]
+                vs.thread_type = "AUTO"
+                start = None
+                for frame in container.decode(video=0):
+                    t = float(frame.pts * vs.time_base) if frame.pts is not None else count / (self.nominal_fps or 30.0)
+                    start = t if start is None else start
+                    w, h = self.out_size
+                    img = frame.to_ndarray(format="rgb24", width=w, height=h) if (w, h) != (
+                        self.width, self.height) else frame.to_ndarray(format="rgb24")
+                    count += 1
+                    yield t - start, img
+        except av.FFmpegError as exc:
+            if count == 0:
+                raise MovError(f"{self.path}: cannot decode any frame ({exc})") from None
+            return  # a truncated file: keep what decoded
+        if count == 0:
+            raise MovError(f"{self.path}: the video has no frames")
+
+    def audio(self, sr: int = 44100) -> np.ndarray | None:
+        """The soundtrack as mono float32 at ``sr`` Hz, or None when there is none."""
+        import av
+
+        if not self.has_audio:
+            return None
+        chunks = []
+        try:
+            with av.open(self.path) as container:
+                resampler = av.AudioResampler(format="flt", layout="mono", rate=sr)
+                for frame in container.decode(audio=0):
+                    for out in resampler.resample(frame):
+                        chunks.append(out.to_ndarray().reshape(-1))
+                for out in resampler.resample(None):
+                    chunks.append(out.to_ndarray().reshape(-1))
+        except av.FFmpegError:
+            if not chunks:
+                return None
+        return np.concatenate(chunks).astype(np.float32) if chunks else np.zeros(0, np.float32)
