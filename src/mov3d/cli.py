@@ -116,7 +116,6 @@ def cmd_voxelize(args) -> int:
 def cmd_demo(args) -> int:
     from tqdm import tqdm
 
-    from mov3d.fileio import atomic_file
     from mov3d.shapes.categories import category_names
 
     out = Path(args.out)
@@ -126,14 +125,16 @@ def cmd_demo(args) -> int:
     for name in tqdm(names, desc="shapes", unit="shape", disable=not sys.stderr.isatty() and not args.progress):
         rows.append(write_shape_folder(out / name, name, args.seed, args.res))
     sheet = out / "contact_sheet.png"
-    _contact_sheet([out / n / "preview.png" for n in names], sheet, atomic_file)
+    _contact_sheet([out / n / "preview.png" for n in names], sheet)
     print(f"{len(rows)} shapes in {time.perf_counter() - start:.1f} s -> {out}/")
     print(f"look at {sheet} (one preview per category); each folder has voxels.npz, mesh.ply, preview.png")
     return 0
 
 
-def _contact_sheet(pngs: list[Path], path: Path, atomic_file) -> None:
+def _contact_sheet(pngs: list[Path], path: Path) -> None:
     from PIL import Image
+
+    from mov3d.fileio import atomic_file
 
     tiles = [Image.open(p).convert("RGB") for p in pngs]
     cols = 5

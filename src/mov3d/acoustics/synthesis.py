@@ -32,6 +32,20 @@ DEFAULT_SR = 44100
 ENVELOPE_THRESHOLD = 1e-5
 
 
+def _check_point(point_m) -> np.ndarray:
+    p = np.asarray(point_m, dtype=np.float64)
+    if p.shape != (3,) or not np.all(np.isfinite(p)):
+        raise ParameterError(f"hit point must be three finite numbers (metres), got {point_m!r}")
+    return p
+
+
+def _check_direction(direction) -> np.ndarray:
+    n = np.asarray(direction, dtype=np.float64)
+    if n.shape != (3,) or not np.all(np.isfinite(n)) or np.linalg.norm(n) == 0:
+        raise ParameterError(f"hit direction must be a non-zero finite 3-vector, got {direction!r}")
+    return n / np.linalg.norm(n)
+
+
 @dataclass(frozen=True)
 class Hit:
     """One impact on an object, in its own frame.
@@ -50,12 +64,8 @@ class Hit:
     impulse_ns: float
 
     def __post_init__(self):
-        p = np.asarray(self.point_m, dtype=np.float64)
-        n = np.asarray(self.direction, dtype=np.float64)
-        if p.shape != (3,) or not np.all(np.isfinite(p)):
-            raise ParameterError(f"hit point must be three finite numbers (metres), got {self.point_m!r}")
-        if n.shape != (3,) or not np.all(np.isfinite(n)) or np.linalg.norm(n) == 0:
-            raise ParameterError(f"hit direction must be a non-zero finite 3-vector, got {self.direction!r}")
+        _check_point(self.point_m)
+        _check_direction(self.direction)
         if not np.isfinite(self.impulse_ns) or self.impulse_ns <= 0:
             raise ParameterError(f"impulse must be a positive number of N·s, got {self.impulse_ns!r}")
         if not np.isfinite(self.time_s) or self.time_s < 0:
@@ -69,6 +79,30 @@ def surface_voxels(occupancy: np.ndarray) -> np.ndarray:
     return np.argwhere(occ & ~interior)
 
 
+def _surface_index(model: ModalModel):
+    """(surface voxels (S, 3), KD-tree of their centres), built once per model: a scene sounds
+    dozens of hits on the same object."""
+    cached = model.__dict__.get("_surface_index")
+    if cached is None:
+        from scipy.spatial import cKDTree
+
+        surf = surface_voxels(model.occupancy)
+        centres = ((surf + 0.5) / model.res - 0.5) * model.size_m
+        cached = model.__dict__["_surface_index"] = (surf, cKDTree(centres))
+    return cached
+
+
+def _node_index(model: ModalModel):
+    """(sorted lattice keys of the nodes, the order that sorts them), built once per model."""
+    cached = model.__dict__.get("_node_index")
+    if cached is None:
+        n1 = model.res + 1
+        keys = (model.nodes[:, 0] * n1 + model.nodes[:, 1]) * n1 + model.nodes[:, 2]
+        order = np.argsort(keys)
+        cached = model.__dict__["_node_index"] = (keys[order], order)
+    return cached
+
+
 def snap_to_surface(model: ModalModel, point_m: np.ndarray, *, snap_distance: float = 2.0) -> tuple[np.ndarray,
                                                                                                      np.ndarray]:
     """The surface voxel nearest ``point_m`` and the point clamped into it.
@@ -77,12 +111,9 @@ def snap_to_surface(model: ModalModel, point_m: np.ndarray, *, snap_distance: fl
         ``(voxel (3,) int, point (3,) metres)``. Raises :class:`ParameterError` when the point is
         farther than ``snap_distance`` voxel edges from every surface voxel.
     """
-    from scipy.spatial import cKDTree
-
-    surf = surface_voxels(model.occupancy)
+    surf, tree = _surface_index(model)
     h = model.voxel_size_m
-    centres = ((surf + 0.5) / model.res - 0.5) * model.size_m
-    dist, idx = cKDTree(centres).query(np.asarray(point_m, dtype=np.float64))
+    _, idx = tree.query(np.asarray(point_m, dtype=np.float64))
     voxel = surf[idx]
     lo = (voxel / model.res - 0.5) * model.size_m
     clamped = np.clip(point_m, lo, lo + h)
@@ -96,13 +127,8 @@ def snap_to_surface(model: ModalModel, point_m: np.ndarray, *, snap_distance: fl
 
 def mode_gains(model: ModalModel, point_m, direction, *, snap_distance: float = 2.0) -> np.ndarray:
     """``g_i = φ_i(p) · n̂`` for every mode (n,), kg^-1/2, at the (snapped) hit point."""
-    point = np.asarray(point_m, dtype=np.float64)
-    n = np.asarray(direction, dtype=np.float64)
-    if point.shape != (3,) or not np.all(np.isfinite(point)):
-        raise ParameterError(f"hit point must be three finite numbers (metres), got {point_m!r}")
-    if n.shape != (3,) or not np.all(np.isfinite(n)) or np.linalg.norm(n) == 0:
-        raise ParameterError(f"hit direction must be a non-zero finite 3-vector, got {direction!r}")
-    n = n / np.linalg.norm(n)
+    point = _check_point(point_m)
+    n = _check_direction(direction)
     voxel, p = snap_to_surface(model, point, snap_distance=snap_distance)
     # Trilinear weights of the voxel's corners at p (local coordinates in [0, 1]³).
     local = (p / model.size_m + 0.5) * model.res - voxel
@@ -110,11 +136,10 @@ def mode_gains(model: ModalModel, point_m, direction, *, snap_distance: float = 
 
     weights = np.prod(np.where(CORNERS == 1, local, 1 - local), axis=1)  # (8,)
     n1 = model.res + 1
-    keys = ((model.nodes[:, 0] * n1 + model.nodes[:, 1]) * n1 + model.nodes[:, 2])
+    sorted_keys, order = _node_index(model)
     corner = voxel + CORNERS
     want = (corner[:, 0] * n1 + corner[:, 1]) * n1 + corner[:, 2]
-    order = np.argsort(keys)
-    rows = order[np.searchsorted(keys[order], want)]
+    rows = order[np.searchsorted(sorted_keys, want)]
     phi = np.einsum("c,cdn->dn", weights, model.shapes[rows])  # (3, n)
     return n @ phi
 

@@ -11,17 +11,11 @@ steady impulse and no events.
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from mov3d.errors import MovError
-
-
-def ensure_gl() -> None:
-    """MuJoCo's offscreen renderer needs a GL backend on a machine without a display."""
-    os.environ.setdefault("MUJOCO_GL", "egl")
 
 
 @dataclass
@@ -74,8 +68,7 @@ def simulate(xml: str, n_objects: int, *, duration_s: float, fps: int, width: in
     """
     import time
 
-    ensure_gl()
-    import mujoco
+    import mujoco  # MUJOCO_GL was set by mov3d.scenes (this package's __init__)
 
     try:
         model = mujoco.MjModel.from_xml_string(xml)
