@@ -20,11 +20,19 @@ import numpy as np
 from mov3d.errors import MovError
 
 
-def _manifest(root: Path, kind: str) -> dict:
-    path = root / "manifest.json"
+def read_manifest(root: str | Path) -> dict:
+    """A dataset folder's manifest, or a clear error when the folder is not a mov3d dataset."""
+    path = Path(root) / "manifest.json"
     if not path.is_file():
-        raise MovError(f"{root} is not a mov3d dataset (no manifest.json); make one with `mov3d synth {kind}`")
-    manifest = json.loads(path.read_text())
+        raise MovError(f"{root} is not a mov3d dataset (no manifest.json); make one with `mov3d synth`")
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError:
+        raise MovError(f"{path} is damaged (not JSON)") from None
+
+
+def _manifest(root: Path, kind: str) -> dict:
+    manifest = read_manifest(root)
     if manifest.get("kind") != kind:
         raise MovError(f"{root} holds a '{manifest.get('kind')}' dataset, not '{kind}'")
     return manifest

@@ -84,14 +84,11 @@ def _env_info() -> dict:
 
 
 def _dataset(config: TrainConfig, split: str):
-    from mov3d.datasets.torch_data import SceneDataset, SingleViewDataset
+    from mov3d.datasets.torch_data import SceneDataset, SingleViewDataset, read_manifest
     from mov3d.models.presets import get_preset
 
     root = Path(config.data)
-    manifest_path = root / "manifest.json"
-    if not manifest_path.is_file():
-        raise MovError(f"{root} is not a mov3d dataset (no manifest.json); make one with `mov3d synth`")
-    kind = json.loads(manifest_path.read_text()).get("kind")
+    kind = read_manifest(root).get("kind")
     try:
         if kind == "scenes":
             window = config.window or get_preset(config.preset)["window"]
