@@ -303,6 +303,64 @@ def cmd_train(args) -> int:
     return 0
 
 
+# -- track ----------------------------------------------------------------------------------------
+
+def cmd_track(args) -> int:
+    from mov3d.fileio import atomic_dir
+    from mov3d.track.trackers import find_meta, track_video
+
+    video = Path(args.video)
+    tracks = track_video(video, args.tracker, weights=args.weights, use_audio=not args.no_audio,
+                         max_side=args.max_side, score_threshold=args.score, progress=not args.quiet)
+    for note in tracks.notes:
+        print(f"note: {note}")
+    summary = {"video": str(video), "tracker": tracks.tracker, "frames": tracks.n_frames,
+               "tracks": [{"id": t.id, "frames": len(t), "first": t.frames[0], "last": t.frames[-1]}
+                          for t in tracks.tracks]}
+    meta = find_meta(video)
+    with atomic_dir(args.out) as tmp:
+        tracks.write_mot(tmp / "tracks.txt")
+        tracks.write_json(tmp / "tracks.json")
+        if tracks.n_frames:
+            from mov3d.track.view import track_sheet
+
+            track_sheet(video, tracks, tmp / "tracks.png", max_side=args.max_side)
+        if not args.no_audio and tracks.tracker != "gt":
+            from mov3d.scenes.video import VideoReader
+            from mov3d.track.onsets import assign_onsets, detect_onsets
+
+            y = VideoReader(video).audio(44100)
+            if y is not None:
+                onsets = assign_onsets(tracks, detect_onsets(y, 44100))
+                summary["onsets"] = [{"time_s": round(a.time_s, 4), "track": a.track_id,
+                                      "confidence": round(a.confidence, 3)} for a in onsets]
+        if meta is not None and tracks.tracker != "gt":
+            from mov3d.track.evaluate import accumulate, summarize
+            from mov3d.track.tracks import from_meta
+
+            summary["vs_ground_truth"] = {k: round(v, 4) for k, v in summarize(
+                accumulate(from_meta(meta), tracks)).items()}
+        (tmp / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    print(f"{len(tracks.tracks)} track(s) over {tracks.n_frames} frames -> {args.out}/ "
+          "(tracks.txt MOTChallenge, tracks.json, tracks.png, summary.json)")
+    if "vs_ground_truth" in summary:
+        g = summary["vs_ground_truth"]
+        print(f"against meta.json: MOTA {g['mota']:.3f}, IDF1 {g['idf1']:.3f}, ID switches "
+              f"{int(g['num_switches'])}, box IoU {g['box_iou']:.3f}")
+    return 0
+
+
+def cmd_train_tracker(args) -> int:
+    from mov3d.track.train import DetectorConfig, train_detector
+
+    config = DetectorConfig(data=str(args.data), use_audio=not args.no_audio, width=args.width, epochs=args.epochs,
+                            batch_size=args.batch_size, lr=args.lr, seed=args.seed, frame_step=args.frame_step)
+    metrics = train_detector(config, args.out, progress=not args.quiet)
+    shown = ", ".join(f"{k} {v:.3f}" for k, v in metrics.items())
+    print(f"trained the detector -> {args.out}/detector.pt; validation {shown or '(no validation split)'}")
+    return 0
+
+
 # -- bench ----------------------------------------------------------------------------------------
 
 def cmd_bench(args) -> int:
@@ -451,6 +509,38 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--max-items", type=int, default=0, help="use at most this many training items (0: all)")
     tr.add_argument("--quiet", action="store_true")
     tr.set_defaults(func=cmd_train)
+
+    trk = sub.add_parser("track", help="find and follow the objects of a video -> tracks (MOT text, JSON, PNG)",
+                         description="Track every object of VIDEO. Writes OUT/tracks.txt (MOTChallenge), "
+                                     "tracks.json, tracks.png (frames with boxes), summary.json (with the impact "
+                                     "onsets assigned to tracks, and CLEAR-MOT figures when VIDEO is a generated "
+                                     "sample with meta.json).")
+    trk.add_argument("video", metavar="VIDEO", help="any video PyAV reads (mp4, mkv, webm, mov, ...)")
+    trk.add_argument("--tracker", default="avot", choices=["avot", "avot-noaudio", "opencv", "gt"],
+                     help="avot (audio-visual detector + association, default), avot-noaudio, opencv (CSRT), "
+                          "gt (a generated sample's own boxes)")
+    trk.add_argument("--out", required=True, help="output folder")
+    trk.add_argument("--weights", default=None, help="detector weights (default: the shipped ones)")
+    trk.add_argument("--no-audio", action="store_true", help="ignore the soundtrack")
+    trk.add_argument("--score", type=float, default=0.5, help="detection score threshold (default 0.5)")
+    trk.add_argument("--max-side", type=int, default=1024, help="downscale frames to at most this many pixels")
+    trk.add_argument("--quiet", action="store_true")
+    trk.set_defaults(func=cmd_track)
+
+    ttr = sub.add_parser("train-tracker", help="train the AVOT-style detector on a scene dataset",
+                         description="Train the detector used by `mov3d track --tracker avot` on a dataset made by "
+                                     "`mov3d synth scenes`; writes OUT/detector.pt, config.json, log.csv.")
+    ttr.add_argument("--data", required=True, help="scene dataset folder")
+    ttr.add_argument("--out", required=True, help="run folder")
+    ttr.add_argument("--no-audio", action="store_true", help="the visual-only ablation")
+    ttr.add_argument("--epochs", type=int, default=6)
+    ttr.add_argument("--batch-size", type=int, default=32)
+    ttr.add_argument("--lr", type=float, default=2e-3)
+    ttr.add_argument("--width", type=int, default=16, help="channels of the first block")
+    ttr.add_argument("--frame-step", type=int, default=2, help="train on every k-th frame (default 2)")
+    ttr.add_argument("--seed", type=int, default=0)
+    ttr.add_argument("--quiet", action="store_true")
+    ttr.set_defaults(func=cmd_train_tracker)
 
     model = sub.add_parser("model", help="the networks: parameter counts and FLOPs")
     model_sub = model.add_subparsers(dest="model_command", metavar="SUBCOMMAND", required=True)

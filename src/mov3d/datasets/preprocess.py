@@ -5,8 +5,12 @@ square (around its centre, with black outside the frame), resized to 84×84, val
 Audio: one 64×25 log-mel patch per frame (:func:`mov3d.acoustics.spectrogram.frame_patches`) of the
 object's own source (the paper's setting), zero-padded to 84×84 when batched.
 
+Single-view samples: every view resized to 84×84 grayscale, and the log-mel patch of the hit paired
+with it (:func:`mov3d.acoustics.spectrogram.clip_patch`).
+
 Preprocessed arrays are cached per sample in ``ROOT/.preprocess/<key>/<sample>.npz``, where the key
-hashes the preprocessing settings: a change of settings makes a new cache, a sample is decoded once.
+hashes the preprocessing settings: a change of settings makes a new cache, a sample is decoded once
+(an epoch then reads a few small arrays per item instead of decoding video, PNGs and WAVs).
 """
 
 from __future__ import annotations
@@ -65,38 +69,74 @@ def decode_frames(video: Path) -> np.ndarray:
         raise MovError(f"{video}: cannot decode ({exc})") from None
 
 
+def _cached(sample: Path, settings: dict, cache_root: Path | None, build) -> dict:
+    from mov3d.fileio import atomic_file
+    from mov3d.shapes.grid import write_npz
+
+    cache = (cache_root or sample.parent) / ".preprocess" / preprocess_key(settings) / f"{sample.name}.npz"
+    if cache.is_file():
+        try:
+            with np.load(cache) as d:
+                return {k: d[k] for k in d.files}
+        except (OSError, ValueError, EOFError):  # a damaged cache file is rebuilt, never trusted
+            pass
+    if not (sample / "meta.json").is_file():
+        raise MovError(f"{sample} is not a mov3d sample (no meta.json)")
+    arrays = build(json.loads((sample / "meta.json").read_text()))
+    with atomic_file(cache) as tmp:
+        write_npz(tmp, arrays)
+    return arrays
+
+
+def single_arrays(sample: Path, cache_root: Path | None = None, size: int = CROP_SIZE) -> dict:
+    """Views (V, size, size) uint8, the paired hits' log-mel patches (V, 64, 25) float16, voxels
+    (N, N, N) bool and the material id of a single-view sample (cached)."""
+    from PIL import Image
+
+    from mov3d.acoustics.spectrogram import clip_patch
+    from mov3d.acoustics.wav import read_wav
+    from mov3d.shapes.grid import VoxelGrid
+
+    sample = Path(sample)
+
+    def build(meta: dict) -> dict:
+        views, patches, hits = [], [], {}
+        for v, view in enumerate(meta["views"]):
+            img = Image.open(sample / "views" / f"{v:02d}.png").convert("L").resize((size, size), Image.BILINEAR)
+            views.append(np.asarray(img, np.uint8))
+            if view["hit"] not in hits:
+                y, sr = read_wav(sample / "audio" / f"hit{view['hit']}.wav")
+                hits[view["hit"]] = clip_patch(y, sr=sr).astype(np.float16)
+            patches.append(hits[view["hit"]])
+        return {"views": np.stack(views), "patches": np.stack(patches),
+                "voxels": VoxelGrid.load(sample / "voxels.npz").occupancy,
+                "material": np.array(meta["object"]["material_id"], np.int64)}
+
+    return _cached(sample, {"kind": "single", "size": size}, cache_root, build)
+
+
 def scene_arrays(sample: Path, cache_root: Path | None = None, size: int = CROP_SIZE) -> dict:
     """Per-object crops (n_obj, F, size, size) uint8, audio patches (n_obj, F, 64, 25) float16,
     voxels (n_obj, N, N, N) bool, material ids (n_obj,), from a scene sample (cached)."""
     from mov3d.acoustics.spectrogram import frame_patches
     from mov3d.acoustics.wav import read_wav
-    from mov3d.shapes.grid import VoxelGrid, write_npz
+    from mov3d.shapes.grid import VoxelGrid
 
     sample = Path(sample)
-    key = preprocess_key({"kind": "scene", "size": size})
-    cache = (cache_root or sample.parent) / ".preprocess" / key / f"{sample.name}.npz"
-    if cache.is_file():
-        with np.load(cache) as d:
-            return {k: d[k] for k in d.files}
-    meta_path = sample / "meta.json"
-    if not meta_path.is_file():
-        raise MovError(f"{sample} is not a scene sample (no meta.json)")
-    meta = json.loads(meta_path.read_text())
-    frames = decode_frames(sample / "video.mp4")
-    times = np.arange(len(frames)) / meta["fps"]
-    crops, patches, voxels, materials = [], [], [], []
-    for obj in meta["objects"]:
-        boxes = obj["boxes"][: len(frames)]
-        crops.append(np.stack([np.round(crop_square(frames[f], boxes[f], size) * 255).astype(np.uint8)
-                               for f in range(len(boxes))]))
-        y, sr = read_wav(sample / "sources" / f"{obj['name']}.wav")
-        patches.append(frame_patches(y, times[: len(boxes)], sr=sr).astype(np.float16))
-        voxels.append(VoxelGrid.load(sample / "voxels" / f"{obj['name']}.npz").occupancy)
-        materials.append(obj["material_id"])
-    arrays = {"crops": np.stack(crops), "patches": np.stack(patches), "voxels": np.stack(voxels),
-              "materials": np.array(materials, np.int64)}
-    from mov3d.fileio import atomic_file
 
-    with atomic_file(cache) as tmp:
-        write_npz(tmp, arrays)
-    return arrays
+    def build(meta: dict) -> dict:
+        frames = decode_frames(sample / "video.mp4")
+        times = np.arange(len(frames)) / meta["fps"]
+        crops, patches, voxels, materials = [], [], [], []
+        for obj in meta["objects"]:
+            boxes = obj["boxes"][: len(frames)]
+            crops.append(np.stack([np.round(crop_square(frames[f], boxes[f], size) * 255).astype(np.uint8)
+                                   for f in range(len(boxes))]))
+            y, sr = read_wav(sample / "sources" / f"{obj['name']}.wav")
+            patches.append(frame_patches(y, times[: len(boxes)], sr=sr).astype(np.float16))
+            voxels.append(VoxelGrid.load(sample / "voxels" / f"{obj['name']}.npz").occupancy)
+            materials.append(obj["material_id"])
+        return {"crops": np.stack(crops), "patches": np.stack(patches), "voxels": np.stack(voxels),
+                "materials": np.array(materials, np.int64)}
+
+    return _cached(sample, {"kind": "scene", "size": size}, cache_root, build)

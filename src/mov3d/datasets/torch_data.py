@@ -7,7 +7,11 @@ patches zero-padded), ``voxels`` (N, N, N) float {0, 1}, ``material`` () long, p
   frame strides 1, 2 and 3 (the paper's augmentation), from ground-truth boxes; optional crop jitter
   (random shift/zoom of the crop) when ``augment`` is on.
 - :class:`SingleViewDataset`: per shape, ``views`` views (1..V) each with the impact sound paired
-  with it in the sample's meta.
+  with it in the sample's meta; with ``augment`` on, the views are a random ordered choice of the
+  sample's V views (and their paired hits), shifted by the same crop jitter.
+
+Random augmentation is a function of ``(seed, epoch key, item index)``: the trainer calls
+``set_epoch`` before each epoch, so a resumed run draws exactly what an uninterrupted one draws.
 """
 
 from __future__ import annotations
@@ -45,6 +49,20 @@ def _samples(root: Path, manifest: dict, split: str | None) -> list[str]:
     return names
 
 
+def _item_rng(seed: int, epoch_key: tuple[int, ...], index: int) -> np.random.Generator:
+    return np.random.default_rng([seed, *epoch_key, index])
+
+
+def _jitter(crops: np.ndarray, rng: np.random.Generator, max_shift: int = 4) -> np.ndarray:
+    """Shift (T, H, W) crops by up to ``max_shift`` px, the same for every frame (zeros come in)."""
+    dy, dx = (int(v) for v in rng.integers(-max_shift, max_shift + 1, size=2))
+    out = np.zeros_like(crops)
+    h, w = crops.shape[1:]
+    out[:, max(dy, 0):h + min(dy, 0), max(dx, 0):w + min(dx, 0)] = crops[:, max(-dy, 0):h + min(-dy, 0),
+                                                                          max(-dx, 0):w + min(-dx, 0)]
+    return out
+
+
 class SceneDataset:
     """Object-track windows of a scene dataset (a torch ``Dataset``: ``len`` and ``[i]``)."""
 
@@ -52,8 +70,8 @@ class SceneDataset:
                  strides: tuple[int, ...] = (1, 2, 3), augment: bool = False, seed: int = 0):
         self.root = Path(root)
         self.manifest = _manifest(self.root, "scenes")
-        self.window, self.strides, self.augment = window, strides, augment
-        self.rng = np.random.default_rng(seed)
+        self.window, self.strides, self.augment, self.seed = window, strides, augment, seed
+        self.epoch_key: tuple[int, ...] = (0,)
         self.items: list[tuple[str, int, int, int]] = []  # (sample, object, start, stride)
         for name in _samples(self.root, self.manifest, split):
             meta = json.loads((self.root / name / "meta.json").read_text())
@@ -69,6 +87,10 @@ class SceneDataset:
 
     def __len__(self) -> int:
         return len(self.items)
+
+    def set_epoch(self, *key: int) -> None:
+        """Key the augmentation draws of the coming epoch (e.g. ``(stage, epoch)``)."""
+        self.epoch_key = tuple(int(k) for k in key)
 
     def _arrays(self, name: str) -> dict:
         from mov3d.datasets.preprocess import scene_arrays
@@ -86,9 +108,8 @@ class SceneDataset:
         arrays = self._arrays(name)
         idx = np.arange(start, start + self.window * stride, stride)
         crops = arrays["crops"][k, idx].astype(np.float32) / 255.0
-        if self.augment:  # crop jitter: shift up to 4 px, the same for the whole window
-            dy, dx = self.rng.integers(-4, 5, size=2)
-            crops = np.roll(crops, (int(dy), int(dx)), axis=(1, 2))
+        if self.augment:
+            crops = _jitter(crops, _item_rng(self.seed, self.epoch_key, index))
         audio = pad_to_image(arrays["patches"][k, idx].astype(np.float32))
         return {"frames": torch.from_numpy(crops[:, None]), "audio": torch.from_numpy(audio[:, None]),
                 "voxels": torch.from_numpy(arrays["voxels"][k].astype(np.float32)),
@@ -96,38 +117,43 @@ class SceneDataset:
 
 
 class SingleViewDataset:
-    """Views of a single-view dataset with their paired impact sounds."""
+    """Views of a single-view dataset with their paired impact sounds (preprocessed once per sample,
+    :func:`mov3d.datasets.preprocess.single_arrays`)."""
 
-    def __init__(self, root: str | Path, split: str | None = "train", *, views: int = 1, image_size: int = 84):
+    def __init__(self, root: str | Path, split: str | None = "train", *, views: int = 1, image_size: int = 84,
+                 augment: bool = False, seed: int = 0):
         self.root = Path(root)
         self.manifest = _manifest(self.root, "single")
-        self.views, self.image_size = views, image_size
+        self.views, self.image_size, self.augment, self.seed = views, image_size, augment, seed
+        self.epoch_key: tuple[int, ...] = (0,)
         self.names = _samples(self.root, self.manifest, split)
+        available = int(self.manifest.get("config", {}).get("views", views))
+        if not 1 <= views <= available:
+            raise MovError(f"{root}: asked for {views} views per item, the samples have {available}")
 
     def __len__(self) -> int:
         return len(self.names)
 
+    def set_epoch(self, *key: int) -> None:
+        """Key the augmentation draws of the coming epoch (e.g. ``(stage, epoch)``)."""
+        self.epoch_key = tuple(int(k) for k in key)
+
     def __getitem__(self, index: int) -> dict:
         import torch
-        from PIL import Image
 
-        from mov3d.acoustics.spectrogram import clip_patch, pad_to_image
-        from mov3d.acoustics.wav import read_wav
-        from mov3d.shapes.grid import VoxelGrid
+        from mov3d.acoustics.spectrogram import pad_to_image
+        from mov3d.datasets.preprocess import single_arrays
 
         name = self.names[index]
-        folder = self.root / name
-        meta = json.loads((folder / "meta.json").read_text())
-        frames, audio = [], []
-        for view in meta["views"][: self.views]:
-            v = meta["views"].index(view)
-            img = Image.open(folder / "views" / f"{v:02d}.png").convert("L").resize(
-                (self.image_size, self.image_size), Image.BILINEAR)
-            frames.append(np.asarray(img, np.float32) / 255.0)
-            y, sr = read_wav(folder / "audio" / f"hit{view['hit']}.wav")
-            audio.append(pad_to_image(clip_patch(y, sr=sr), self.image_size))
-        grid = VoxelGrid.load(folder / "voxels.npz")
-        return {"frames": torch.from_numpy(np.stack(frames)[:, None]),
-                "audio": torch.from_numpy(np.stack(audio)[:, None].astype(np.float32)),
-                "voxels": torch.from_numpy(grid.occupancy.astype(np.float32)),
-                "material": torch.tensor(int(meta["object"]["material_id"])), "sample": name}
+        arrays = single_arrays(self.root / name, size=self.image_size)
+        if self.augment:
+            rng = _item_rng(self.seed, self.epoch_key, index)
+            chosen = rng.permutation(len(arrays["views"]))[: self.views]
+            frames = _jitter(arrays["views"][chosen].astype(np.float32) / 255.0, rng)
+        else:
+            chosen = np.arange(self.views)
+            frames = arrays["views"][chosen].astype(np.float32) / 255.0
+        audio = pad_to_image(arrays["patches"][chosen].astype(np.float32), self.image_size)
+        return {"frames": torch.from_numpy(frames[:, None]), "audio": torch.from_numpy(audio[:, None]),
+                "voxels": torch.from_numpy(arrays["voxels"].astype(np.float32)),
+                "material": torch.tensor(int(arrays["material"])), "sample": name}

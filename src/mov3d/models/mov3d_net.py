@@ -32,6 +32,8 @@ class ThreeDMOV(nn.Module):
         modality_dropout: AV training only: the probability that a sample's audio code, or (as
             often) its visual code, is zeroed before fusion, so that neither modality is relied
             on alone.
+        code_norm: layer-normalise each modality's code before fusion (equal footing for add).
+        code_dropout: dropout on the fused code before the 3D decoder (training only).
 
     ``forward(frames, audio)`` returns a dict: ``occupancy_logits`` (B, N, N, N), ``material_logits``
     (B, n_materials) (None for ``"v"``), ``frames_recon``/``audio_recon`` (B, T, 1, H, W) or None.
@@ -39,10 +41,11 @@ class ThreeDMOV(nn.Module):
 
     def __init__(self, variant: str = "av", fusion: str = "add", res: int = 32, n_materials: int = 12,
                  image_size: int = 84, channels: tuple[int, int, int] = (32, 64, 64), embed_dim: int = 256,
-                 modality_dropout: float = 0.0):
+                 modality_dropout: float = 0.0, code_norm: bool = False, code_dropout: float = 0.0):
         super().__init__()
-        if not 0.0 <= modality_dropout < 1.0:
-            raise ParameterError(f"modality_dropout must be in [0, 1), got {modality_dropout}")
+        for name, value in (("modality_dropout", modality_dropout), ("code_dropout", code_dropout)):
+            if not 0.0 <= value < 1.0:
+                raise ParameterError(f"{name} must be in [0, 1), got {value}")
         self.modality_dropout = modality_dropout
         if variant not in ("av", "a", "v"):
             raise ParameterError(f"variant must be av, a or v, got {variant!r}")
@@ -56,18 +59,28 @@ class ThreeDMOV(nn.Module):
         self.fusion = Fusion(fusion, embed_dim) if variant == "av" else None
         self.decoder = VoxelDecoder(self.fusion.out_dim if self.fusion else embed_dim, res)
         self.material_head = nn.Linear(embed_dim, n_materials) if self.audio else None
+        self.visual_norm = nn.LayerNorm(embed_dim) if code_norm and self.visual else None
+        self.audio_norm = nn.LayerNorm(embed_dim) if code_norm and self.audio else None
+        self.code_dropout = nn.Dropout(code_dropout)
 
     def encode(self, frames: torch.Tensor | None, audio: torch.Tensor | None) -> dict:
         out = {"frames_recon": None, "audio_recon": None, "visual_code": None, "audio_code": None}
         if self.visual is not None:
             hidden, out["frames_recon"] = self.visual(frames)
             out["visual_code"] = torch.relu(self.visual_fc(hidden[:, -1].flatten(1)))  # last time step
+            if self.visual_norm is not None:
+                out["visual_code"] = self.visual_norm(out["visual_code"])
         if self.audio is not None:
             hidden, out["audio_recon"] = self.audio(audio)
             out["audio_code"] = torch.relu(self.audio_fc(hidden[:, -1].flatten(1)))
+            if self.audio_norm is not None:
+                out["audio_code"] = self.audio_norm(out["audio_code"])
         return out
 
-    def forward(self, frames: torch.Tensor | None = None, audio: torch.Tensor | None = None) -> dict:
+    def forward(self, frames: torch.Tensor | None = None, audio: torch.Tensor | None = None, *,
+                unimodal: bool = False) -> dict:
+        """``unimodal`` (AV only): also decode each modality alone (the other's code zeroed) into
+        ``occupancy_logits_v`` and ``occupancy_logits_a``, for the unimodal auxiliary losses."""
         out = self.encode(frames, audio)
         if self.variant == "av":
             visual, audio_code = out["visual_code"], out["audio_code"]
@@ -77,9 +90,14 @@ class ThreeDMOV(nn.Module):
                 audio_code = audio_code * (u >= p)
                 visual = visual * ((u < p) | (u >= 2 * p))
             code = self.fusion(visual, audio_code)
+            if unimodal:
+                out["occupancy_logits_v"] = self.decoder(self.code_dropout(self.fusion(visual, torch.zeros_like(
+                    audio_code))))
+                out["occupancy_logits_a"] = self.decoder(self.code_dropout(self.fusion(torch.zeros_like(visual),
+                                                                                      audio_code)))
         else:
             code = out["visual_code"] if self.variant == "v" else out["audio_code"]
-        out["occupancy_logits"] = self.decoder(code)
+        out["occupancy_logits"] = self.decoder(self.code_dropout(code))
         out["material_logits"] = self.material_head(out["audio_code"]) if self.material_head else None
         return out
 

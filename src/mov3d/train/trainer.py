@@ -51,7 +51,8 @@ class TrainConfig:
     max_items: int = 0  # 0: all (a cap for quick runs and tests)
     thresholds: tuple[float, ...] = (0.3, 0.4, 0.5)
     modality_dropout: float = 0.0
-    extra: dict = field(default_factory=dict)
+    unimodal_weight: float = 0.0  # AV: weight of the BCE of each modality decoded alone (auxiliary)
+    model_options: dict = field(default_factory=dict)  # more ThreeDMOV arguments (code_norm, code_dropout)
 
     def validate(self) -> TrainConfig:
         from mov3d.models.presets import get_preset
@@ -94,7 +95,7 @@ def _dataset(config: TrainConfig, split: str):
             window = config.window or get_preset(config.preset)["window"]
             data = SceneDataset(root, split, window=window, augment=split == "train", seed=config.seed)
         elif kind == "single":
-            data = SingleViewDataset(root, split, views=config.views)
+            data = SingleViewDataset(root, split, views=config.views, augment=split == "train", seed=config.seed)
         else:
             raise MovError(f"{root}: unknown dataset kind {kind!r}")
     except MovError as exc:
@@ -114,7 +115,8 @@ def model_args(config: TrainConfig, res: int) -> dict:
     p = get_preset(config.preset)
     if config.model == "3d-mov":
         return {"variant": config.variant, "fusion": config.fusion, "res": res, "channels": tuple(p["channels"]),
-                "embed_dim": p["embed_dim"], "modality_dropout": config.modality_dropout}
+                "embed_dim": p["embed_dim"], "modality_dropout": config.modality_dropout,
+                **config.model_options}
     return {"res": res}
 
 
@@ -182,6 +184,10 @@ class Trainer:
     def _loader(self, data, stage: int, epoch: int, shuffle: bool):
         import torch
 
+        base = data.dataset if isinstance(data, torch.utils.data.Subset) else data
+        if hasattr(base, "set_epoch"):
+            base.set_epoch(stage, epoch)
+
         generator = torch.Generator().manual_seed(self.config.seed * 1000 + stage * 100 + epoch)
         if self.world > 1:
             sampler = torch.utils.data.distributed.DistributedSampler(data, self.world, self.rank, shuffle=shuffle,
@@ -218,7 +224,13 @@ class Trainer:
             else:
                 parts["embed_mse"] = F.mse_loss(core.embed(frames, audio), z.detach())
             return sum(parts.values()), parts, logits
-        out = model(frames, audio)
+        aux = (self.model_name == "3d-mov" and stage != "autoencoder" and self.config.unimodal_weight > 0
+               and self.config.variant == "av")
+        out = model(frames, audio, unimodal=True) if aux else model(frames, audio)
+        if aux:
+            for key in ("v", "a"):
+                parts[f"bce_{key}_alone"] = self.config.unimodal_weight * F.binary_cross_entropy_with_logits(
+                    out[f"occupancy_logits_{key}"], voxels)
         if self.model_name == "3d-mov" and stage == "autoencoder":
             for key, target in (("frames_recon", frames), ("audio_recon", audio)):
                 if out[key] is not None:

@@ -1,0 +1,147 @@
+"""Frame-to-frame association of detections into tracks (tracking by detection).
+
+Each frame, the live tracks' boxes are predicted with a constant-velocity model, and detections are
+assigned to tracks by the Hungarian method (:func:`scipy.optimize.linear_sum_assignment`) on a cost
+mixing box overlap and appearance (a colour histogram of the box, compared by the Hellinger
+distance). Birth: an unmatched detection starts a tentative track, confirmed after ``min_hits``
+consecutive matches. Death: a track unmatched for ``max_age`` frames ends. Re-identification: a
+track missed for a few frames (an occlusion) stays in the assignment with its predicted box; when
+the overlap is small it may still be matched by appearance, if its centre is near.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mov3d.track.boxes import iou_matrix
+from mov3d.track.tracks import Track
+
+INVALID = 1e6
+
+
+def appearance(rgb: np.ndarray, box, bins: int = 8) -> np.ndarray:
+    """A unit-norm square-root colour histogram (``3 * bins``) of the box's pixels."""
+    h, w = rgb.shape[:2]
+    x0, y0, x1, y1 = (int(round(v)) for v in box)
+    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
+    if x1 <= x0 or y1 <= y0:
+        return np.zeros(3 * bins)
+    patch = rgb[y0:y1, x0:x1].reshape(-1, 3).astype(np.int64)
+    hist = np.concatenate([np.bincount(patch[:, c] * bins // 256, minlength=bins) for c in range(3)]).astype(float)
+    hist = np.sqrt(hist / max(hist.sum(), 1))
+    return hist / max(np.linalg.norm(hist), 1e-9)
+
+
+@dataclass
+class _State:
+    track: Track
+    box: np.ndarray
+    velocity: np.ndarray = field(default_factory=lambda: np.zeros(4))
+    feature: np.ndarray | None = None
+    hits: int = 1
+    misses: int = 0
+    confirmed: bool = False
+    last_frame: int = 0
+
+
+class Associator:
+    """Online association. ``update(frame, boxes, scores, features)`` once per frame (in order);
+    ``finish()`` returns the confirmed tracks.
+
+    Args:
+        min_hits: consecutive matches that confirm a new track.
+        max_age: frames a track may go unmatched before it ends.
+        iou_weight: weight of (1 - IoU) in the cost; appearance distance has ``1 - iou_weight``.
+        max_cost: assignments costlier than this are refused.
+        reid_distance: a missed track may be matched with no overlap when the detection's centre is
+            within this many box diagonals of the predicted centre (and appearance agrees).
+        birth_score: the least detection score that starts a track.
+    """
+
+    def __init__(self, *, min_hits: int = 2, max_age: int = 15, iou_weight: float = 0.6, max_cost: float = 0.75,
+                 reid_distance: float = 1.0, birth_score: float = 0.6, max_appearance: float = 0.35):
+        self.min_hits, self.max_age, self.iou_weight = min_hits, max_age, iou_weight
+        self.max_cost, self.reid_distance, self.birth_score = max_cost, reid_distance, birth_score
+        self.max_appearance = max_appearance
+        self.live: list[_State] = []
+        self.done: list[_State] = []
+        self.next_id = 1
+
+    def _predict(self, s: _State, frame: int) -> np.ndarray:
+        return s.box + s.velocity * (frame - s.last_frame)
+
+    def cost_matrix(self, frame: int, boxes: np.ndarray, features: list[np.ndarray]) -> np.ndarray:
+        if not self.live or not len(boxes):
+            return np.zeros((len(self.live), len(boxes)))
+        pred = np.stack([self._predict(s, frame) for s in self.live])
+        iou = iou_matrix(pred, boxes)
+        app = np.ones_like(iou)
+        for i, s in enumerate(self.live):
+            if s.feature is not None:
+                for j, f in enumerate(features):
+                    app[i, j] = np.sqrt(max(0.0, 1.0 - float(s.feature @ f)))  # Hellinger-like, in [0, 1]
+        cost = self.iou_weight * (1 - iou) + (1 - self.iou_weight) * app
+        centre_p = (pred[:, None, :2] + pred[:, None, 2:]) / 2
+        centre_d = (boxes[None, :, :2] + boxes[None, :, 2:]) / 2
+        diag = np.linalg.norm(pred[:, 2:] - pred[:, :2], axis=1)[:, None]
+        near = np.linalg.norm(centre_p - centre_d, axis=2) <= self.reid_distance * np.maximum(diag, 1.0)
+        missed = np.array([s.misses > 0 for s in self.live])[:, None]
+        allowed = (iou > 0.1) | (missed & near & (app <= self.max_appearance))
+        return np.where(allowed & (app <= max(self.max_appearance * 2, 0.5)), cost, INVALID)
+
+    def update(self, frame: int, boxes, scores, features: list[np.ndarray] | None = None) -> None:
+        from scipy.optimize import linear_sum_assignment
+
+        boxes = np.asarray(boxes, np.float64).reshape(-1, 4)
+        scores = np.asarray(scores, np.float64).reshape(-1)
+        features = features if features is not None else [np.zeros(1)] * len(boxes)
+        cost = self.cost_matrix(frame, boxes, features)
+        matched_t, matched_d = set(), set()
+        if cost.size:
+            rows, cols = linear_sum_assignment(cost)
+            for r, c in zip(rows, cols, strict=True):
+                if cost[r, c] <= self.max_cost:
+                    self._match(self.live[r], frame, boxes[c], scores[c], features[c])
+                    matched_t.add(r)
+                    matched_d.add(c)
+        survivors = []
+        for i, s in enumerate(self.live):
+            if i not in matched_t:
+                s.misses += 1
+                if not s.confirmed:
+                    s.hits = 0
+                if (not s.confirmed and s.misses > 0) or s.misses > self.max_age:
+                    if s.confirmed:
+                        self.done.append(s)
+                    continue
+            survivors.append(s)
+        self.live = survivors
+        for j in range(len(boxes)):
+            if j not in matched_d and scores[j] >= self.birth_score:
+                t = Track(self.next_id)
+                self.next_id += 1
+                t.add(frame, boxes[j], scores[j])
+                self.live.append(_State(t, boxes[j].copy(), feature=features[j], last_frame=frame,
+                                        confirmed=self.min_hits <= 1))
+
+    def _match(self, s: _State, frame: int, box: np.ndarray, score: float, feature: np.ndarray) -> None:
+        gap = max(frame - s.last_frame, 1)
+        s.velocity = 0.5 * s.velocity + 0.5 * (box - s.box) / gap
+        s.box, s.last_frame, s.misses = box.copy(), frame, 0
+        s.feature = feature if s.feature is None else _unit(0.8 * s.feature + 0.2 * feature)
+        s.hits += 1
+        s.confirmed = s.confirmed or s.hits >= self.min_hits
+        s.track.add(frame, box, score)
+
+    def finish(self) -> list[Track]:
+        tracks = [s.track for s in self.done + [s for s in self.live if s.confirmed]]
+        tracks.sort(key=lambda t: (t.frames[0], t.id))
+        for new_id, t in enumerate(tracks, 1):  # ids 1.. in order of appearance
+            t.id = new_id
+        return tracks
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / max(np.linalg.norm(v), 1e-9)

@@ -1,0 +1,145 @@
+"""AVOT-style detector (Wilson & Lin's audio-visual object tracker, in the spirit of SSD): a small
+convolutional base over the frame, the frame's log-mel patch encoded and added to the visual
+features *before* the base network, class-agnostic objectness and box regression on anchors at
+three scales, non-maximum suppression.
+
+Input: ``image`` (B, 3, S, S) RGB in [0, 1] (the frame resized to S = 128, aspect not kept: boxes
+are scaled back per axis) and ``audio`` (B, 64, 25) log-mel patches of the mix at the frame's time.
+Output: ``scores`` (B, A) objectness logits and ``deltas`` (B, A, 4) SSD box offsets.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from mov3d.track.boxes import corners, decode, encode, iou_matrix, make_anchors, nms
+
+INPUT_SIZE = 128
+STRIDES = (8, 16, 32)
+SIZES = ((0.08, 0.14), (0.22, 0.32), (0.45, 0.65))
+ASPECTS = (1.0, 0.5, 2.0)
+
+
+def _block(c_in: int, c_out: int) -> nn.Sequential:
+    return nn.Sequential(nn.Conv2d(c_in, c_out, 3, stride=2, padding=1), nn.BatchNorm2d(c_out), nn.ReLU(),
+                         nn.Conv2d(c_out, c_out, 3, padding=1), nn.BatchNorm2d(c_out), nn.ReLU())
+
+
+class AVOTDetector(nn.Module):
+    """Args:
+        use_audio: fuse the audio patch (False: the visual-only ablation, same architecture less
+            the audio branch).
+        width: channels of the first block (doubled, then x1.5, ... in later blocks).
+    """
+
+    def __init__(self, use_audio: bool = True, width: int = 16, input_size: int = INPUT_SIZE):
+        super().__init__()
+        self.use_audio, self.width, self.input_size = use_audio, width, input_size
+        w = width
+        self.stem = nn.Sequential(nn.Conv2d(3, w, 3, stride=2, padding=1), nn.BatchNorm2d(w), nn.ReLU())  # S/2
+        self.audio_net = nn.Sequential(nn.Flatten(), nn.Linear(64 * 25, 64), nn.ReLU(), nn.Linear(64, w)) \
+            if use_audio else None
+        chans = (w, 2 * w, 4 * w, 6 * w, 8 * w)
+        self.blocks = nn.ModuleList(_block(chans[i], chans[i + 1]) for i in range(4))  # S/4, S/8, S/16, S/32
+        self.per_cell = len(ASPECTS) * len(SIZES[0])
+        self.heads = nn.ModuleList(nn.Conv2d(c, self.per_cell * 5, 3, padding=1) for c in chans[2:])
+        self.register_buffer("anchors", torch.from_numpy(make_anchors(input_size, STRIDES, SIZES, ASPECTS)),
+                             persistent=False)
+
+    def forward(self, image: torch.Tensor, audio: torch.Tensor | None = None) -> dict:
+        x = self.stem(image)
+        if self.audio_net is not None:
+            if audio is None:
+                audio = image.new_zeros(image.shape[0], 64, 25)
+            x = x + self.audio_net(audio)[:, :, None, None]  # audio fused before the base network
+        outs = []
+        for i, block in enumerate(self.blocks):
+            x = block(x)
+            if i >= 1:
+                h = self.heads[i - 1](x)  # (B, per_cell*5, n, n)
+                b, _, n, _ = h.shape
+                outs.append(h.view(b, self.per_cell, 5, n, n).permute(0, 3, 4, 1, 2).reshape(b, -1, 5))
+        out = torch.cat(outs, 1)
+        return {"scores": out[..., 0], "deltas": out[..., 1:]}
+
+    def constructor_args(self) -> dict:
+        return {"use_audio": self.use_audio, "width": self.width, "input_size": self.input_size}
+
+    @torch.no_grad()
+    def detect(self, images: np.ndarray, audio: np.ndarray | None, sizes: list[tuple[int, int]] | tuple[int, int],
+               *, score_threshold: float = 0.5, iou_threshold: float = 0.45) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Detections per frame: ``(boxes (k, 4) in the original frame's pixels, scores (k,))``.
+
+        images: (B, S, S, 3) uint8 frames already resized to S (:func:`prepare_frame`); audio:
+        (B, 64, 25) or None; sizes: the original (width, height) of each frame (or one for all).
+        """
+        self.eval()
+        x = torch.from_numpy(np.ascontiguousarray(images)).permute(0, 3, 1, 2).float() / 255.0
+        a = torch.from_numpy(np.asarray(audio, np.float32)) if audio is not None and self.use_audio else None
+        out = self(x, a)
+        scores = torch.sigmoid(out["scores"]).numpy()
+        deltas = out["deltas"].numpy()
+        anchors = self.anchors.numpy()
+        if isinstance(sizes, tuple):
+            sizes = [sizes] * len(images)
+        results = []
+        for i in range(len(images)):
+            keep = np.flatnonzero(scores[i] >= score_threshold)
+            boxes = decode(deltas[i][keep], anchors[keep])
+            kept = nms(boxes, scores[i][keep], iou_threshold)
+            w, h = sizes[i]
+            sx, sy = w / self.input_size, h / self.input_size
+            b = boxes[kept] * np.array([sx, sy, sx, sy])
+            b = np.clip(b, 0, [w, h, w, h])
+            results.append((b, scores[i][keep][kept]))
+        return results
+
+
+def prepare_frame(rgb: np.ndarray, size: int = INPUT_SIZE) -> np.ndarray:
+    """(H, W, 3) uint8 -> (size, size, 3) uint8 (bilinear resize, aspect not kept)."""
+    from PIL import Image
+
+    return np.asarray(Image.fromarray(np.asarray(rgb, np.uint8)).resize((size, size), Image.BILINEAR))
+
+
+def match_anchors(gt_boxes: np.ndarray, anchors: np.ndarray, *, pos_iou: float = 0.5,
+                  neg_iou: float = 0.4) -> tuple[np.ndarray, np.ndarray]:
+    """SSD matching: labels (A,) 1 positive / 0 negative / -1 ignored, and regression targets (A, 4).
+    A gt box is positive for every anchor with IoU >= ``pos_iou`` and for its best anchor."""
+    n = len(anchors)
+    labels = np.zeros(n, np.int64)
+    targets = np.zeros((n, 4), np.float32)
+    if len(gt_boxes) == 0:
+        return labels, targets
+    iou = iou_matrix(corners(anchors), gt_boxes)  # (A, G)
+    best_gt = iou.argmax(1)
+    best = iou.max(1)
+    labels[(best >= neg_iou) & (best < pos_iou)] = -1
+    labels[best >= pos_iou] = 1
+    forced = iou.argmax(0)  # each gt's best anchor
+    labels[forced] = 1
+    best_gt[forced] = np.arange(len(gt_boxes))
+    pos = labels == 1
+    targets[pos] = encode(gt_boxes[best_gt[pos]], anchors[pos])
+    return labels, targets
+
+
+def detection_loss(out: dict, labels: torch.Tensor, targets: torch.Tensor, neg_ratio: int = 3) -> dict:
+    """SSD loss: objectness BCE over positives and the hardest ``neg_ratio``× negatives (at least
+    16 per image), smooth-L1 box regression over positives; both divided by the positives."""
+    scores, deltas = out["scores"], out["deltas"]
+    pos = labels == 1
+    neg = labels == 0
+    bce = F.binary_cross_entropy_with_logits(scores, pos.float(), reduction="none")
+    hard = bce.detach().masked_fill(~neg, -1.0)
+    n_pos = pos.sum(1, keepdim=True)
+    n_neg = torch.clamp(neg_ratio * n_pos, min=16)
+    rank = hard.argsort(1, descending=True).argsort(1)
+    chosen = neg & (rank < n_neg)
+    denom = torch.clamp(n_pos.sum().float(), min=1.0)
+    cls = (bce * (pos | chosen).float()).sum() / denom
+    reg = F.smooth_l1_loss(deltas[pos], targets[pos], reduction="sum") / denom if pos.any() else deltas.sum() * 0
+    return {"objectness": cls, "box": reg}

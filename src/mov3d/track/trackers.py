@@ -1,0 +1,163 @@
+"""The trackers behind one interface: ``track_video(video, tracker=...) -> TrackSet``.
+
+- ``gt``: the boxes of a generated sample's ``meta.json`` (what the paper trained with).
+- ``avot``: the AVOT-style detector (:mod:`mov3d.track.detector`) on every frame, with the mix's
+  log-mel patch at the frame's time, associated into tracks by :class:`~mov3d.track.associate.Associator`.
+  ``avot-noaudio``: the same with a detector trained without audio.
+- ``opencv``: OpenCV's CSRT correlation-filter tracker, one per object, started from the first
+  frame with detections (the paper's comparison point); a lost object is not re-acquired.
+
+Frames are streamed (a long or 4K video costs a few frames of memory; frames are downscaled to at
+most ``max_side`` pixels and boxes refer to the downscaled frames).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from mov3d.errors import MovError, UnknownNameError
+from mov3d.track.tracks import TrackSet, from_meta
+
+TRACKERS = ("avot", "avot-noaudio", "opencv", "gt")
+CHUNK = 16
+
+
+def default_weights(use_audio: bool = True) -> Path:
+    """The detector weights shipped with the package."""
+    name = "detector.pt" if use_audio else "detector-noaudio.pt"
+    return Path(str(resources.files("mov3d") / "weights" / name))
+
+
+def find_meta(video: Path) -> dict | None:
+    """The ``meta.json`` beside a generated sample's video, if there is one."""
+    meta = Path(video).parent / "meta.json"
+    if meta.is_file():
+        try:
+            return json.loads(meta.read_text())
+        except json.JSONDecodeError:
+            return None
+    return None
+
+
+def track_video(video: str | os.PathLike, tracker: str = "avot", *, weights: str | os.PathLike | None = None,
+                use_audio: bool = True, max_side: int = 1024, score_threshold: float = 0.5,
+                progress: bool = False, associator_options: dict | None = None) -> TrackSet:
+    """Find and follow the objects of ``video``. See the module docstring for the trackers."""
+    from mov3d.scenes.video import VideoReader
+
+    if tracker not in TRACKERS:
+        raise UnknownNameError(f"unknown tracker {tracker!r}; known: {', '.join(TRACKERS)}")
+    video = Path(video)
+    if tracker == "gt":
+        meta = find_meta(video)
+        if meta is None:
+            raise MovError(f"--tracker gt needs a generated sample (meta.json beside {video.name}); "
+                           "use --tracker avot or opencv for other videos")
+        return from_meta(meta)
+    reader = VideoReader(video, max_side=max_side)
+    notes = []
+    audio = reader.audio(44100) if use_audio and tracker != "avot-noaudio" else None
+    if use_audio and reader.has_audio is False:
+        notes.append("the video has no audio track: visual-only tracking")
+    if tracker == "avot-noaudio":
+        use_audio = False
+    from mov3d.track.train import load_detector
+
+    detector = load_detector(weights or default_weights(use_audio and tracker != "avot-noaudio"))
+    if tracker == "opencv":
+        return _opencv(reader, detector, audio, score_threshold, progress, notes)
+    return _avot(reader, detector, audio, score_threshold, progress, notes, associator_options or {})
+
+
+def _frames_with_audio(reader, audio, size: int, progress: bool):
+    """Yield chunks ``(times, rgbs, inputs (n, S, S, 3), patches (n, 64, 25))``."""
+    from tqdm import tqdm
+
+    from mov3d.track.audio import clip_reference, patches_at
+    from mov3d.track.detector import prepare_frame
+
+    ref = clip_reference(audio, 44100) if audio is not None else 1.0
+    times, rgbs = [], []
+    bar = tqdm(desc="tracking", unit="frame", disable=not progress)
+
+    def flush():
+        inputs = np.stack([prepare_frame(f, size) for f in rgbs])
+        patches = patches_at(audio, 44100, times, ref)
+        bar.update(len(rgbs))
+        return list(times), list(rgbs), inputs, patches
+
+    for t, rgb in reader.frames():
+        times.append(t)
+        rgbs.append(rgb)
+        if len(rgbs) == CHUNK:
+            yield flush()
+            times, rgbs = [], []
+    if rgbs:
+        yield flush()
+    bar.close()
+
+
+def _avot(reader, detector, audio, score_threshold, progress, notes, options) -> TrackSet:
+    from mov3d.track.associate import Associator, appearance
+
+    assoc = Associator(**options)
+    all_times: list[float] = []
+    size = tuple(reader.out_size)
+    for times, rgbs, inputs, patches in _frames_with_audio(reader, audio, detector.input_size, progress):
+        dets = detector.detect(inputs, patches if audio is not None else None, size,
+                               score_threshold=score_threshold)
+        for t, rgb, (boxes, scores) in zip(times, rgbs, dets, strict=True):
+            frame = len(all_times)
+            all_times.append(t)
+            assoc.update(frame, boxes, scores, [appearance(rgb, b) for b in boxes])
+    name = "avot" if detector.use_audio else "avot-noaudio"
+    return TrackSet(assoc.finish(), all_times, size, name, notes)
+
+
+def _opencv(reader, detector, audio, score_threshold, progress, notes) -> TrackSet:
+    try:
+        import cv2
+    except ImportError:  # pragma: no cover - a dependency of the package
+        raise MovError("the opencv tracker needs opencv-contrib-python-headless") from None
+    from mov3d.track.tracks import Track
+
+    size = tuple(reader.out_size)
+    trackers: list[tuple[object, Track]] = []
+    all_times: list[float] = []
+    started = False
+    for times, rgbs, inputs, patches in _frames_with_audio(reader, audio, detector.input_size, progress):
+        dets = None if started else detector.detect(inputs, patches if audio is not None else None, size,
+                                                    score_threshold=max(score_threshold, 0.6))
+        for i, (t, rgb) in enumerate(zip(times, rgbs, strict=True)):
+            frame = len(all_times)
+            all_times.append(t)
+            bgr = np.ascontiguousarray(rgb[:, :, ::-1])
+            if not started:
+                boxes, scores = dets[i]
+                if len(boxes):
+                    for b, s in zip(boxes, scores, strict=True):
+                        x0, y0, x1, y1 = b
+                        tr = cv2.TrackerCSRT_create()
+                        tr.init(bgr, (int(x0), int(y0), max(int(x1 - x0), 1), max(int(y1 - y0), 1)))
+                        track = Track(len(trackers) + 1)
+                        track.add(frame, b, float(s))
+                        trackers.append((tr, track))
+                    started = True
+                continue
+            for entry in trackers:
+                tr, track = entry
+                if tr is None:
+                    continue
+                ok, (x, y, w, h) = tr.update(bgr)
+                if ok and w > 0 and h > 0:
+                    track.add(frame, [x, y, x + w, y + h], 1.0)
+                else:
+                    trackers[trackers.index(entry)] = (None, track)  # lost: CSRT does not re-acquire
+    if not started:
+        notes.append("no object was detected in any frame")
+    return TrackSet([t for _, t in trackers], all_times, size, "opencv", notes)

@@ -1,0 +1,155 @@
+"""Training the AVOT-style detector on a scene dataset (``mov3d train-tracker``).
+
+Adam, a fixed seed, horizontal-flip augmentation; each epoch is validated by the detection F1 at
+IoU 0.5 (score threshold 0.5). The run folder holds ``config.json``, ``log.csv`` and
+``detector.pt`` (constructor arguments + weights, loadable with ``weights_only=True``).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from mov3d.errors import MovError, ParameterError
+
+
+@dataclass
+class DetectorConfig:
+    data: str = ""
+    use_audio: bool = True
+    width: int = 16
+    input_size: int = 128
+    epochs: int = 6
+    batch_size: int = 32
+    lr: float = 2e-3
+    seed: int = 0
+    frame_step: int = 2
+
+    def validate(self) -> DetectorConfig:
+        if self.epochs < 1 or self.batch_size < 1 or self.frame_step < 1 or not self.lr > 0 or self.width < 4:
+            raise ParameterError("epochs, batch_size, lr, frame_step must be positive and width >= 4")
+        if self.input_size % 32:
+            raise ParameterError(f"input_size must be a multiple of 32, got {self.input_size}")
+        return self
+
+
+def detection_f1(model, data, *, score_threshold: float = 0.5, iou: float = 0.5, batch_size: int = 64) -> dict:
+    """Precision, recall and F1 of the detections against the visible ground-truth boxes."""
+    import torch
+
+    from mov3d.track.boxes import iou_matrix
+
+    tp = fp = fn = 0
+    size = (data.size, data.size)
+    for start in range(0, len(data), batch_size):
+        idx = range(start, min(start + batch_size, len(data)))
+        images = np.stack([data.arrays[data.items[i][0]]["frames"][data.items[i][1]] for i in idx])
+        audio = np.stack([data.arrays[data.items[i][0]]["patches"][data.items[i][1]] for i in idx])
+        with torch.no_grad():
+            dets = model.detect(images, audio.astype(np.float32), size, score_threshold=score_threshold)
+        for i, (boxes, _) in zip(idx, dets, strict=True):
+            gt = data.gt_boxes(i)
+            matched = _greedy_matches(iou_matrix(boxes, gt), iou)
+            tp += matched
+            fp += len(boxes) - matched
+            fn += len(gt) - matched
+    precision = tp / max(tp + fp, 1)
+    recall = tp / max(tp + fn, 1)
+    return {"precision": precision, "recall": recall, "f1": 2 * precision * recall / max(precision + recall, 1e-9)}
+
+
+def _greedy_matches(iou: np.ndarray, threshold: float) -> int:
+    from scipy.optimize import linear_sum_assignment
+
+    if iou.size == 0:
+        return 0
+    rows, cols = linear_sum_assignment(-iou)
+    return int((iou[rows, cols] >= threshold).sum())
+
+
+def train_detector(config: DetectorConfig, out: str | os.PathLike, *, progress: bool = True) -> dict:
+    """Train and save ``out/detector.pt``; returns the last validation figures."""
+    import torch
+    from tqdm import tqdm
+
+    from mov3d.fileio import atomic_file
+    from mov3d.track.data import DetectionDataset
+    from mov3d.track.detector import AVOTDetector, detection_loss
+
+    config.validate()
+    out = Path(out)
+    torch.manual_seed(config.seed)
+    train = DetectionDataset(config.data, "train", size=config.input_size, augment=True, seed=config.seed,
+                             frame_step=config.frame_step)
+    try:
+        val = DetectionDataset(config.data, "val", size=config.input_size)
+    except MovError:
+        val = None
+    model = AVOTDetector(config.use_audio, config.width, config.input_size)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
+    steps = config.epochs * -(-len(train) // config.batch_size)
+    schedule = torch.optim.lr_scheduler.OneCycleLR(optimizer, config.lr, total_steps=steps, pct_start=0.15)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(json.dumps(asdict(config), indent=2) + "\n")
+    metrics: dict = {}
+    with open(out / "log.csv", "w", newline="") as fh:
+        log = csv.writer(fh)
+        log.writerow(["epoch", "train_loss", "precision", "recall", "f1"])
+        for epoch in range(config.epochs):
+            train.set_epoch(epoch)
+            loader = torch.utils.data.DataLoader(train, config.batch_size, shuffle=True,
+                                                 generator=torch.Generator().manual_seed(config.seed * 100 + epoch))
+            model.train()
+            total = count = 0.0
+            bar = tqdm(loader, desc=f"detector {epoch + 1}/{config.epochs}", disable=not progress)
+            for batch in bar:
+                parts = detection_loss(model(batch["image"], batch["audio"]), batch["labels"], batch["targets"])
+                loss = parts["objectness"] + parts["box"]
+                if not torch.isfinite(loss):
+                    raise MovError(f"the detector loss became {loss.item()} in epoch {epoch + 1}; lower --lr")
+                optimizer.zero_grad()
+                loss.backward()
+                optimizer.step()
+                schedule.step()
+                total += loss.item() * len(batch["image"])
+                count += len(batch["image"])
+                bar.set_postfix(loss=f"{loss.item():.3f}")
+            metrics = detection_f1(model, val) if val is not None else {}
+            log.writerow([epoch + 1, round(total / max(count, 1), 5), *[round(metrics.get(k, float("nan")), 4)
+                                                                       for k in ("precision", "recall", "f1")]])
+            fh.flush()
+    with atomic_file(out / "detector.pt") as tmp:
+        torch.save({"kind": "mov3d-detector", "args": model.constructor_args(), "config": asdict(config),
+                    "metrics": metrics, "state_dict": model.state_dict()}, tmp)
+    return metrics
+
+
+def load_detector(path: str | os.PathLike):
+    """An :class:`~mov3d.track.detector.AVOTDetector` from ``detector.pt``; clear errors otherwise."""
+    import pickle
+    import zipfile
+
+    import torch
+
+    from mov3d.track.detector import AVOTDetector
+
+    path = Path(path)
+    if not path.is_file():
+        raise MovError(f"detector weights not found: {path}")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except (RuntimeError, pickle.UnpicklingError, zipfile.BadZipFile, EOFError, ValueError) as exc:
+        raise MovError(f"{path} is not readable detector weights ({type(exc).__name__})") from None
+    if not isinstance(ckpt, dict) or ckpt.get("kind") != "mov3d-detector":
+        raise MovError(f"{path} is not mov3d detector weights (train them with `mov3d train-tracker`)")
+    model = AVOTDetector(**ckpt["args"])
+    try:
+        model.load_state_dict(ckpt["state_dict"])
+    except RuntimeError as exc:
+        raise MovError(f"{path}: the weights do not fit the detector ({exc})") from None
+    return model.eval()

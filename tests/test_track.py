@@ -1,0 +1,120 @@
+import numpy as np
+import pytest
+
+from mov3d.errors import MovError
+from mov3d.track.associate import Associator, appearance
+from mov3d.track.boxes import corners, decode, encode, iou_matrix, make_anchors, nms
+from mov3d.track.evaluate import accumulate, match_tracks, summarize
+from mov3d.track.onsets import assign_onsets, onset_accuracy
+from mov3d.track.tracks import Track, TrackSet, from_meta, read_mot
+
+
+def test_iou_by_hand():
+    a = [[0, 0, 10, 10]]
+    b = [[5, 0, 15, 10], [20, 20, 30, 30], [0, 0, 10, 10], [3, 3, 3, 8]]
+    # overlap 5x10 = 50, union 150; disjoint; identical; empty box
+    assert np.allclose(iou_matrix(a, b), [[50 / 150, 0.0, 1.0, 0.0]])
+
+
+def test_nms_keeps_the_best_of_each_cluster():
+    boxes = [[0, 0, 10, 10], [1, 0, 11, 10], [50, 50, 60, 60], [0, 1, 10, 11]]
+    scores = [0.8, 0.9, 0.7, 0.3]
+    assert nms(boxes, scores, 0.5).tolist() == [1, 2]
+
+
+def test_anchor_encoding_round_trip(rng):
+    anchors = make_anchors(128, (8, 16, 32), ((0.1, 0.2), (0.3, 0.4), (0.5, 0.7)))
+    assert anchors.shape == ((16 * 16 + 8 * 8 + 4 * 4) * 6, 4)
+    boxes = corners(anchors) + rng.uniform(-3, 3, size=(len(anchors), 4))
+    boxes[:, 2:] = np.maximum(boxes[:, 2:], boxes[:, :2] + 1)
+    assert np.allclose(decode(encode(boxes, anchors), anchors), boxes, atol=1e-3)
+
+
+def _moving(id_, start, velocity, n, size=20):
+    t = Track(id_, label=f"obj{id_ - 1}")
+    for f in range(n):
+        x, y = np.asarray(start) + f * np.asarray(velocity)
+        t.add(f, [x, y, x + size, y + size])
+    return t
+
+
+def test_mot_and_json_round_trip(tmp_path):
+    tracks = TrackSet([_moving(1, (0, 0), (2, 1), 5), _moving(2, (50, 50), (-1, 0), 3)], [i / 30 for i in range(5)],
+                      (128, 96), "gt")
+    tracks.write_mot(tmp_path / "t.txt")
+    back = read_mot(tmp_path / "t.txt", tracks.times, tracks.size)
+    assert [t.frames for t in back.tracks] == [t.frames for t in tracks.tracks]
+    assert np.allclose(back.tracks[0].boxes, tracks.tracks[0].boxes)
+    first = (tmp_path / "t.txt").read_text().splitlines()[0]
+    assert first.startswith("1,1,0.00,0.00,20.00,20.00,")  # 1-based frame, x, y, w, h
+    tracks.write_json(tmp_path / "t.json")
+    again = TrackSet.read_json(tmp_path / "t.json")
+    assert again.to_dict() == tracks.to_dict()
+    (tmp_path / "bad.json").write_text("{}")
+    with pytest.raises(MovError):
+        TrackSet.read_json(tmp_path / "bad.json")
+
+
+def _frame(boxes_colours, size=(120, 160)):
+    img = np.zeros((*size, 3), np.uint8)
+    for (x0, y0, x1, y1), colour in boxes_colours:
+        img[int(y0):int(y1), int(x0):int(x1)] = colour
+    return img
+
+
+def test_association_keeps_identities_through_a_crossing_and_an_occlusion():
+    # Two objects cross; the red one is missed for 4 frames (occluded) and must come back as itself.
+    n = 30
+    red = [[10 + 4 * f, 40, 30 + 4 * f, 60] for f in range(n)]
+    blue = [[130 - 4 * f, 44, 150 - 4 * f, 64] for f in range(n)]
+    assoc = Associator()
+    for f in range(n):
+        dets = [(blue[f], (0, 0, 255))] + ([] if 12 <= f < 16 else [(red[f], (255, 0, 0))])
+        img = _frame(dets)
+        boxes = [b for b, _ in dets]
+        assoc.update(f, boxes, [0.9] * len(boxes), [appearance(img, b) for b in boxes])
+    tracks = assoc.finish()
+    assert len(tracks) == 2
+    by_start = {round(t.boxes[0][0]): t for t in tracks}
+    red_track, blue_track = by_start[10], by_start[130]
+    assert len(blue_track) == n and len(red_track) == n - 4
+    assert all(t.boxes[i][0] < 100 for t in (red_track,) for i in range(5))
+    assert red_track.box_at(20)[0] == red[20][0]  # re-identified after the gap
+
+
+def test_clear_mot_perfect_and_swapped():
+    gt = TrackSet([_moving(1, (0, 0), (2, 0), 10), _moving(2, (0, 60), (2, 0), 10)], [i / 30 for i in range(10)],
+                  (100, 100), "gt")
+    assert summarize(accumulate(gt, gt))["mota"] == pytest.approx(1.0)
+    # a hypothesis that swaps the two identities half-way: 2 switches
+    a, b = Track(1), Track(2)
+    for f in range(10):
+        top, bottom = gt.tracks[0].boxes[f], gt.tracks[1].boxes[f]
+        a.add(f, top if f < 5 else bottom)
+        b.add(f, bottom if f < 5 else top)
+    row = summarize(accumulate(gt, TrackSet([a, b], gt.times, gt.size)))
+    assert row["num_switches"] == 2 and row["mota"] == pytest.approx(1 - 2 / 20)
+    assert row["box_iou"] == pytest.approx(1.0)
+    assert match_tracks(gt, gt) == {1: "obj0", 2: "obj1"}
+
+
+def test_onset_goes_to_the_track_that_changed_direction():
+    times = [i / 30 for i in range(30)]
+    still = _moving(1, (0, 0), (0, 0), 30)
+    bounce = Track(2, label="obj1")
+    for f in range(30):  # falls, then bounces at frame 15
+        y = 5 * f if f <= 15 else 75 - 5 * (f - 15)
+        bounce.add(f, [60, y, 80, y + 20])
+    tracks = TrackSet([still, bounce], times, (120, 120))
+    (a,) = assign_onsets(tracks, [15 / 30])
+    assert a.track_id == 2 and a.confidence > 0.9
+    meta = {"objects": [{"name": "obj0", "impacts": []}, {"name": "obj1", "impacts": [{"time_s": 0.5,
+                                                                                       "other": "floor"}]}]}
+    assert onset_accuracy([a], meta, {1: "obj0", 2: "obj1"})["accuracy"] == 1.0
+
+
+def test_ground_truth_tracks_from_meta():
+    meta = {"n_frames": 3, "fps": 30, "config": {"width": 64, "height": 48},
+            "objects": [{"name": "obj0", "boxes": [[0, 0, 5, 5], [0, 0, 0, 0], [1, 1, 6, 6]]}]}
+    tracks = from_meta(meta)
+    assert tracks.tracks[0].frames == [0, 2] and tracks.size == (64, 48)

@@ -1,0 +1,135 @@
+"""The detector, the trackers over real (generated) videos, and bad video input."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from mov3d.datasets.synth import synth
+from mov3d.errors import MovError
+from mov3d.scenes.sample import SceneConfig
+from mov3d.scenes.video import write_video
+from mov3d.track.boxes import corners, iou_matrix
+from mov3d.track.detector import AVOTDetector, detection_loss, match_anchors
+from mov3d.track.trackers import track_video
+from mov3d.track.train import DetectorConfig, load_detector, train_detector
+
+
+@pytest.fixture(scope="module")
+def scenes(tmp_path_factory):
+    root = tmp_path_factory.mktemp("trk") / "ds"
+    config = SceneConfig(objects=(1, 2), width=96, height=96, duration_s=1.0, fps=15, res=16, mesh_res=24,
+                         categories=["table", "mug", "hollow_box"], split_fractions=(0.5, 0.5, 0.0))
+    synth("scenes", root, n=4, seed=3, config=config, progress=False)
+    return root
+
+
+@pytest.fixture(scope="module")
+def weights(scenes, tmp_path_factory):
+    out = tmp_path_factory.mktemp("det")
+    train_detector(DetectorConfig(data=str(scenes), width=4, epochs=2, batch_size=8, frame_step=1), out,
+                   progress=False)
+    return out / "detector.pt"
+
+
+def test_anchor_matching_marks_each_box_best_anchor():
+    det = AVOTDetector(width=4)
+    anchors = det.anchors.numpy()
+    gt = np.array([[10.0, 20.0, 40.0, 60.0], [70.0, 70.0, 120.0, 110.0]])
+    labels, targets = match_anchors(gt, anchors)
+    iou = iou_matrix(corners(anchors), gt)
+    assert labels[iou.argmax(0)].tolist() == [1, 1]
+    assert set(np.unique(labels)) <= {-1, 0, 1}
+    forced = set(iou.argmax(0).tolist())
+    positives = set(np.flatnonzero(labels == 1).tolist())
+    assert positives == forced | set(np.flatnonzero(iou.max(1) >= 0.5).tolist())
+    assert np.all(labels[(iou.max(1) >= 0.4) & (iou.max(1) < 0.5)] != 0)  # the grey zone is never negative
+    neg = labels == 0
+    assert np.all(iou.max(1)[neg] < 0.4) and np.all(targets[~(labels == 1)] == 0)
+
+
+def test_detector_shapes_and_gradients():
+    for use_audio in (True, False):
+        det = AVOTDetector(use_audio=use_audio, width=4)
+        out = det(torch.rand(2, 3, 128, 128), torch.rand(2, 64, 25))
+        assert out["scores"].shape == (2, len(det.anchors)) and out["deltas"].shape == (2, len(det.anchors), 4)
+        labels = torch.zeros(2, len(det.anchors), dtype=torch.long)
+        labels[:, :5] = 1
+        parts = detection_loss(out, labels, torch.zeros(2, len(det.anchors), 4))
+        (parts["objectness"] + parts["box"]).backward()
+        assert all(p.grad is not None for p in det.parameters())
+    # audio reaches the detection: changing the patch changes the scores
+    det = AVOTDetector(width=4).eval()
+    image = torch.rand(1, 3, 128, 128)
+    assert not torch.allclose(det(image, torch.zeros(1, 64, 25))["scores"], det(image, torch.ones(1, 64, 25))["scores"])
+
+
+def test_training_reduces_the_loss_and_weights_load(weights):
+    rows = (weights.parent / "log.csv").read_text().splitlines()[1:]
+    losses = [float(r.split(",")[1]) for r in rows]
+    assert losses[-1] < losses[0]
+    det = load_detector(weights)
+    assert det.width == 4 and not det.training
+
+
+def test_bad_weights(tmp_path):
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(MovError, match="not readable"):
+        load_detector(bad)
+    torch.save({"kind": "something else"}, tmp_path / "other.pt")
+    with pytest.raises(MovError, match="not mov3d detector"):
+        load_detector(tmp_path / "other.pt")
+
+
+@pytest.mark.parametrize("tracker", ["avot", "opencv", "gt"])
+def test_trackers_run_on_a_generated_video(scenes, weights, tracker):
+    video = sorted(scenes.glob("scene_*/video.mp4"))[0]
+    tracks = track_video(video, tracker, weights=weights, score_threshold=0.3)
+    meta = json.loads((video.parent / "meta.json").read_text())
+    assert tracks.n_frames == meta["n_frames"] and tracks.size == (96, 96)
+    for t in tracks.tracks:
+        assert t.frames == sorted(t.frames) and all(0 <= f < tracks.n_frames for f in t.frames)
+        b = np.asarray(t.boxes)
+        assert np.all(b[:, 2] >= b[:, 0]) and np.all(b[:, 0] >= -1) and np.all(b[:, 2] <= 97)
+    if tracker == "gt":
+        assert len(tracks.tracks) == len(meta["objects"])
+
+
+def test_track_cli_writes_everything(scenes, weights, tmp_path):
+    from mov3d.cli import main
+
+    video = sorted(scenes.glob("scene_*/video.mp4"))[0]
+    assert main(["track", str(video), "--out", str(tmp_path / "t"), "--weights", str(weights), "--quiet"]) == 0
+    for name in ("tracks.txt", "tracks.json", "tracks.png", "summary.json"):
+        assert (tmp_path / "t" / name).is_file()
+    summary = json.loads((tmp_path / "t" / "summary.json").read_text())
+    assert "vs_ground_truth" in summary and "onsets" in summary
+
+
+def test_bad_videos(tmp_path, scenes, weights):
+    not_video = tmp_path / "notes.mp4"
+    not_video.write_text("hello")
+    with pytest.raises(MovError):
+        track_video(not_video, "avot", weights=weights)
+    empty = tmp_path / "empty.mp4"
+    empty.write_bytes(b"")
+    with pytest.raises(MovError):
+        track_video(empty, "avot", weights=weights)
+    good = sorted(scenes.glob("scene_*/video.mp4"))[0].read_bytes()
+    truncated = tmp_path / "truncated.mp4"
+    truncated.write_bytes(good[: len(good) // 2])
+    with pytest.raises(MovError, match="not a readable video"):  # the moov atom is at the end: cut off
+        track_video(truncated, "avot", weights=weights)
+    with pytest.raises(MovError, match="gt needs a generated sample"):
+        track_video(not_video, "gt")
+
+
+def test_silent_and_large_video(tmp_path, weights):
+    frames = np.zeros((4, 2160, 3840, 3), np.uint8)
+    frames[:, 800:1400, 1500:2300] = 200
+    write_video(tmp_path / "4k.mp4", frames, fps=30)
+    tracks = track_video(tmp_path / "4k.mp4", "avot", weights=weights, max_side=512)
+    assert tracks.size == (512, 288) and tracks.n_frames == 4
+    assert any("no audio" in n for n in tracks.notes)
