@@ -36,5 +36,11 @@ if [[ "${MOV3D_NO_CHOLMOD:-0}" != 1 ]] && ! .venv/bin/python -c "import sksparse
   .venv/bin/python -m pip install --quiet "scikit-sparse==0.4.16" \
     || echo "CHOLMOD not installed: modal analysis uses SciPy's SuperLU (slower, same results)" >&2
 fi
+# The report test opens report.html in headless Chromium (Debian's package); without it that one
+# test is skipped.
+if [[ -n "$extras" ]] && ! command -v chromium >/dev/null && command -v apt-get >/dev/null && [[ "$(id -u)" == 0 ]]; then
+  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) \
+    || echo "could not apt-get install chromium: the report's browser test will be skipped" >&2
+fi
 echo "$want" > "$stamp"
 echo "mov3d installed in .venv ($(.venv/bin/mov3d --version))"

@@ -350,6 +350,25 @@ def cmd_track(args) -> int:
     return 0
 
 
+def cmd_reconstruct(args) -> int:
+    from mov3d.reconstruct import reconstruct
+
+    result = reconstruct(args.video, args.out, model=args.model, tracker=args.tracker, weights=args.weights,
+                         threshold=args.threshold, max_side=args.max_side, progress=not args.quiet)
+    for note in result["notes"]:
+        print(f"note: {note}")
+    for obj in result["objects"]:
+        truth = obj.get("ground_truth")
+        extra = f" (truth: {truth['category']}, {truth['material']}, IoU {truth.get('iou', float('nan')):.3f})" \
+            if truth else ""
+        print(f"  {obj['name']}: track {obj['track']}, {obj['frames']} frames, material "
+              f"{obj.get('material', '?')}, {obj['occupied_voxels']} voxels{extra}")
+    t = result["timings_s"]
+    print(f"{len(result['objects'])} object(s) in {sum(t.values()):.1f} s (video {result['duration_s']:.1f} s, "
+          f"real-time factor {result['real_time_factor']:.2f}) -> {Path(args.out) / 'report.html'}")
+    return 0
+
+
 def cmd_train_tracker(args) -> int:
     from mov3d.track.train import DetectorConfig, train_detector
 
@@ -526,6 +545,21 @@ def build_parser() -> argparse.ArgumentParser:
     trk.add_argument("--max-side", type=int, default=1024, help="downscale frames to at most this many pixels")
     trk.add_argument("--quiet", action="store_true")
     trk.set_defaults(func=cmd_track)
+
+    rec = sub.add_parser("reconstruct", help="video -> per-object voxels, mesh, material + report.html",
+                         description="Track the objects of VIDEO, reconstruct each with 3D-MOV and write "
+                                     "OUT/objK.npz (occupancy probabilities), objK.ply (mesh), result.json and "
+                                     "report.html (opens offline in a browser).")
+    rec.add_argument("video", metavar="VIDEO", help="any video PyAV reads; its soundtrack is used when present")
+    rec.add_argument("--out", required=True, help="output folder")
+    rec.add_argument("--model", default=None, help="a 3D-MOV checkpoint (default: the shipped AV model)")
+    rec.add_argument("--tracker", default="avot", choices=["avot", "avot-noaudio", "opencv", "gt"])
+    rec.add_argument("--weights", default=None, help="detector weights (default: the shipped ones)")
+    rec.add_argument("--threshold", type=float, default=None,
+                     help="occupancy threshold for the mesh (default: the model's, chosen on validation data)")
+    rec.add_argument("--max-side", type=int, default=1024, help="downscale frames to at most this many pixels")
+    rec.add_argument("--quiet", action="store_true")
+    rec.set_defaults(func=cmd_reconstruct)
 
     ttr = sub.add_parser("train-tracker", help="train the AVOT-style detector on a scene dataset",
                          description="Train the detector used by `mov3d track --tracker avot` on a dataset made by "

@@ -17,6 +17,15 @@ from pathlib import Path
 from mov3d.errors import MovError
 
 
+def check_writable_dir(path: str | os.PathLike) -> None:
+    """Fail early, with a clear :class:`MovError`, when the output folder ``path`` could not be
+    written (before minutes of work, not after)."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise MovError(f"cannot write folder {path}: a file of that name exists")
+    _check_parent(path)
+
+
 def _check_parent(path: Path) -> None:
     parent = path.parent if str(path.parent) else Path(".")
     if parent.exists() and not parent.is_dir():

@@ -72,3 +72,31 @@ def save_voxel_preview(path: str | os.PathLike, occupancy: np.ndarray, *, title:
 
     mesh = occupancy_to_mesh(occupancy)
     return save_mesh_preview(path, mesh.vertices, mesh.faces, title=title, size_px=size_px, **view)
+
+
+THREE_VIEWS = (("front", 0.0, -90.0), ("side", 0.0, 0.0), ("top", 90.0, -90.0))
+
+
+def save_three_views(path: str | os.PathLike, vertices: np.ndarray, faces: np.ndarray, *, title: str = "",
+                     size_px: int = 300) -> Path:
+    """Front, side and top views of a mesh in grid units, side by side in one PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=(3 * size_px / 100, size_px / 100 + (0.3 if title else 0)), dpi=100)
+    try:
+        for i, (name, elevation, azimuth) in enumerate(THREE_VIEWS):
+            ax = fig.add_subplot(1, 3, i + 1, projection="3d")
+            draw_mesh(ax, np.asarray(vertices, float), np.asarray(faces), elevation_deg=elevation,
+                      azimuth_deg=azimuth)
+            ax.set_title(name, fontsize=9)
+        if title:
+            fig.suptitle(title, fontsize=11)
+        fig.subplots_adjust(0, 0, 1, 0.88 if title else 0.95, wspace=0)
+        with atomic_file(path) as tmp:
+            fig.savefig(tmp, format="png")
+    finally:
+        plt.close(fig)
+    return Path(path)

@@ -1,0 +1,104 @@
+"""Tracking quality and speed on held-out generated scenes: CLEAR-MOT (MOTA, IDF1, ID switches, via
+``motmetrics``) and matched-box IoU for ``gt`` (the ceiling), ``avot``, ``avot-noaudio`` and
+``opencv``; by number of objects (1, 2, 3) and by whether the objects' boxes overlap in some frame
+(collisions and occlusions, where the paper says audio helps); onset-to-track association
+accuracy on scenes with 2-3 objects; frames per second of each tracker against the video's own
+frame rate (real-time factor), measured in the same run.
+
+    python -m benchmarks tracking --data SCENES [--splits val,test] [--weights W --weights-noaudio W2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def _occluded(meta: dict) -> bool:
+    from mov3d.track.boxes import iou_matrix
+
+    boxes = [np.asarray(o["amodal_boxes"], float) for o in meta["objects"]]
+    for f in range(meta["n_frames"]):
+        frame = np.stack([b[f] for b in boxes])
+        iou = iou_matrix(frame, frame)
+        np.fill_diagonal(iou, 0)
+        if iou.max() > 0.05:
+            return True
+    return False
+
+
+def run(argv: list[str]) -> dict:
+    import motmetrics as mm
+
+    from mov3d.datasets.torch_data import read_manifest
+    from mov3d.scenes.video import VideoReader
+    from mov3d.track.evaluate import accumulate, match_tracks, summarize
+    from mov3d.track.onsets import assign_onsets, detect_onsets, onset_accuracy
+    from mov3d.track.trackers import default_weights, track_video
+    from mov3d.track.tracks import from_meta
+
+    parser = argparse.ArgumentParser(prog="python -m benchmarks tracking", description=__doc__)
+    parser.add_argument("--data", required=True)
+    parser.add_argument("--splits", default="val,test")
+    parser.add_argument("--weights", default=None)
+    parser.add_argument("--weights-noaudio", default=None)
+    parser.add_argument("--trackers", default="gt,avot,avot-noaudio,opencv")
+    parser.add_argument("--max-scenes", type=int, default=0)
+    args = parser.parse_args(argv)
+    root = Path(args.data)
+    manifest = read_manifest(root)
+    names = [n for n, s in sorted(manifest["splits"].items()) if s in args.splits.split(",")
+             and (root / n / "meta.json").is_file()]
+    if args.max_scenes:
+        names = names[: args.max_scenes]
+    weights = {"avot": args.weights or default_weights(True), "avot-noaudio": args.weights_noaudio or
+               default_weights(False), "opencv": args.weights or default_weights(True), "gt": None}
+    trackers = args.trackers.split(",")
+    groups: dict[str, dict[str, object]] = {t: {} for t in trackers}
+    seconds = {t: 0.0 for t in trackers}
+    frames = 0
+    onsets = {t: {"matched": 0, "correct": 0, "onsets": 0} for t in trackers}
+    decode_s = 0.0
+    for name in names:
+        video = root / name / "video.mp4"
+        meta = json.loads((root / name / "meta.json").read_text())
+        gt = from_meta(meta)
+        frames += meta["n_frames"]
+        clock = time.perf_counter()
+        for _ in VideoReader(video).frames():
+            pass
+        decode_s += time.perf_counter() - clock
+        keys = ["all", f"{len(meta['objects'])} objects", "overlapping" if _occluded(meta) else "apart"]
+        y = VideoReader(video).audio(44100)
+        onset_times = detect_onsets(y, 44100) if y is not None else np.zeros(0)
+        for tracker in trackers:
+            clock = time.perf_counter()
+            hyp = track_video(video, tracker, weights=weights[tracker])
+            seconds[tracker] += time.perf_counter() - clock
+            for key in keys:
+                groups[tracker][key] = accumulate(gt, hyp, groups[tracker].get(key) or mm.MOTAccumulator(
+                    auto_id=True))
+            if len(meta["objects"]) >= 2:
+                acc = onset_accuracy(assign_onsets(hyp, onset_times), meta, match_tracks(gt, hyp))
+                for k in ("matched", "correct", "onsets"):
+                    onsets[tracker][k] += acc[k]
+    fps = meta["fps"] if names else 30
+    table = []
+    for tracker in trackers:
+        for key, acc in sorted(groups[tracker].items()):
+            row = summarize(acc)
+            table.append({"tracker": tracker, "scenes": key, **{k: round(v, 4) for k, v in row.items()}})
+    speed = {t: {"frames_per_s": round(frames / max(seconds[t], 1e-9), 1),
+                 "real_time_factor": round(frames / max(seconds[t], 1e-9) / fps, 2)} for t in trackers}
+    speed["decode only"] = {"frames_per_s": round(frames / max(decode_s, 1e-9), 1),
+                            "real_time_factor": round(frames / max(decode_s, 1e-9) / fps, 2)}
+    for t in trackers:
+        o = onsets[t]
+        o["accuracy"] = round(o["correct"] / o["matched"], 4) if o["matched"] else None
+    return {"benchmark": "tracking", "data": str(root), "scenes": len(names), "frames": frames,
+            "size": list(meta["config"]["width"] for _ in [0]) + [meta["config"]["height"]] if names else None,
+            "table": table, "onset_association": onsets, "speed": speed}

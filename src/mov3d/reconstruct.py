@@ -1,0 +1,233 @@
+"""``mov3d reconstruct VIDEO``: track every object, run 3D-MOV on each track, write what a person
+opens — per object ``objK.npz`` (occupancy probabilities), ``objK.ply`` (marching-cubes mesh),
+``objK_views.png`` (three views), ``objK_spectrogram.png``, the material with its probabilities;
+``result.json`` and ``report.html`` (an offline page: the frames with tracks, each object's sound
+and an interactive 3D view of its mesh).
+
+The model sees, per track, windows of its preset's length (4 frames for ``tiny``, 10 for
+``3d-mov``) of 84×84 grayscale crops and the aligned log-mel patches, with half-window stride; the
+occupancy and material probabilities are averaged over the windows.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from mov3d.errors import MovError
+
+
+def default_model() -> Path:
+    """The AV model shipped with the package."""
+    return Path(str(resources.files("mov3d") / "weights" / "3d-mov-av.pt"))
+
+
+def load_model(path: str | os.PathLike | None = None):
+    """(model, checkpoint) — a 3D-MOV checkpoint; clear errors for anything else."""
+    from mov3d.train.trainer import load_checkpoint
+
+    model, ckpt = load_checkpoint(path or default_model())
+    if ckpt["model_name"] != "3d-mov":
+        raise MovError(f"{path}: reconstruct needs a 3D-MOV model, this is {ckpt['model_name']!r}")
+    return model.eval(), ckpt
+
+
+def predict_object(model, window: int, crops: np.ndarray, patches: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """Occupancy probabilities (N, N, N) and material probabilities (n_materials,) or None for one
+    track's crops (F, 84, 84) and patches (F, 64, 25), averaged over half-overlapping windows."""
+    import torch
+
+    from mov3d.acoustics.spectrogram import pad_to_image
+
+    f = len(crops)
+    if f == 0:
+        raise MovError("a track without frames cannot be reconstructed")
+    idx = np.arange(f)
+    if f < window:  # repeat the last frame to fill one window
+        idx = np.concatenate([idx, np.full(window - f, f - 1)])
+    starts = list(range(0, len(idx) - window + 1, max(window // 2, 1)))
+    if starts[-1] != len(idx) - window:
+        starts.append(len(idx) - window)
+    windows = np.stack([idx[s:s + window] for s in starts])
+    frames = torch.from_numpy(crops[windows][:, :, None].astype(np.float32))
+    audio = torch.from_numpy(pad_to_image(patches[windows].astype(np.float32))[:, :, None])
+    with torch.no_grad():
+        out = model(frames, audio)
+    occupancy = torch.sigmoid(out["occupancy_logits"]).mean(0).numpy()
+    material = None
+    if out.get("material_logits") is not None:
+        material = torch.softmax(out["material_logits"], 1).mean(0).numpy()
+    return occupancy, material
+
+
+def _object_audio(video: Path, tracks, meta: dict | None, mix):
+    """Per track id: its own source where the video is a generated sample (tracks matched to the
+    ground-truth objects by overlap), else nothing (the mix is used)."""
+    from mov3d.acoustics.wav import read_wav
+
+    if meta is None:
+        return {}, {}
+    from mov3d.track.evaluate import match_tracks
+    from mov3d.track.tracks import from_meta
+
+    labels = {t.id: t.label for t in tracks.tracks if t.label} if tracks.tracker == "gt" else match_tracks(
+        from_meta(meta), tracks)
+    sources = {}
+    for tid, name in labels.items():
+        path = video.parent / "sources" / f"{name}.wav"
+        if path.is_file():
+            sources[tid] = read_wav(path)
+    return sources, labels
+
+
+def _mesh_json(mesh, color) -> str:
+    v = np.round(np.asarray(mesh.vertices, float) - 0.0, 4).ravel().tolist()
+    return json.dumps({"v": v, "f": np.asarray(mesh.faces).ravel().tolist(), "color": list(color)})
+
+
+def reconstruct(video: str | os.PathLike, out: str | os.PathLike, *, model: str | os.PathLike | None = None,
+                tracker: str = "avot", weights: str | os.PathLike | None = None, threshold: float | None = None,
+                max_side: int = 1024, progress: bool = True) -> dict:
+    """Run the whole pipeline on ``video`` and write ``out/``; returns the ``result.json`` content."""
+    from mov3d.fileio import atomic_dir, check_writable_dir
+    from mov3d.scenes.video import VideoReader
+    from mov3d.track.inputs import track_inputs
+    from mov3d.track.onsets import assign_onsets, detect_onsets
+    from mov3d.track.trackers import find_meta, track_video
+
+    video = Path(video)
+    check_writable_dir(out)
+    timings: dict[str, float] = {}
+    clock = time.perf_counter()
+    net, ckpt = load_model(model)
+    window = int(ckpt["config"].get("window") or 0)
+    if not window:
+        from mov3d.models.presets import get_preset
+
+        window = get_preset(ckpt["config"]["preset"])["window"]
+    timings["load_model_s"] = time.perf_counter() - clock
+    clock = time.perf_counter()
+    reader = VideoReader(video, max_side=max_side)
+    mix_signal = reader.audio(44100)
+    timings["decode_audio_s"] = time.perf_counter() - clock
+    clock = time.perf_counter()
+    tracks = track_video(video, tracker, weights=weights, max_side=max_side, progress=progress)
+    timings["tracking_s"] = time.perf_counter() - clock
+    notes = list(tracks.notes)
+    if not tracks.tracks:
+        raise MovError(f"{video}: no object was found (tracker {tracker}); nothing to reconstruct")
+    clock = time.perf_counter()
+    meta = find_meta(video)
+    sources, labels = _object_audio(video, tracks, meta, mix_signal)
+    inputs = track_inputs(video, tracks, sources=sources, mix=(mix_signal, 44100) if mix_signal is not None
+                          else None, max_side=max_side)
+    onsets = assign_onsets(tracks, detect_onsets(mix_signal, 44100)) if mix_signal is not None else []
+    timings["crops_and_audio_s"] = time.perf_counter() - clock
+    clock = time.perf_counter()
+    predictions = [predict_object(net, window, obj.crops, obj.patches) for obj in inputs]
+    timings["model_s"] = time.perf_counter() - clock
+    if mix_signal is None:
+        notes.append("no audio track: the audio input is silence, so the material is a guess")
+    level = float(threshold if threshold is not None else ckpt.get("threshold", 0.4))
+    clock = time.perf_counter()
+    material_names = _material_names(net)
+    gt_voxels = {}
+    if meta is not None:
+        from mov3d.shapes.grid import VoxelGrid
+
+        for o in meta["objects"]:
+            path = video.parent / "voxels" / f"{o['name']}.npz"
+            if path.is_file():
+                gt_voxels[o["name"]] = VoxelGrid.load(path).occupancy
+    objects = []
+    with atomic_dir(out) as tmp:
+        for k, (obj, (occ, mat)) in enumerate(zip(inputs, predictions, strict=True), 1):
+            objects.append(_write_object(tmp, k, obj, occ, mat, material_names, level, labels, sources,
+                                         mix_signal, onsets, meta, gt_voxels))
+        from mov3d.track.view import track_sheet
+
+        track_sheet(video, tracks, tmp / "tracks.png", max_side=max_side)
+        tracks.write_json(tmp / "tracks.json")
+        tracks.write_mot(tmp / "tracks.txt")
+        timings["writing_s"] = time.perf_counter() - clock
+        duration = tracks.times[-1] - tracks.times[0] + (1 / 30 if len(tracks.times) < 2 else
+                                                        np.median(np.diff(tracks.times)))
+        result = {"video": str(video), "tracker": tracks.tracker, "model": str(model or default_model()),
+                  "threshold": level, "frames": tracks.n_frames, "duration_s": round(float(duration), 3),
+                  "frame_size": list(tracks.size), "audio": mix_signal is not None, "notes": notes,
+                  "objects": objects,
+                  "onsets": [{"time_s": round(a.time_s, 4), "track": a.track_id, "confidence": round(a.confidence, 3)}
+                             for a in onsets],
+                  "timings_s": {k: round(v, 3) for k, v in timings.items()}}
+        total = sum(v for k, v in timings.items() if k != "load_model_s")
+        result["real_time_factor"] = round(float(duration) / max(total, 1e-9), 3)
+        (tmp / "result.json").write_text(json.dumps(result, indent=1) + "\n")
+        from mov3d.report.html import write_report
+
+        write_report(tmp, result)
+    return result
+
+
+def _material_names(model) -> list[str]:
+    from mov3d.acoustics.materials import MATERIAL_NAMES
+
+    n = model.material_head.out_features if getattr(model, "material_head", None) is not None else 0
+    return list(MATERIAL_NAMES)[:n]
+
+
+def _write_object(folder: Path, k: int, obj, occ, mat, material_names, level, labels, sources, mix, onsets,
+                  meta, gt_voxels) -> dict:
+    from mov3d.acoustics.spectrogram import save_spectrogram_png
+    from mov3d.shapes.grid import write_npz
+    from mov3d.shapes.voxelize import occupancy_to_mesh
+    from mov3d.viz import save_three_views
+
+    name = f"obj{k}"
+    write_npz(folder / f"{name}.npz", {"probability": occ.astype(np.float32), "threshold": np.float32(level)})
+    entry = {"name": name, "track": obj.track_id, "frames": len(obj.frames), "audio": obj.audio_source,
+             "occupied_voxels": int((occ >= level).sum())}
+    if (occ >= level).any():
+        mesh = occupancy_to_mesh(occ, level=level)
+        mesh.export(folder / f"{name}.ply")
+        save_three_views(folder / f"{name}_views.png", mesh.vertices, mesh.faces)
+        (folder / f"{name}_mesh.json").write_text(_mesh_json(mesh, (176, 184, 205)))
+        entry.update(mesh=f"{name}.ply", views=f"{name}_views.png", triangles=int(len(mesh.faces)))
+    else:
+        entry["mesh"] = None
+    if mat is not None:
+        order = np.argsort(-mat)
+        entry["material"] = material_names[order[0]]
+        entry["material_probabilities"] = {material_names[i]: round(float(mat[i]), 4) for i in order[:5]}
+    if obj.track_id in labels:
+        entry["ground_truth_object"] = labels[obj.track_id]
+        if meta is not None:
+            gt = next((o for o in meta["objects"] if o["name"] == labels[obj.track_id]), None)
+            if gt is not None:
+                entry["ground_truth"] = {"category": gt["category"], "material": gt["material"]}
+                truth = gt_voxels.get(labels[obj.track_id])
+                if truth is not None and truth.shape == occ.shape:
+                    from mov3d.evaluate.metrics import voxel_iou
+
+                    entry["ground_truth"]["iou"] = round(float(voxel_iou(occ[None], truth[None], [level])[0, 0]), 4)
+    y, sr = sources.get(obj.track_id, (mix, 44100))
+    if y is not None and len(y):
+        markers = [a.time_s for a in onsets if a.track_id == obj.track_id]
+        save_spectrogram_png(folder / f"{name}_spectrogram.png", y, sr=sr, markers_s=markers,
+                             title=f"{name}: {'own source' if obj.track_id in sources else 'mix'}")
+        entry["spectrogram"] = f"{name}_spectrogram.png"
+    _crop_strip(folder / f"{name}_crops.png", obj.crops)
+    entry["crops"] = f"{name}_crops.png"
+    return entry
+
+
+def _crop_strip(path: Path, crops: np.ndarray, n: int = 8) -> None:
+    from PIL import Image
+
+    picks = np.linspace(0, len(crops) - 1, min(n, len(crops))).round().astype(int)
+    strip = np.concatenate([np.round(crops[i] * 255).astype(np.uint8) for i in picks], axis=1)
+    Image.fromarray(strip).save(path, format="PNG")

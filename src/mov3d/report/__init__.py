@@ -1,0 +1,1 @@
+"""The HTML report of ``mov3d reconstruct`` (and its offline mesh viewer, ``viewer.js``)."""

@@ -1,0 +1,90 @@
+"""mov3d reconstruct end to end on a generated scene, the report in a real browser, bad input."""
+
+import json
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from mov3d.datasets.synth import synth
+from mov3d.errors import MovError
+from mov3d.reconstruct import predict_object, reconstruct
+from mov3d.scenes.sample import SceneConfig
+from mov3d.track.train import DetectorConfig, train_detector
+from mov3d.train.trainer import TrainConfig, train
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    root = tmp_path_factory.mktemp("rec")
+    config = SceneConfig(objects=(1, 2), width=96, height=96, duration_s=1.0, fps=15, res=16, mesh_res=24,
+                         categories=["table", "mug", "hollow_box"], split_fractions=(1.0, 0.0, 0.0))
+    synth("scenes", root / "ds", n=2, seed=4, config=config, progress=False)
+    train(TrainConfig(data=str(root / "ds"), epochs=(1, 1, 1), batch_size=8, max_items=16), root / "run",
+          progress=False)
+    train_detector(DetectorConfig(data=str(root / "ds"), width=4, epochs=1, batch_size=8), root / "det",
+                   progress=False)
+    return root
+
+
+def _run(setup, out, **kw):
+    video = sorted((setup / "ds").glob("scene_*/video.mp4"))[0]
+    return video, reconstruct(video, out, model=setup / "run" / "checkpoints" / "last.pt", tracker="gt",
+                              progress=False, **kw)
+
+
+def test_reconstruct_writes_every_object(setup, tmp_path):
+    video, result = _run(setup, tmp_path / "out")
+    meta = json.loads((video.parent / "meta.json").read_text())
+    assert len(result["objects"]) == len(meta["objects"])
+    for obj in result["objects"]:
+        with np.load(tmp_path / "out" / f"{obj['name']}.npz") as d:
+            p = d["probability"]
+        assert p.shape == (16, 16, 16) and 0 <= p.min() and p.max() <= 1
+        assert obj["audio"] == "source"  # a generated sample: each object's own sound
+        assert abs(sum(obj["material_probabilities"].values()) - 1) < 0.5
+        assert 0 <= obj["ground_truth"]["iou"] <= 1
+        assert obj["occupied_voxels"] == int((p >= result["threshold"]).sum())
+    for name in ("report.html", "result.json", "viewer.js", "tracks.png", "tracks.txt"):
+        assert (tmp_path / "out" / name).is_file()
+    assert set(result["timings_s"]) >= {"tracking_s", "model_s", "writing_s"}
+
+
+def test_window_averaging_is_the_mean_of_windows(setup):
+    from mov3d.reconstruct import load_model
+
+    model, _ = load_model(setup / "run" / "checkpoints" / "last.pt")
+    rng = np.random.default_rng(0)
+    crops, patches = rng.random((6, 84, 84), np.float32), rng.random((6, 64, 25), np.float32)
+    occ, mat = predict_object(model, 4, crops, patches)  # windows start at 0, 2 (and 2 = 6 - 4)
+    a, _ = predict_object(model, 4, crops[0:4], patches[0:4])
+    b, _ = predict_object(model, 4, crops[2:6], patches[2:6])
+    assert np.allclose(occ, (a + b) / 2, atol=1e-6)
+    short, _ = predict_object(model, 4, crops[:2], patches[:2])  # padded by repeating the last frame
+    assert short.shape == occ.shape
+
+
+@pytest.mark.skipif(shutil.which("chromium") is None, reason="chromium is not installed")
+def test_report_renders_in_headless_chromium(setup, tmp_path):
+    _run(setup, tmp_path / "out")
+    page = (tmp_path / "out" / "report.html").resolve()
+    dom = subprocess.run(["chromium", "--headless", "--no-sandbox", "--disable-gpu", "--virtual-time-budget=5000",
+                          "--dump-dom", page.as_uri()], capture_output=True, text=True, timeout=120).stdout
+    assert "mov3d reconstruction" in dom
+    rendered = [int(v) for v in __import__("re").findall(r'data-rendered="(\d+)"', dom)]
+    result = json.loads((tmp_path / "out" / "result.json").read_text())
+    meshes = [o for o in result["objects"] if o.get("mesh")]
+    assert len(rendered) == len(meshes) and all(r == o["triangles"] for r, o in zip(rendered, meshes, strict=True))
+
+
+def test_bad_model_and_unwritable_output(setup, tmp_path):
+    bad = tmp_path / "model.pt"
+    bad.write_bytes(b"nope")
+    video = sorted((setup / "ds").glob("scene_*/video.mp4"))[0]
+    with pytest.raises(MovError, match="not a readable"):
+        reconstruct(video, tmp_path / "o", model=bad, tracker="gt", progress=False)
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(MovError):
+        _run(setup, tmp_path / "file" / "out")
+    assert not (tmp_path / "o").exists()
