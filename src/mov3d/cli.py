@@ -303,6 +303,34 @@ def cmd_train(args) -> int:
     return 0
 
 
+# -- evaluate -------------------------------------------------------------------------------------
+
+def cmd_eval(args) -> int:
+    from mov3d.evaluate.report import checkpoint_of, evaluate_checkpoint, write_eval_report
+
+    evaluation = evaluate_checkpoint(checkpoint_of(args.run), args.data, views=args.views)
+    write_eval_report(args.out, evaluation)
+    t = evaluation["threshold"]
+    a = evaluation["results"]["all"]
+    mat = f", material accuracy {a['material_accuracy']:.3f}" if "material_accuracy" in a else ""
+    print(f"test IoU {a[f'iou@{t:g}']:.3f} at threshold {t:g} (chosen on validation; IoU@0.3 {a['iou@0.3']:.3f}, "
+          f"IoU@0.4 {a['iou@0.4']:.3f}), BCE {a['bce']:.3f}{mat} over {a['n']} items -> {args.out}/results.md")
+    return 0
+
+
+def cmd_experiments(args) -> int:
+    from mov3d.evaluate.experiments import run_experiments
+
+    result = run_experiments(args.out, single=args.single, scenes=args.scenes, scale=args.scale,
+                             methods=args.methods.split(",") if args.methods else None,
+                             settings=args.settings.split(",") if args.settings else None,
+                             preset=args.preset, progress=not args.quiet)
+    print((Path(args.out) / "results.md").read_text())
+    for note in result["notes"]:
+        print(f"note: {note}")
+    return 0
+
+
 # -- track ----------------------------------------------------------------------------------------
 
 def cmd_track(args) -> int:
@@ -528,6 +556,34 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--max-items", type=int, default=0, help="use at most this many training items (0: all)")
     tr.add_argument("--quiet", action="store_true")
     tr.set_defaults(func=cmd_train)
+
+    ev = sub.add_parser("eval", help="evaluate a trained run on a dataset's test split -> REPORT/",
+                        description="Choose the occupancy threshold on the validation split, then report test IoU "
+                                    "(also at 0.3 and 0.4), BCE and material accuracy, per category and per case "
+                                    "(hollow/concave, transparent, occluded): results.md/.csv/.json, "
+                                    "categories.png, gallery.png.")
+    ev.add_argument("--run", required=True, help="a run folder (or a checkpoint .pt)")
+    ev.add_argument("--data", default=None, help="dataset folder (default: the run's own)")
+    ev.add_argument("--out", required=True, help="report folder")
+    ev.add_argument("--views", type=int, default=None, help="single-view data: views per item (default: the run's)")
+    ev.set_defaults(func=cmd_eval)
+
+    ex = sub.add_parser("experiments", help="reproduce the paper's comparison: train + evaluate every method",
+                        description="`mov3d experiments paper --out REPORT`: trains (or reuses) and evaluates the "
+                                    "mean shape, 3D-MOV A/V/AV (add, concat, MFB), T-L + audio and 3D-R2N2 on "
+                                    "single-view data at 1 and 5 views and scene data at 10 views, and writes the "
+                                    "paper's table beside ours (results.md/.csv/.json, iou_vs_views.png).")
+    ex.add_argument("which", choices=["paper"], help="the experiment set")
+    ex.add_argument("--out", required=True, help="report folder (runs and generated data go inside)")
+    ex.add_argument("--single", default=None, help="a single-view dataset (default: generate one)")
+    ex.add_argument("--scenes", default=None, help="a scene dataset (default: generate one)")
+    ex.add_argument("--scale", default="quick", choices=["quick", "paper"],
+                    help="quick (minutes per run on a laptop CPU, default) or paper (epochs of the paper)")
+    ex.add_argument("--preset", default="tiny")
+    ex.add_argument("--methods", default=None, help="comma-separated subset of the methods")
+    ex.add_argument("--settings", default=None, help="comma-separated subset of single-1,single-5,scenes-10")
+    ex.add_argument("--quiet", action="store_true")
+    ex.set_defaults(func=cmd_experiments)
 
     trk = sub.add_parser("track", help="find and follow the objects of a video -> tracks (MOT text, JSON, PNG)",
                          description="Track every object of VIDEO. Writes OUT/tracks.txt (MOTChallenge), "

@@ -1,7 +1,8 @@
 """torch Datasets over mov3d dataset folders.
 
 Every item is a dict: ``frames`` (T, 1, 84, 84) float in [0, 1], ``audio`` (T, 1, 84, 84) (64×25 log-mel
-patches zero-padded), ``voxels`` (N, N, N) float {0, 1}, ``material`` () long, plus ``sample``.
+patches zero-padded), ``voxels`` (N, N, N) float {0, 1}, ``material`` () long, plus ``sample``,
+``category`` and ``occluded`` (the object is partly hidden in some frame of the window).
 
 - :class:`SceneDataset`: per tracked object, windows of ``window`` frames (default 10) taken with
   frame strides 1, 2 and 3 (the paper's augmentation), from ground-truth boxes; optional crop jitter
@@ -73,10 +74,14 @@ class SceneDataset:
         self.window, self.strides, self.augment, self.seed = window, strides, augment, seed
         self.epoch_key: tuple[int, ...] = (0,)
         self.items: list[tuple[str, int, int, int]] = []  # (sample, object, start, stride)
+        self.categories: dict[tuple[str, int], str] = {}
+        self.visible: dict[tuple[str, int], np.ndarray] = {}
         for name in _samples(self.root, self.manifest, split):
             meta = json.loads((self.root / name / "meta.json").read_text())
             n_frames = meta["n_frames"]
             for k, obj in enumerate(meta["objects"]):
+                self.categories[name, k] = obj.get("category", "")
+                self.visible[name, k] = np.asarray(obj.get("visible_fraction", [1.0] * n_frames), float)
                 visible = np.asarray(obj["in_view"], bool)
                 for stride in strides:
                     span = (window - 1) * stride + 1
@@ -113,7 +118,9 @@ class SceneDataset:
         audio = pad_to_image(arrays["patches"][k, idx].astype(np.float32))
         return {"frames": torch.from_numpy(crops[:, None]), "audio": torch.from_numpy(audio[:, None]),
                 "voxels": torch.from_numpy(arrays["voxels"][k].astype(np.float32)),
-                "material": torch.tensor(int(arrays["materials"][k])), "sample": name}
+                "material": torch.tensor(int(arrays["materials"][k])), "sample": name,
+                "category": self.categories[name, k],
+                "occluded": bool(self.visible[name, k][idx].min(initial=1.0) < 0.9)}  # partly hidden in the window
 
 
 class SingleViewDataset:
@@ -127,6 +134,10 @@ class SingleViewDataset:
         self.views, self.image_size, self.augment, self.seed = views, image_size, augment, seed
         self.epoch_key: tuple[int, ...] = (0,)
         self.names = _samples(self.root, self.manifest, split)
+        self.categories = {}
+        for name in self.names:
+            meta = json.loads((self.root / name / "meta.json").read_text())
+            self.categories[name] = meta.get("object", {}).get("category", "")
         available = int(self.manifest.get("config", {}).get("views", views))
         if not 1 <= views <= available:
             raise MovError(f"{root}: asked for {views} views per item, the samples have {available}")
@@ -156,4 +167,5 @@ class SingleViewDataset:
         audio = pad_to_image(arrays["patches"][chosen].astype(np.float32), self.image_size)
         return {"frames": torch.from_numpy(frames[:, None]), "audio": torch.from_numpy(audio[:, None]),
                 "voxels": torch.from_numpy(arrays["voxels"].astype(np.float32)),
-                "material": torch.tensor(int(arrays["material"])), "sample": name}
+                "material": torch.tensor(int(arrays["material"])), "sample": name,
+                "category": self.categories[name], "occluded": False}

@@ -1,0 +1,119 @@
+"""Streaming evaluation: per-item IoU on a grid of thresholds, BCE and material accuracy, summed
+overall, per category and per case (hollow/concave, transparent, occluded), mergeable across DDP
+ranks (:meth:`Accumulator.all_reduce`), and the threshold chosen on validation data.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+THRESHOLDS = tuple(round(t, 2) for t in np.arange(0.05, 0.96, 0.05))
+HOLLOW = frozenset({"bowl", "mug", "hollow_box", "bottle", "bathtub"})  # open or concave by construction
+TRANSPARENT = frozenset({"glass", "polycarbonate"})  # rendered see-through (alpha 0.3 and 0.55)
+
+
+def cases(category: str, material: str, occluded: bool) -> list[str]:
+    """The paper's named cases an item belongs to."""
+    out = ["hollow/concave" if category in HOLLOW else "solid/convex"]
+    out.append("transparent" if material in TRANSPARENT else "opaque")
+    if occluded:
+        out.append("occluded")
+    return out
+
+
+@dataclass
+class _Sums:
+    iou: np.ndarray = field(default_factory=lambda: np.zeros(len(THRESHOLDS)))
+    bce: float = 0.0
+    correct: float = 0.0
+    with_material: float = 0.0
+    n: float = 0.0
+
+    def add(self, iou: np.ndarray, bce: float, correct: bool | None) -> None:
+        self.iou += iou
+        self.bce += bce
+        self.n += 1
+        if correct is not None:
+            self.correct += float(correct)
+            self.with_material += 1
+
+    def vector(self) -> np.ndarray:
+        return np.concatenate([self.iou, [self.bce, self.correct, self.with_material, self.n]])
+
+    @classmethod
+    def from_vector(cls, v: np.ndarray) -> _Sums:
+        k = len(THRESHOLDS)
+        return cls(v[:k].copy(), float(v[k]), float(v[k + 1]), float(v[k + 2]), float(v[k + 3]))
+
+
+class Accumulator:
+    """``update(probabilities, targets, material_logits, materials, categories, occluded)`` per batch."""
+
+    def __init__(self, material_names: list[str] | None = None):
+        from mov3d.acoustics.materials import MATERIAL_NAMES
+
+        self.material_names = list(material_names or MATERIAL_NAMES)
+        self.groups: dict[str, _Sums] = {}
+
+    def _group(self, key: str) -> _Sums:
+        return self.groups.setdefault(key, _Sums())
+
+    def update(self, probabilities, targets, material_logits=None, materials=None, categories=None,
+               occluded=None) -> None:
+        import torch
+
+        from mov3d.evaluate.metrics import voxel_iou
+
+        p = torch.as_tensor(probabilities).float().clamp(1e-7, 1 - 1e-7)
+        t = torch.as_tensor(targets).float()
+        iou = voxel_iou(p, t > 0.5, list(THRESHOLDS)).cpu().numpy()
+        bce = torch.nn.functional.binary_cross_entropy(p, t, reduction="none").flatten(1).mean(1).cpu().numpy()
+        correct = None
+        if material_logits is not None and materials is not None:
+            correct = (torch.as_tensor(material_logits).argmax(1).cpu() == torch.as_tensor(materials).cpu()).numpy()
+        for i in range(len(iou)):
+            c = None if correct is None else bool(correct[i])
+            category = categories[i] if categories is not None else ""
+            material = self.material_names[int(materials[i])] if materials is not None else ""
+            keys = ["all", f"category/{category}"] + [f"case/{x}" for x in
+                                                       cases(category, material, bool(occluded[i]) if occluded
+                                                             is not None else False)]
+            for key in keys:
+                self._group(key).add(iou[i], float(bce[i]), c)
+
+    def all_reduce(self) -> None:
+        """Sum every group over the DDP ranks (each rank must call it; groups are unioned first)."""
+        import torch
+        import torch.distributed as dist
+
+        if not (dist.is_available() and dist.is_initialized()) or dist.get_world_size() == 1:
+            return
+        keys: list[list[str]] = [None] * dist.get_world_size()  # type: ignore[list-item]
+        dist.all_gather_object(keys, sorted(self.groups))
+        union = sorted(set().union(*keys))
+        table = torch.tensor(np.stack([self._group(k).vector() for k in union]), dtype=torch.float64)
+        dist.all_reduce(table)
+        self.groups = {k: _Sums.from_vector(row) for k, row in zip(union, table.numpy(), strict=True)}
+
+    def best_threshold(self) -> float:
+        s = self.groups["all"]
+        return float(THRESHOLDS[int(np.argmax(s.iou / max(s.n, 1)))])
+
+    def summary(self, threshold: float, also: tuple[float, ...] = (0.3, 0.4)) -> dict[str, dict]:
+        out = {}
+        for key, s in sorted(self.groups.items()):
+            row = {"n": int(s.n), f"iou@{threshold:g}": _at(s, threshold)}
+            for t in also:
+                row[f"iou@{t:g}"] = _at(s, t)
+            row["bce"] = s.bce / max(s.n, 1)
+            if s.with_material:
+                row["material_accuracy"] = s.correct / s.with_material
+            out[key] = row
+        return out
+
+
+def _at(s: _Sums, threshold: float) -> float:
+    k = int(np.argmin(np.abs(np.asarray(THRESHOLDS) - threshold)))
+    return float(s.iou[k] / max(s.n, 1))

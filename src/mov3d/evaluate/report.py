@@ -1,0 +1,154 @@
+"""``mov3d eval``: a trained run (or checkpoint) on a dataset's validation and test splits — the
+occupancy threshold chosen on validation, test IoU there and at the paper's 0.3 and 0.4, BCE,
+material accuracy, per category and per case; markdown, CSV and JSON, a per-category bar chart
+and a gallery of inputs, reconstructions and ground truth."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+from dataclasses import replace
+from pathlib import Path
+
+from mov3d.errors import MovError
+
+
+def evaluate_model(model, data, *, batch_size: int = 16, device: str = "cpu", gallery: int = 0):
+    """(Accumulator, gallery items [(frame (84, 84), probabilities, target, category)])."""
+    import torch
+
+    from mov3d.evaluate.accumulate import Accumulator
+
+    acc = Accumulator()
+    shown = []
+    model.eval().to(device)
+    loader = torch.utils.data.DataLoader(data, batch_size, shuffle=False)
+    with torch.no_grad():
+        for batch in loader:
+            out = model(batch["frames"].to(device), batch["audio"].to(device))
+            p = torch.sigmoid(out["occupancy_logits"]).cpu()
+            logits = out.get("material_logits")
+            acc.update(p, batch["voxels"], None if logits is None else logits.cpu(), batch["material"],
+                       list(batch["category"]), [bool(x) for x in batch["occluded"]])
+            for i in range(len(p)):
+                if len(shown) < gallery:
+                    shown.append((batch["frames"][i, -1, 0].numpy(), p[i].numpy(), batch["voxels"][i].numpy(),
+                                  batch["category"][i]))
+    acc.all_reduce()
+    return acc, shown
+
+
+def evaluate_checkpoint(checkpoint: str | os.PathLike, data: str | os.PathLike | None = None, *,
+                        views: int | None = None, gallery: int = 8) -> dict:
+    """Validation-chosen threshold, then the test summary. ``data`` defaults to the run's own."""
+    from mov3d.train.trainer import TrainConfig, _dataset, load_checkpoint
+
+    model, ckpt = load_checkpoint(checkpoint)
+    from dataclasses import fields
+
+    known = {f.name for f in fields(TrainConfig)}
+    config = TrainConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in ckpt["config"].items()
+                            if k in known})
+    config = replace(config, data=str(data or config.data), max_items=0, views=views or config.views)
+    val = _dataset(config, "val")
+    test = _dataset(config, "test")
+    if test is None:
+        raise MovError(f"{config.data} has no test split to evaluate on")
+    threshold = 0.4
+    if val is not None:
+        threshold = evaluate_model(model, val)[0].best_threshold()
+    acc, shown = evaluate_model(model, test, gallery=gallery)
+    return {"checkpoint": str(checkpoint), "model": ckpt["model_name"], "model_args": ckpt["model_args"],
+            "data": config.data, "views": config.views, "threshold": threshold,
+            "results": acc.summary(threshold), "gallery": shown}
+
+
+def write_eval_report(out: str | os.PathLike, evaluation: dict) -> Path:
+    """results.json/.csv/.md, categories.png, gallery.png in ``out``."""
+    from mov3d.fileio import atomic_dir
+
+    with atomic_dir(out) as tmp:
+        rows = evaluation["results"]
+        t = evaluation["threshold"]
+        keys = ["n", f"iou@{t:g}", "iou@0.3", "iou@0.4", "bce", "material_accuracy"]
+        keys = list(dict.fromkeys(keys))
+        (tmp / "results.json").write_text(json.dumps({k: v for k, v in evaluation.items() if k != "gallery"},
+                                                     indent=1) + "\n")
+        with open(tmp / "results.csv", "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["group", *keys])
+            for g, r in rows.items():
+                w.writerow([g, *[r.get(k, "") for k in keys]])
+        lines = [f"# {evaluation['model']} on {evaluation['data']} (test split, {evaluation['views']} view(s))", "",
+                 f"Threshold chosen on validation: {t:g}.", "", "| group | " + " | ".join(keys) + " |",
+                 "|---" * (len(keys) + 1) + "|"]
+        for g, r in rows.items():
+            lines.append(f"| {g} | " + " | ".join(_fmt(r.get(k)) for k in keys) + " |")
+        (tmp / "results.md").write_text("\n".join(lines) + "\n")
+        _category_bars(tmp / "categories.png", rows, f"iou@{t:g}")
+        if evaluation["gallery"]:
+            _gallery(tmp / "gallery.png", evaluation["gallery"], t)
+    return Path(out)
+
+
+def _fmt(v) -> str:
+    if v is None or v == "":
+        return ""
+    return f"{v:.3f}" if isinstance(v, float) else str(v)
+
+
+def _category_bars(path: Path, rows: dict, key: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    cats = sorted(k for k in rows if k.startswith("category/"))
+    fig, ax = plt.subplots(figsize=(max(4, 0.7 * len(cats) + 2), 3.2), dpi=100)
+    ax.bar([c.split("/", 1)[1] for c in cats], [rows[c][key] for c in cats], color="#5b7bd5")
+    ax.set_ylabel(f"test IoU ({key})")
+    ax.set_ylim(0, 1)
+    ax.tick_params(axis="x", rotation=45)
+    fig.tight_layout()
+    fig.savefig(path, format="png")
+    plt.close(fig)
+
+
+def _gallery(path: Path, items: list, threshold: float) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    from mov3d.shapes.voxelize import occupancy_to_mesh
+    from mov3d.viz import draw_mesh
+
+    n = len(items)
+    fig = plt.figure(figsize=(6, 2 * n), dpi=90)
+    for i, (frame, prob, target, category) in enumerate(items):
+        ax = fig.add_subplot(n, 3, 3 * i + 1)
+        ax.imshow(frame, cmap="gray", vmin=0, vmax=1)
+        ax.set_axis_off()
+        ax.set_title(category, fontsize=8)
+        for j, (grid, name) in enumerate(((prob >= threshold, "prediction"), (target > 0.5, "ground truth"))):
+            ax = fig.add_subplot(n, 3, 3 * i + 2 + j, projection="3d")
+            if grid.any():
+                mesh = occupancy_to_mesh(grid)
+                draw_mesh(ax, mesh.vertices, mesh.faces)
+            ax.set_axis_off()
+            ax.set_title(name, fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, format="png")
+    plt.close(fig)
+
+
+def checkpoint_of(run: str | os.PathLike) -> Path:
+    run = Path(run)
+    path = run / "checkpoints" / "last.pt" if run.is_dir() else run
+    if not path.is_file():
+        raise MovError(f"{run}: no checkpoint (expected RUN/checkpoints/last.pt or a .pt file)")
+    return path
+
+
+__all__ = ["evaluate_model", "evaluate_checkpoint", "write_eval_report", "checkpoint_of"]

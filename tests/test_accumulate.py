@@ -1,0 +1,57 @@
+import numpy as np
+import pytest
+import torch
+
+from mov3d.evaluate.accumulate import THRESHOLDS, Accumulator, cases
+from mov3d.evaluate.metrics import voxel_iou
+
+
+def test_accumulator_matches_direct_iou(rng):
+    p = torch.from_numpy(rng.random((6, 8, 8, 8))).float()
+    t = torch.from_numpy(rng.random((6, 8, 8, 8)) > 0.6).float()
+    logits = torch.from_numpy(rng.normal(size=(6, 12))).float()
+    materials = torch.tensor([0, 1, 2, 1, 0, 3])
+    cats = ["bowl", "chair", "bowl", "mug", "table", "chair"]
+    acc = Accumulator()
+    acc.update(p[:4], t[:4], logits[:4], materials[:4], cats[:4], [False] * 4)
+    acc.update(p[4:], t[4:], logits[4:], materials[4:], cats[4:], [True] * 2)
+    direct = voxel_iou(p.numpy(), t.numpy() > 0.5, list(THRESHOLDS))
+    s = acc.summary(0.4)
+    assert s["all"]["n"] == 6
+    assert s["all"]["iou@0.4"] == pytest.approx(direct[:, THRESHOLDS.index(0.4)].mean())
+    bowls = [0, 2]
+    assert s["category/bowl"]["iou@0.3"] == pytest.approx(direct[bowls, THRESHOLDS.index(0.3)].mean())
+    assert s["case/hollow/concave"]["n"] == 3 and s["case/occluded"]["n"] == 2
+    expected_acc = float((logits.argmax(1) == materials).float().mean())
+    assert s["all"]["material_accuracy"] == pytest.approx(expected_acc)
+    assert acc.best_threshold() == THRESHOLDS[int(np.argmax(direct.mean(0)))]
+    bce = torch.nn.functional.binary_cross_entropy(p.clamp(1e-7, 1 - 1e-7), t)
+    assert s["all"]["bce"] == pytest.approx(float(bce), rel=1e-5)
+
+
+def test_cases():
+    assert cases("mug", "glass", True) == ["hollow/concave", "transparent", "occluded"]
+    assert cases("chair", "wood", False) == ["solid/convex", "opaque"]
+
+
+def _rank(rank, world, init, out):
+    import torch.distributed as dist
+
+    dist.init_process_group("gloo", init_method=init, rank=rank, world_size=world)
+    gen = np.random.default_rng(rank)
+    acc = Accumulator()
+    cat = ["bowl", "chair"][rank]  # each rank sees a category the other does not
+    acc.update(torch.from_numpy(gen.random((3, 8, 8, 8))).float(), torch.ones(3, 8, 8, 8), categories=[cat] * 3)
+    acc.all_reduce()
+    torch.save({k: v.vector() for k, v in acc.groups.items()}, f"{out}/rank{rank}.pt")
+    dist.destroy_process_group()
+
+
+def test_accumulator_all_reduce_over_two_processes(tmp_path):
+    import torch.multiprocessing as mp
+
+    mp.spawn(_rank, args=(2, f"file://{tmp_path}/store", str(tmp_path)), nprocs=2, join=True)
+    a, b = (torch.load(tmp_path / f"rank{r}.pt", weights_only=False) for r in (0, 1))
+    assert sorted(a) == sorted(b) and {"category/bowl", "category/chair"} <= set(a)
+    assert all(np.array_equal(a[k], b[k]) for k in a)
+    assert a["all"][-1] == 6  # three items from each rank

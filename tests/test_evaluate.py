@@ -1,0 +1,66 @@
+"""mov3d eval and mov3d experiments on a tiny single-view dataset."""
+
+import json
+
+import pytest
+
+from mov3d.cli import main
+from mov3d.datasets.synth import synth
+from mov3d.errors import MovError
+from mov3d.evaluate.experiments import run_experiments
+from mov3d.evaluate.report import evaluate_checkpoint
+from mov3d.scenes.single import SingleConfig
+from mov3d.train.trainer import TrainConfig, train
+
+
+@pytest.fixture(scope="module")
+def data_root(tmp_path_factory):
+    root = tmp_path_factory.mktemp("eval") / "single"
+    config = SingleConfig(views=2, hits=2, image_size=48, res=16, mesh_res=24, categories=["mug", "table"],
+                          materials=["wood", "glass"], hit_duration_s=1.0, split_fractions=(0.5, 0.25, 0.25))
+    synth("single", root, n=8, seed=6, config=config, progress=False)
+    return root
+
+
+def test_eval_report(data_root, tmp_path):
+    train(TrainConfig(data=str(data_root), epochs=(1, 1, 1), batch_size=4), tmp_path / "run", progress=False)
+    assert main(["eval", "--run", str(tmp_path / "run"), "--out", str(tmp_path / "rep")]) == 0
+    results = json.loads((tmp_path / "rep" / "results.json").read_text())
+    rows = results["results"]
+    assert rows["all"]["n"] == sum(v["n"] for k, v in rows.items() if k.startswith("category/"))
+    n_case = sum(rows.get(f"case/{c}", {"n": 0})["n"] for c in ("transparent", "opaque"))
+    assert n_case == rows["all"]["n"]
+    for name in ("results.md", "results.csv", "categories.png", "gallery.png"):
+        assert (tmp_path / "rep" / name).is_file()
+    # the chosen threshold is the one that maximises the validation IoU
+    from mov3d.evaluate.accumulate import THRESHOLDS
+    from mov3d.evaluate.report import evaluate_model
+    from mov3d.train.trainer import _dataset, load_checkpoint
+
+    ev = evaluate_checkpoint(tmp_path / "run" / "checkpoints" / "last.pt")
+    model, ckpt = load_checkpoint(tmp_path / "run" / "checkpoints" / "last.pt")
+    val_acc, _ = evaluate_model(model, _dataset(TrainConfig(data=str(data_root)), "val"))
+    s = val_acc.groups["all"]
+    assert ev["threshold"] in THRESHOLDS and s.iou[THRESHOLDS.index(ev["threshold"])] == s.iou.max()
+
+
+def test_experiments_table_and_reuse(data_root, tmp_path):
+    kw = dict(single=str(data_root), methods=["mean", "3d-mov-v"], settings=["single-1"], epochs=(1, 1, 1),
+              progress=False)
+    first = run_experiments(tmp_path / "exp", **kw)
+    assert [r["method"] for r in first["rows"]] == ["mean", "3d-mov-v"]
+    assert first["rows"][1]["paper_iou"] == pytest.approx(0.227)
+    md = (tmp_path / "exp" / "results.md").read_text()
+    assert "3d-mov-v" in md and (tmp_path / "exp" / "iou_vs_views.png").is_file()
+    log = tmp_path / "exp" / "runs" / "single-1" / "3d-mov-v" / "log.csv"
+    before = log.read_text()
+    again = run_experiments(tmp_path / "exp", **kw)  # finished runs are reused, not retrained
+    assert log.read_text() == before
+    assert again["rows"][1]["iou"] == pytest.approx(first["rows"][1]["iou"])
+
+
+def test_experiments_bad_names(tmp_path):
+    with pytest.raises(MovError, match="unknown method"):
+        run_experiments(tmp_path, methods=["nope"])
+    with pytest.raises(MovError, match="unknown setting"):
+        run_experiments(tmp_path, settings=["single-9"])
