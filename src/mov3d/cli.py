@@ -114,6 +114,29 @@ def cmd_voxelize(args) -> int:
 # -- demo -----------------------------------------------------------------------------------------
 
 def cmd_demo(args) -> int:
+    if args.shapes:
+        return _demo_shapes(args)
+    from mov3d.reconstruct import reconstruct
+    from mov3d.scenes.sample import SceneConfig, generate_scene, write_scene
+
+    out = Path(args.out)
+    start = time.perf_counter()
+    scene = out / "scene"
+    if not (scene / "video.mp4").is_file():
+        print("1/2 generating a 2 s scene with 3 objects (physics, rendering, modal sounds) ...", flush=True)
+        config = SceneConfig(objects=(3, 3), duration_s=2.0)
+        write_scene(scene, generate_scene(config, args.seed))
+    print(f"2/2 reconstructing {scene / 'video.mp4'} with the shipped model ...", flush=True)
+    result = reconstruct(scene / "video.mp4", out / "reconstruction", progress=args.progress)
+    for obj in result["objects"]:
+        truth = obj.get("ground_truth", {})
+        print(f"  {obj['name']}: {obj.get('material', '?')} (truth: {truth.get('category', '?')}, "
+              f"{truth.get('material', '?')}), voxel IoU {truth.get('iou', float('nan')):.2f}")
+    print(f"done in {time.perf_counter() - start:.0f} s; open {out / 'reconstruction' / 'report.html'}")
+    return 0
+
+
+def _demo_shapes(args) -> int:
     from tqdm import tqdm
 
     from mov3d.shapes.categories import category_names
@@ -295,7 +318,8 @@ def cmd_train(args) -> int:
     epochs = tuple(args.epochs) if args.epochs else ((2, 4, 2) if args.preset == "tiny" else (20, 40, 20))
     config = TrainConfig(data=str(args.data), preset=args.preset, model=args.model, variant=args.variant,
                          fusion=args.fusion, epochs=epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
-                         device=args.device, views=args.views, max_items=args.max_items)
+                         device=args.device, views=args.views, max_items=args.max_items, window=args.window,
+                         unimodal_weight=args.unimodal_weight, modality_dropout=args.modality_dropout)
     metrics = train(config, args.out, progress=not args.quiet)
     shown = ", ".join(f"{k} {v:.3f}" for k, v in metrics.items() if k.startswith("iou"))
     print(f"trained {args.model} ({args.variant}, {args.fusion}) in {metrics['seconds']:.0f} s -> {args.out}/; "
@@ -430,11 +454,14 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"mov3d {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
-    demo = sub.add_parser("demo", help="the main job on a built-in default (now: one shape per category, "
-                                       "with previews)", description="Generate one shape of every category "
-                                       "and write its voxels, mesh and preview, plus a contact sheet.")
+    demo = sub.add_parser("demo", help="the main job on a built-in default: a generated scene -> reconstruction "
+                                       "report", description="Generate a short 3-object scene (video + sound), "
+                                       "reconstruct every object with the shipped model and write "
+                                       "OUT/reconstruction/report.html. --shapes instead makes one shape of every "
+                                       "category with a contact sheet.")
     demo.add_argument("--out", default="mov3d-demo", help="output folder (default: %(default)s)")
-    demo.add_argument("--seed", type=int, default=0, help="shape seed (default: %(default)s)")
+    demo.add_argument("--seed", type=int, default=0, help="scene / shape seed (default: %(default)s)")
+    demo.add_argument("--shapes", action="store_true", help="the shape gallery instead of the video demo")
     demo.add_argument("--res", type=_res, default=32, help="voxels per side (default: %(default)s)")
     demo.add_argument("--progress", action="store_true", help="show the progress bar even when not a terminal")
     demo.set_defaults(func=cmd_demo)
@@ -554,6 +581,11 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--device", default="cpu", help="cpu or cuda")
     tr.add_argument("--views", type=int, default=1, help="single-view data: views per item")
     tr.add_argument("--max-items", type=int, default=0, help="use at most this many training items (0: all)")
+    tr.add_argument("--window", type=int, default=0, help="scene data: frames per window (default: the preset's)")
+    tr.add_argument("--unimodal-weight", type=float, default=0.0,
+                    help="AV: weight of the auxiliary BCE of each modality decoded alone (default 0)")
+    tr.add_argument("--modality-dropout", type=float, default=0.0,
+                    help="AV: probability of zeroing one modality's code per sample in training (default 0)")
     tr.add_argument("--quiet", action="store_true")
     tr.set_defaults(func=cmd_train)
 

@@ -73,6 +73,7 @@ class SceneDataset:
         self.manifest = _manifest(self.root, "scenes")
         self.window, self.strides, self.augment, self.seed = window, strides, augment, seed
         self.epoch_key: tuple[int, ...] = (0,)
+        self.cache_samples = 256  # preprocessed samples kept in memory (~1 MB each at 2 s, 3 objects)
         self.items: list[tuple[str, int, int, int]] = []  # (sample, object, start, stride)
         self.categories: dict[tuple[str, int], str] = {}
         self.visible: dict[tuple[str, int], np.ndarray] = {}
@@ -101,7 +102,11 @@ class SceneDataset:
         from mov3d.datasets.preprocess import scene_arrays
 
         if name not in self._cache:
-            self._cache = {name: scene_arrays(self.root / name)}  # keep one sample decoded
+            if len(self._cache) >= self.cache_samples:  # least recently used out
+                self._cache.pop(next(iter(self._cache)))
+            self._cache[name] = scene_arrays(self.root / name)
+        else:
+            self._cache[name] = self._cache.pop(name)  # most recently used last
         return self._cache[name]
 
     def __getitem__(self, index: int) -> dict:

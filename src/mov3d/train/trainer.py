@@ -25,6 +25,8 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from mov3d.errors import MovError, ParameterError
 
 STAGES = ("autoencoder", "decoder", "joint")
@@ -48,7 +50,7 @@ class TrainConfig:
     device: str = "cpu"
     views: int = 1
     window: int = 0  # 0: the preset's
-    max_items: int = 0  # 0: all (a cap for quick runs and tests)
+    max_items: int = 0  # 0: all; else that many items spread evenly over the split (quick runs, tests)
     thresholds: tuple[float, ...] = (0.3, 0.4, 0.5)
     modality_dropout: float = 0.0
     unimodal_weight: float = 0.0  # AV: weight of the BCE of each modality decoded alone (auxiliary)
@@ -105,7 +107,9 @@ def _dataset(config: TrainConfig, split: str):
     if config.max_items and len(data) > config.max_items:
         import torch
 
-        return torch.utils.data.Subset(data, list(range(config.max_items)))
+        # evenly spread over the whole split (not the first samples only)
+        picks = np.linspace(0, len(data) - 1, config.max_items).round().astype(int)
+        return torch.utils.data.Subset(data, sorted(set(picks.tolist())))
     return data
 
 
@@ -413,6 +417,23 @@ class Trainer:
         torch.distributed.barrier()
 
 
+def export_checkpoint(src: str | os.PathLike, dst: str | os.PathLike, *, half: bool = True, **extra) -> Path:
+    """A checkpoint for shipping: the weights (float16 by default: half the bytes; they load into
+    the float32 model unchanged in use), constructor arguments and config, no optimizer state, plus
+    ``extra`` fields (e.g. the validation-chosen ``threshold`` and figures)."""
+    import torch
+
+    from mov3d.fileio import atomic_file
+
+    model, ckpt = load_checkpoint(src)
+    state = {k: (v.half() if half and v.is_floating_point() else v) for k, v in model.state_dict().items()}
+    out = {k: v for k, v in ckpt.items() if k not in ("optimizer", "state_dict")}
+    out.update(state_dict=state, **extra)
+    with atomic_file(dst) as tmp:
+        torch.save(out, tmp)
+    return Path(dst)
+
+
 def train(config: TrainConfig, out: str | os.PathLike, *, progress: bool = True) -> dict:
     """Run (or resume) a training run; returns the final validation metrics."""
     start = time.perf_counter()
@@ -421,4 +442,4 @@ def train(config: TrainConfig, out: str | os.PathLike, *, progress: bool = True)
     return metrics
 
 
-__all__ = ["TrainConfig", "Trainer", "train", "load_checkpoint", "STAGES"]
+__all__ = ["TrainConfig", "Trainer", "train", "load_checkpoint", "export_checkpoint", "STAGES"]
