@@ -19,7 +19,7 @@ import numpy as np
 
 
 def _occluded(meta: dict) -> bool:
-    from mov3d.track.boxes import iou_matrix
+    from mov3d.tracking.boxes import iou_matrix
 
     boxes = [np.asarray(o["amodal_boxes"], float) for o in meta["objects"]]
     for f in range(meta["n_frames"]):
@@ -36,10 +36,10 @@ def run(argv: list[str]) -> dict:
 
     from mov3d.datasets.torch_data import read_manifest
     from mov3d.scenes.video import VideoReader
-    from mov3d.track.evaluate import accumulate, match_tracks, summarize
-    from mov3d.track.onsets import assign_onsets, detect_onsets, onset_accuracy
-    from mov3d.track.trackers import default_weights, track_video
-    from mov3d.track.tracks import from_meta
+    from mov3d.tracking.evaluate import accumulate, match_tracks, summarize
+    from mov3d.tracking.onsets import assign_onsets, detect_onsets, onset_accuracy
+    from mov3d.tracking.trackers import default_weights, track_video
+    from mov3d.tracking.tracks import from_meta
 
     parser = argparse.ArgumentParser(prog="python -m benchmarks tracking", description=__doc__)
     parser.add_argument("--data", required=True)

@@ -11,7 +11,7 @@ from mov3d.datasets.synth import synth
 from mov3d.errors import MovError
 from mov3d.reconstruct import predict_object, reconstruct
 from mov3d.scenes.sample import SceneConfig
-from mov3d.track.train import DetectorConfig, train_detector
+from mov3d.tracking.train import DetectorConfig, train_detector
 from mov3d.train.trainer import TrainConfig, train
 
 

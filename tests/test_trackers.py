@@ -10,10 +10,10 @@ from mov3d.datasets.synth import synth
 from mov3d.errors import MovError
 from mov3d.scenes.sample import SceneConfig
 from mov3d.scenes.video import write_video
-from mov3d.track.boxes import corners, iou_matrix
-from mov3d.track.detector import AVOTDetector, detection_loss, match_anchors
-from mov3d.track.trackers import track_video
-from mov3d.track.train import DetectorConfig, load_detector, train_detector
+from mov3d.tracking.boxes import corners, iou_matrix
+from mov3d.tracking.detector import AVOTDetector, detection_loss, match_anchors
+from mov3d.tracking.trackers import track_video
+from mov3d.tracking.train import DetectorConfig, load_detector, train_detector
 
 
 @pytest.fixture(scope="module")

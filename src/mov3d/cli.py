@@ -359,7 +359,7 @@ def cmd_experiments(args) -> int:
 
 def cmd_track(args) -> int:
     from mov3d.fileio import atomic_dir
-    from mov3d.track.trackers import find_meta, track_video
+    from mov3d.tracking.trackers import find_meta, track_video
 
     video = Path(args.video)
     tracks = track_video(video, args.tracker, weights=args.weights, use_audio=not args.no_audio,
@@ -374,12 +374,12 @@ def cmd_track(args) -> int:
         tracks.write_mot(tmp / "tracks.txt")
         tracks.write_json(tmp / "tracks.json")
         if tracks.n_frames:
-            from mov3d.track.view import track_sheet
+            from mov3d.tracking.view import track_sheet
 
             track_sheet(video, tracks, tmp / "tracks.png", max_side=args.max_side)
         if not args.no_audio and tracks.tracker != "gt":
             from mov3d.scenes.video import VideoReader
-            from mov3d.track.onsets import assign_onsets, detect_onsets
+            from mov3d.tracking.onsets import assign_onsets, detect_onsets
 
             y = VideoReader(video).audio(44100)
             if y is not None:
@@ -387,8 +387,8 @@ def cmd_track(args) -> int:
                 summary["onsets"] = [{"time_s": round(a.time_s, 4), "track": a.track_id,
                                       "confidence": round(a.confidence, 3)} for a in onsets]
         if meta is not None and tracks.tracker != "gt":
-            from mov3d.track.evaluate import accumulate, summarize
-            from mov3d.track.tracks import from_meta
+            from mov3d.tracking.evaluate import accumulate, summarize
+            from mov3d.tracking.tracks import from_meta
 
             summary["vs_ground_truth"] = {k: round(v, 4) for k, v in summarize(
                 accumulate(from_meta(meta), tracks)).items()}
@@ -422,7 +422,7 @@ def cmd_reconstruct(args) -> int:
 
 
 def cmd_train_tracker(args) -> int:
-    from mov3d.track.train import DetectorConfig, train_detector
+    from mov3d.tracking.train import DetectorConfig, train_detector
 
     config = DetectorConfig(data=str(args.data), use_audio=not args.no_audio, width=args.width, epochs=args.epochs,
                             batch_size=args.batch_size, lr=args.lr, seed=args.seed, frame_step=args.frame_step)

@@ -72,8 +72,8 @@ def _object_audio(video: Path, tracks, meta: dict | None, mix):
 
     if meta is None:
         return {}, {}
-    from mov3d.track.evaluate import match_tracks
-    from mov3d.track.tracks import from_meta
+    from mov3d.tracking.evaluate import match_tracks
+    from mov3d.tracking.tracks import from_meta
 
     labels = {t.id: t.label for t in tracks.tracks if t.label} if tracks.tracker == "gt" else match_tracks(
         from_meta(meta), tracks)
@@ -96,9 +96,9 @@ def reconstruct(video: str | os.PathLike, out: str | os.PathLike, *, model: str 
     """Run the whole pipeline on ``video`` and write ``out/``; returns the ``result.json`` content."""
     from mov3d.fileio import atomic_dir, check_writable_dir
     from mov3d.scenes.video import VideoReader
-    from mov3d.track.inputs import track_inputs
-    from mov3d.track.onsets import assign_onsets, detect_onsets
-    from mov3d.track.trackers import find_meta, track_video
+    from mov3d.tracking.inputs import track_inputs
+    from mov3d.tracking.onsets import assign_onsets, detect_onsets
+    from mov3d.tracking.trackers import find_meta, track_video
 
     video = Path(video)
     check_writable_dir(out)
@@ -149,7 +149,7 @@ def reconstruct(video: str | os.PathLike, out: str | os.PathLike, *, model: str 
         for k, (obj, (occ, mat)) in enumerate(zip(inputs, predictions, strict=True), 1):
             objects.append(_write_object(tmp, k, obj, occ, mat, material_names, level, labels, sources,
                                          mix_signal, onsets, meta, gt_voxels))
-        from mov3d.track.view import track_sheet
+        from mov3d.tracking.view import track_sheet
 
         track_sheet(video, tracks, tmp / "tracks.png", max_side=max_side)
         tracks.write_json(tmp / "tracks.json")

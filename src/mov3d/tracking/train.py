@@ -42,7 +42,7 @@ def detection_f1(model, data, *, score_threshold: float = 0.5, iou: float = 0.5,
     """Precision, recall and F1 of the detections against the visible ground-truth boxes."""
     import torch
 
-    from mov3d.track.boxes import iou_matrix
+    from mov3d.tracking.boxes import iou_matrix
 
     tp = fp = fn = 0
     size = (data.size, data.size)
@@ -78,8 +78,8 @@ def train_detector(config: DetectorConfig, out: str | os.PathLike, *, progress: 
     from tqdm import tqdm
 
     from mov3d.fileio import atomic_file
-    from mov3d.track.data import DetectionDataset
-    from mov3d.track.detector import AVOTDetector, detection_loss
+    from mov3d.tracking.data import DetectionDataset
+    from mov3d.tracking.detector import AVOTDetector, detection_loss
 
     config.validate()
     out = Path(out)
@@ -130,13 +130,13 @@ def train_detector(config: DetectorConfig, out: str | os.PathLike, *, progress: 
 
 
 def load_detector(path: str | os.PathLike):
-    """An :class:`~mov3d.track.detector.AVOTDetector` from ``detector.pt``; clear errors otherwise."""
+    """An :class:`~mov3d.tracking.detector.AVOTDetector` from ``detector.pt``; clear errors otherwise."""
     import pickle
     import zipfile
 
     import torch
 
-    from mov3d.track.detector import AVOTDetector
+    from mov3d.tracking.detector import AVOTDetector
 
     path = Path(path)
     if not path.is_file():

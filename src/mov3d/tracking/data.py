@@ -17,8 +17,8 @@ def detector_arrays(sample: Path, size: int) -> dict:
     from mov3d.acoustics.wav import read_wav
     from mov3d.datasets.preprocess import _cached
     from mov3d.scenes.video import VideoReader
-    from mov3d.track.audio import clip_reference, patches_at
-    from mov3d.track.detector import prepare_frame
+    from mov3d.tracking.audio import clip_reference, patches_at
+    from mov3d.tracking.detector import prepare_frame
 
     sample = Path(sample)
 
@@ -49,8 +49,8 @@ class DetectionDataset:
     def __init__(self, root: str | Path, split: str = "train", *, size: int = 128, augment: bool = False,
                  seed: int = 0, min_box_px: float = 2.0, frame_step: int = 1):
         from mov3d.datasets.torch_data import _manifest, _samples
-        from mov3d.track.boxes import make_anchors
-        from mov3d.track.detector import ASPECTS, SIZES, STRIDES
+        from mov3d.tracking.boxes import make_anchors
+        from mov3d.tracking.detector import ASPECTS, SIZES, STRIDES
 
         self.root = Path(root)
         manifest = _manifest(self.root, "scenes")
@@ -78,7 +78,7 @@ class DetectionDataset:
     def __getitem__(self, index: int) -> dict:
         import torch
 
-        from mov3d.track.detector import match_anchors
+        from mov3d.tracking.detector import match_anchors
 
         name, f = self.items[index]
         img = self.arrays[name]["frames"][f]

@@ -2,11 +2,11 @@ import numpy as np
 import pytest
 
 from mov3d.errors import MovError
-from mov3d.track.associate import Associator, appearance
-from mov3d.track.boxes import corners, decode, encode, iou_matrix, make_anchors, nms
-from mov3d.track.evaluate import accumulate, match_tracks, summarize
-from mov3d.track.onsets import assign_onsets, onset_accuracy
-from mov3d.track.tracks import Track, TrackSet, from_meta, read_mot
+from mov3d.tracking.associate import Associator, appearance
+from mov3d.tracking.boxes import corners, decode, encode, iou_matrix, make_anchors, nms
+from mov3d.tracking.evaluate import accumulate, match_tracks, summarize
+from mov3d.tracking.onsets import assign_onsets, onset_accuracy
+from mov3d.tracking.tracks import Track, TrackSet, from_meta, read_mot
 
 
 def test_iou_by_hand():

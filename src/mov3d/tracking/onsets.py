@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mov3d.track.tracks import TrackSet
+from mov3d.tracking.tracks import TrackSet
 
 
 @dataclass

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mov3d.track.tracks import TrackSet
+from mov3d.tracking.tracks import TrackSet
 
 
 @dataclass
@@ -29,7 +29,7 @@ def track_inputs(video: str | os.PathLike, tracks: TrackSet, *, sources: dict[in
     """sources: per track id, its own ``(signal, sr)``; mix: ``(signal, sr)`` for the others."""
     from mov3d.datasets.preprocess import crop_square, to_gray
     from mov3d.scenes.video import VideoReader
-    from mov3d.track.audio import clip_reference, patches_at
+    from mov3d.tracking.audio import clip_reference, patches_at
 
     wanted: dict[int, list[tuple[int, int]]] = {}  # frame -> [(track index, row)]
     for k, t in enumerate(tracks.tracks):

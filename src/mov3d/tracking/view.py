@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mov3d.track.tracks import TrackSet
+from mov3d.tracking.tracks import TrackSet
 
 PALETTE = [(230, 60, 60), (60, 200, 80), (70, 120, 240), (240, 200, 40), (200, 80, 220), (40, 210, 210)]
 

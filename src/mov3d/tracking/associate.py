@@ -15,8 +15,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mov3d.track.boxes import iou_matrix
-from mov3d.track.tracks import Track
+from mov3d.tracking.boxes import iou_matrix
+from mov3d.tracking.tracks import Track
 
 INVALID = 1e6
 

@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from mov3d.track.boxes import iou_matrix
-from mov3d.track.tracks import TrackSet, boxes_per_frame
+from mov3d.tracking.boxes import iou_matrix
+from mov3d.tracking.tracks import TrackSet, boxes_per_frame
 
 
 def accumulate(gt: TrackSet, hyp: TrackSet, acc=None, *, min_iou: float = 0.5):

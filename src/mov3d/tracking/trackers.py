@@ -1,8 +1,8 @@
 """The trackers behind one interface: ``track_video(video, tracker=...) -> TrackSet``.
 
 - ``gt``: the boxes of a generated sample's ``meta.json`` (what the paper trained with).
-- ``avot``: the AVOT-style detector (:mod:`mov3d.track.detector`) on every frame, with the mix's
-  log-mel patch at the frame's time, associated into tracks by :class:`~mov3d.track.associate.Associator`.
+- ``avot``: the AVOT-style detector (:mod:`mov3d.tracking.detector`) on every frame, with the mix's
+  log-mel patch at the frame's time, associated into tracks by :class:`~mov3d.tracking.associate.Associator`.
   ``avot-noaudio``: the same with a detector trained without audio.
 - ``opencv``: OpenCV's CSRT correlation-filter tracker, one per object, started from the first
   frame with detections (the paper's comparison point); a lost object is not re-acquired.
@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from mov3d.errors import MovError, UnknownNameError
-from mov3d.track.tracks import TrackSet, from_meta
+from mov3d.tracking.tracks import TrackSet, from_meta
 
 TRACKERS = ("avot", "avot-noaudio", "opencv", "gt")
 CHUNK = 16
@@ -66,7 +66,7 @@ def track_video(video: str | os.PathLike, tracker: str = "avot", *, weights: str
         notes.append("the video has no audio track: visual-only tracking")
     if tracker == "avot-noaudio":
         use_audio = False
-    from mov3d.track.train import load_detector
+    from mov3d.tracking.train import load_detector
 
     detector = load_detector(weights or default_weights(use_audio and tracker != "avot-noaudio"))
     if tracker == "opencv":
@@ -78,8 +78,8 @@ def _frames_with_audio(reader, audio, size: int, progress: bool):
     """Yield chunks ``(times, rgbs, inputs (n, S, S, 3), patches (n, 64, 25))``."""
     from tqdm import tqdm
 
-    from mov3d.track.audio import clip_reference, patches_at
-    from mov3d.track.detector import prepare_frame
+    from mov3d.tracking.audio import clip_reference, patches_at
+    from mov3d.tracking.detector import prepare_frame
 
     ref = clip_reference(audio, 44100) if audio is not None else 1.0
     times, rgbs = [], []
@@ -103,7 +103,7 @@ def _frames_with_audio(reader, audio, size: int, progress: bool):
 
 
 def _avot(reader, detector, audio, score_threshold, progress, notes, options) -> TrackSet:
-    from mov3d.track.associate import Associator, appearance
+    from mov3d.tracking.associate import Associator, appearance
 
     assoc = Associator(**options)
     all_times: list[float] = []
@@ -124,7 +124,7 @@ def _opencv(reader, detector, audio, score_threshold, progress, notes) -> TrackS
         import cv2
     except ImportError:  # pragma: no cover - a dependency of the package
         raise MovError("the opencv tracker needs opencv-contrib-python-headless") from None
-    from mov3d.track.tracks import Track
+    from mov3d.tracking.tracks import Track
 
     size = tuple(reader.out_size)
     trackers: list[tuple[object, Track]] = []

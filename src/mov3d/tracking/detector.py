@@ -15,7 +15,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from mov3d.track.boxes import corners, decode, encode, iou_matrix, make_anchors, nms
+from mov3d.tracking.boxes import corners, decode, encode, iou_matrix, make_anchors, nms
 
 INPUT_SIZE = 128
 STRIDES = (8, 16, 32)
