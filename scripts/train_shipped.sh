@@ -13,7 +13,7 @@ $mov3d train-tracker --data "$work/scenes" --out "$work/detector" --epochs 8
 $mov3d train-tracker --data "$work/scenes" --out "$work/detector-noaudio" --epochs 8 --no-audio
 $mov3d train --preset tiny --data "$work/scenes" --out "$work/av" --epochs 2 4 3 --unimodal-weight 0.5
 .venv/bin/python - "$work" <<'PY'
-import json, shutil, sys
+import json, sys
 from pathlib import Path
 from mov3d.evaluate.report import evaluate_checkpoint
 from mov3d.train.trainer import export_checkpoint
@@ -23,8 +23,11 @@ ev = evaluate_checkpoint(work / "av" / "checkpoints" / "last.pt")
 figures = {"threshold": ev["threshold"], "test": ev["results"]["all"]}
 export_checkpoint(work / "av" / "checkpoints" / "last.pt", dest / "3d-mov-av.pt", threshold=ev["threshold"],
                   figures=figures)
-shutil.copyfile(work / "detector" / "detector.pt", dest / "detector.pt")
-shutil.copyfile(work / "detector-noaudio" / "detector.pt", dest / "detector-noaudio.pt")
+import torch
+for name in ("detector", "detector-noaudio"):  # float16 weights: half the bytes in git
+    ck = torch.load(work / name / "detector.pt", weights_only=True)
+    ck["state_dict"] = {k: (v.half() if v.is_floating_point() else v) for k, v in ck["state_dict"].items()}
+    torch.save(ck, dest / f"{name}.pt")
 (dest / "figures.json").write_text(json.dumps(figures, indent=1) + "\n")
 print(json.dumps(figures, indent=1))
 PY
