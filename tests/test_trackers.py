@@ -133,3 +133,22 @@ def test_silent_and_large_video(tmp_path, weights):
     tracks = track_video(tmp_path / "4k.mp4", "avot", weights=weights, max_side=512)
     assert tracks.size == (512, 288) and tracks.n_frames == 4
     assert any("no audio" in n for n in tracks.notes)
+
+
+def test_track_inputs_crop_every_tracked_frame(scenes):
+    from mov3d.acoustics.wav import read_wav
+    from mov3d.datasets.preprocess import crop_square, decode_frames
+    from mov3d.tracking.inputs import track_inputs
+
+    video = sorted(scenes.glob("scene_*/video.mp4"))[0]
+    tracks = track_video(video, "gt")
+    y, sr = read_wav(video.parent / "audio.wav")
+    objects = track_inputs(video, tracks, mix=(y, sr))
+    frames = decode_frames(video)
+    for obj, t in zip(objects, tracks.tracks, strict=True):
+        assert obj.audio_source == "mix" and obj.crops.shape == (len(t), 84, 84)
+        assert obj.patches.shape == (len(t), 64, 25) and np.allclose(obj.times, np.asarray(tracks.times)[t.frames])
+        f = t.frames[len(t) // 2]  # the same crop as the training preprocessing makes
+        assert np.allclose(obj.crops[len(t) // 2], crop_square(frames[f], np.round(t.box_at(f))), atol=1e-6)
+    silent = track_inputs(video, tracks)
+    assert all(o.audio_source == "none" and not o.patches.any() for o in silent)
