@@ -129,3 +129,19 @@ def test_modality_dropout_only_acts_in_training(gen):
     assert dropping(frames, audio)["occupancy_logits"].shape == (4, 32, 32, 32)
     with pytest.raises(ParameterError):
         ThreeDMOV("av", modality_dropout=1.0)
+
+
+def test_audio_gate_starts_as_the_visual_model():
+    import torch
+
+    from mov3d.models.mov3d_net import ThreeDMOV
+
+    torch.manual_seed(0)
+    model = ThreeDMOV("av", "add", res=16, channels=(4, 8, 8), embed_dim=16, audio_gate=True).eval()
+    frames = torch.rand(2, 2, 1, 84, 84)
+    a = model(frames, torch.rand(2, 2, 1, 84, 84))["occupancy_logits"]
+    b = model(frames, torch.rand(2, 2, 1, 84, 84))["occupancy_logits"]
+    assert torch.equal(a, b)  # the audio cannot change the shape until the gate opens
+    out = model(frames, torch.rand(2, 2, 1, 84, 84))
+    out["occupancy_logits"].sum().backward()
+    assert model.audio_gate.grad is not None and model.audio_gate.grad.abs().sum() > 0

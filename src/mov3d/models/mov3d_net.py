@@ -34,6 +34,9 @@ class ThreeDMOV(nn.Module):
             on alone.
         code_norm: layer-normalise each modality's code before fusion (equal footing for add).
         code_dropout: dropout on the fused code before the 3D decoder (training only).
+        audio_gate: AV add/concat: scale the audio code by a learned per-feature gate that starts
+            at zero, so that training starts from the visual model and mixes audio in only as far
+            as it lowers the loss (ReZero-style, Bachlechner et al. 2020).
 
     ``forward(frames, audio)`` returns a dict: ``occupancy_logits`` (B, N, N, N), ``material_logits``
     (B, n_materials) (None for ``"v"``), ``frames_recon``/``audio_recon`` (B, T, 1, H, W) or None.
@@ -41,7 +44,8 @@ class ThreeDMOV(nn.Module):
 
     def __init__(self, variant: str = "av", fusion: str = "add", res: int = 32, n_materials: int = 12,
                  image_size: int = 84, channels: tuple[int, int, int] = (32, 64, 64), embed_dim: int = 256,
-                 modality_dropout: float = 0.0, code_norm: bool = False, code_dropout: float = 0.0):
+                 modality_dropout: float = 0.0, code_norm: bool = False, code_dropout: float = 0.0,
+                 audio_gate: bool = False):
         super().__init__()
         for name, value in (("modality_dropout", modality_dropout), ("code_dropout", code_dropout)):
             if not 0.0 <= value < 1.0:
@@ -62,6 +66,9 @@ class ThreeDMOV(nn.Module):
         self.visual_norm = nn.LayerNorm(embed_dim) if code_norm and self.visual else None
         self.audio_norm = nn.LayerNorm(embed_dim) if code_norm and self.audio else None
         self.code_dropout = nn.Dropout(code_dropout)
+        if audio_gate and (variant != "av" or fusion == "mfb"):
+            raise ParameterError("audio_gate needs the AV variant with add or concat fusion")
+        self.audio_gate = nn.Parameter(torch.zeros(embed_dim)) if audio_gate else None
 
     def encode(self, frames: torch.Tensor | None, audio: torch.Tensor | None) -> dict:
         out = {"frames_recon": None, "audio_recon": None, "visual_code": None, "audio_code": None}
@@ -84,6 +91,8 @@ class ThreeDMOV(nn.Module):
         out = self.encode(frames, audio)
         if self.variant == "av":
             visual, audio_code = out["visual_code"], out["audio_code"]
+            if self.audio_gate is not None:
+                audio_code = audio_code * self.audio_gate
             if self.training and self.modality_dropout > 0:
                 u = torch.rand(visual.shape[0], 1, device=visual.device)
                 p = self.modality_dropout / 2
