@@ -3,7 +3,8 @@ one dataset (made by ``mov3d synth single``) and report, per model and averaged 
 validation IoU at 0.3/0.4/0.5 and the test IoU at the threshold chosen on validation, with the
 wall time of each run.
 
-    python -m benchmarks learning --data DIR [--epochs 4 16 16] [--seeds 0,1] [--unimodal-weight 0.5]
+    python -m benchmarks learning --data DIR [--epochs 4 16 16] [--seeds 0,1] [--audio-gate]
+                                  [--unimodal-weight W] [--fusions add,concat,mfb] [--only NAMES]
 """
 
 from __future__ import annotations
@@ -27,7 +28,8 @@ def run(argv: list[str]) -> dict:
     parser.add_argument("--fusions", default="add")
     parser.add_argument("--seeds", default="0")
     parser.add_argument("--modality-dropout", type=float, default=0.0)
-    parser.add_argument("--unimodal-weight", type=float, default=0.5)
+    parser.add_argument("--unimodal-weight", type=float, default=0.0)
+    parser.add_argument("--audio-gate", action="store_true", help="AV: the zero-initialised audio gate")
     parser.add_argument("--only", default=None, help="comma-separated model names to run")
     args = parser.parse_args(argv)
     out_root = args.out or tempfile.mkdtemp(prefix="mov3d-learning-")
@@ -41,7 +43,9 @@ def run(argv: list[str]) -> dict:
             config = TrainConfig(data=args.data, preset="tiny", model=model, variant=variant, fusion=fusion,
                                  epochs=tuple(args.epochs), batch_size=args.batch_size, seed=seed,
                                  modality_dropout=args.modality_dropout,
-                                 unimodal_weight=args.unimodal_weight if variant == "av" else 0.0)
+                                 unimodal_weight=args.unimodal_weight if variant == "av" else 0.0,
+                                 model_options={"audio_gate": True} if args.audio_gate and variant == "av"
+                                 and fusion != "mfb" else {})
             start = time.perf_counter()
             run_dir = f"{out_root}/{name}-seed{seed}"
             metrics = train(config, run_dir, progress=False)
@@ -59,4 +63,4 @@ def run(argv: list[str]) -> dict:
         summary[name] = {k: round(float(np.mean([r[k] for r in mine])), 4) for k in mine[0]
                          if k not in ("model", "seed") and mine[0][k] is not None}
     return {"benchmark": "learning", "data": args.data, "epochs": list(args.epochs), "seeds": args.seeds,
-            "unimodal_weight": args.unimodal_weight, "runs_in": out_root, "mean_over_seeds": summary, "runs": rows}
+            "unimodal_weight": args.unimodal_weight, "audio_gate": args.audio_gate, "runs_in": out_root, "mean_over_seeds": summary, "runs": rows}

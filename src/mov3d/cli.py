@@ -113,6 +113,10 @@ def cmd_voxelize(args) -> int:
 
 # -- demo -----------------------------------------------------------------------------------------
 
+# the categories the shipped model was trained on (src/mov3d/weights/MODEL_CARD.md)
+DEMO_CATEGORIES = ("chair", "table", "mug", "bowl", "bottle", "hollow_box", "monitor", "night_stand", "toilet")
+
+
 def cmd_demo(args) -> int:
     if args.shapes:
         return _demo_shapes(args)
@@ -124,7 +128,7 @@ def cmd_demo(args) -> int:
     scene = out / "scene"
     if not (scene / "video.mp4").is_file():
         print("1/2 generating a 2 s scene with 3 objects (physics, rendering, modal sounds) ...", flush=True)
-        config = SceneConfig(objects=(3, 3), duration_s=2.0)
+        config = SceneConfig(objects=(3, 3), duration_s=2.0, categories=list(DEMO_CATEGORIES))
         write_scene(scene, generate_scene(config, args.seed))
     print(f"2/2 reconstructing {scene / 'video.mp4'} with the shipped model ...", flush=True)
     result = reconstruct(scene / "video.mp4", out / "reconstruction", progress=args.progress)

@@ -1,14 +1,16 @@
 """Named model settings. ``3d-mov`` keeps the paper's fixed choices (84² grayscale input, strides 4
 and 2, a ConvLSTM, five 3D deconvolutions, 10-frame windows); ``tiny`` shrinks the widths so that a
-model trains in minutes on a laptop CPU (tests and demos)."""
+model trains in minutes on a laptop CPU (tests and demos). Both turn on the zero-initialised audio
+gate of AV add/concat models (not in the paper: without it AV trails V on our data, see
+:class:`~mov3d.models.mov3d_net.ThreeDMOV`)."""
 
 from __future__ import annotations
 
 from mov3d.errors import UnknownNameError
 
 PRESETS: dict[str, dict] = {
-    "3d-mov": {"channels": (32, 64, 64), "embed_dim": 256, "res": 32, "window": 10},
-    "tiny": {"channels": (8, 16, 16), "embed_dim": 64, "res": 32, "window": 4},
+    "3d-mov": {"channels": (32, 64, 64), "embed_dim": 256, "res": 32, "window": 10, "audio_gate": True},
+    "tiny": {"channels": (8, 16, 16), "embed_dim": 64, "res": 32, "window": 4, "audio_gate": True},
 }
 
 
@@ -31,7 +33,8 @@ def summary(preset: str) -> list[dict]:
     audio = torch.zeros(1, t, 1, 84, 84)
     rows = []
     models = [(f"3d-mov-{v}" + (f" ({f})" if v == "av" else ""),
-               ThreeDMOV(v, f, p["res"], channels=p["channels"], embed_dim=p["embed_dim"]))
+               ThreeDMOV(v, f, p["res"], channels=p["channels"], embed_dim=p["embed_dim"],
+                         audio_gate=bool(p.get("audio_gate")) and v == "av" and f != "mfb"))
               for v, f in (("av", "add"), ("av", "concat"), ("av", "mfb"), ("a", "add"), ("v", "add"))]
     models += [("tl+audio", TLNetwork(p["res"])), ("r2n2", R2N2(p["res"])), ("mean-shape", MeanShape(p["res"]))]
     for name, model in models:

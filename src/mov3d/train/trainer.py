@@ -118,9 +118,11 @@ def model_args(config: TrainConfig, res: int) -> dict:
 
     p = get_preset(config.preset)
     if config.model == "3d-mov":
+        gate = {"audio_gate": True} if p.get("audio_gate") and config.variant == "av" and config.fusion != "mfb" \
+            else {}
         return {"variant": config.variant, "fusion": config.fusion, "res": res, "channels": tuple(p["channels"]),
                 "embed_dim": p["embed_dim"], "modality_dropout": config.modality_dropout,
-                **config.model_options}
+                **gate, **config.model_options}
     return {"res": res}
 
 
