@@ -63,4 +63,5 @@ def run(argv: list[str]) -> dict:
         summary[name] = {k: round(float(np.mean([r[k] for r in mine])), 4) for k in mine[0]
                          if k not in ("model", "seed") and mine[0][k] is not None}
     return {"benchmark": "learning", "data": args.data, "epochs": list(args.epochs), "seeds": args.seeds,
-            "unimodal_weight": args.unimodal_weight, "audio_gate": args.audio_gate, "runs_in": out_root, "mean_over_seeds": summary, "runs": rows}
+            "unimodal_weight": args.unimodal_weight, "audio_gate": args.audio_gate, "runs_in": out_root,
+            "mean_over_seeds": summary, "runs": rows}
