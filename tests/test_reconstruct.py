@@ -88,3 +88,18 @@ def test_bad_model_and_unwritable_output(setup, tmp_path):
     with pytest.raises(MovError):
         _run(setup, tmp_path / "file" / "out")
     assert not (tmp_path / "o").exists()
+
+
+def test_reconstruct_a_video_it_did_not_make(setup, tmp_path):
+    from mov3d.scenes.video import write_video
+
+    frames = np.full((12, 120, 160, 3), 40, np.uint8)
+    for i in range(12):  # an orange block sliding over a grey background, no soundtrack
+        frames[i, 40:90, 20 + 6 * i:80 + 6 * i] = (200, 120, 60)
+    write_video(tmp_path / "mine.mp4", frames, fps=24)
+    result = reconstruct(tmp_path / "mine.mp4", tmp_path / "out", model=setup / "run" / "checkpoints" / "last.pt",
+                         progress=False)  # the shipped detector
+    assert result["objects"] and not result["audio"]
+    assert any("no audio" in n for n in result["notes"])
+    assert all(o["audio"] == "none" and "ground_truth" not in o for o in result["objects"])
+    assert (tmp_path / "out" / "report.html").is_file()
