@@ -11,7 +11,7 @@ $mov3d synth scenes --n 100 --out "$work/scenes" --seed 8 --objects 1-3 --durati
   --categories chair,table,mug,bowl,bottle,hollow_box,monitor,night_stand,toilet --workers 2
 $mov3d train-tracker --data "$work/scenes" --out "$work/detector" --epochs 8
 $mov3d train-tracker --data "$work/scenes" --out "$work/detector-noaudio" --epochs 8 --no-audio
-$mov3d train --preset tiny --data "$work/scenes" --out "$work/av" --epochs 2 4 3 --unimodal-weight 0.5
+$mov3d train --preset tiny --data "$work/scenes" --out "$work/av" --epochs 1 4 4 --max-items 2000
 .venv/bin/python - "$work" <<'PY'
 import json, sys
 from pathlib import Path
