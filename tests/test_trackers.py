@@ -76,7 +76,7 @@ def test_training_reduces_the_loss_and_weights_load(weights):
 def test_bad_weights(tmp_path):
     bad = tmp_path / "bad.pt"
     bad.write_bytes(b"not a checkpoint")
-    with pytest.raises(MovError, match="not readable"):
+    with pytest.raises(MovError, match="not a readable detector weights"):
         load_detector(bad)
     torch.save({"kind": "something else"}, tmp_path / "other.pt")
     with pytest.raises(MovError, match="not mov3d detector"):

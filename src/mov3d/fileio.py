@@ -84,3 +84,23 @@ def atomic_dir(path: str | os.PathLike) -> Iterator[Path]:
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
+
+
+def load_torch_file(path: str | os.PathLike, what: str) -> dict:
+    """``torch.load(path, weights_only=True)`` of a dict, with one clear :class:`MovError` for a
+    missing, truncated, corrupt or foreign file. ``what`` names the file in messages."""
+    import pickle
+    import zipfile
+
+    import torch
+
+    path = Path(path)
+    if not path.is_file():
+        raise MovError(f"{what} not found: {path}")
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=True)
+    except (RuntimeError, pickle.UnpicklingError, zipfile.BadZipFile, EOFError, ValueError) as exc:
+        raise MovError(f"{path} is not a readable {what} ({type(exc).__name__}: {exc})") from None
+    if not isinstance(data, dict):
+        raise MovError(f"{path} is not a {what} (no dictionary inside)")
+    return data

@@ -131,21 +131,11 @@ def train_detector(config: DetectorConfig, out: str | os.PathLike, *, progress: 
 
 def load_detector(path: str | os.PathLike):
     """An :class:`~mov3d.tracking.detector.AVOTDetector` from ``detector.pt``; clear errors otherwise."""
-    import pickle
-    import zipfile
-
-    import torch
-
+    from mov3d.fileio import load_torch_file
     from mov3d.tracking.detector import AVOTDetector
 
-    path = Path(path)
-    if not path.is_file():
-        raise MovError(f"detector weights not found: {path}")
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except (RuntimeError, pickle.UnpicklingError, zipfile.BadZipFile, EOFError, ValueError) as exc:
-        raise MovError(f"{path} is not readable detector weights ({type(exc).__name__})") from None
-    if not isinstance(ckpt, dict) or ckpt.get("kind") != "mov3d-detector":
+    ckpt = load_torch_file(path, "detector weights")
+    if ckpt.get("kind") != "mov3d-detector":
         raise MovError(f"{path} is not mov3d detector weights (train them with `mov3d train-tracker`)")
     model = AVOTDetector(**ckpt["args"])
     try:

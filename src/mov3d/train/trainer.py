@@ -128,21 +128,11 @@ def model_args(config: TrainConfig, res: int) -> dict:
 
 def load_checkpoint(path: str | os.PathLike):
     """(model, checkpoint dict) from a checkpoint file; clear errors for a wrong or corrupt file."""
-    import pickle
-    import zipfile
-
-    import torch
-
+    from mov3d.fileio import load_torch_file
     from mov3d.models.mov3d_net import build_model
 
-    path = Path(path)
-    if not path.is_file():
-        raise MovError(f"checkpoint not found: {path}")
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except (RuntimeError, pickle.UnpicklingError, zipfile.BadZipFile, EOFError, ValueError) as exc:
-        raise MovError(f"{path} is not a readable mov3d checkpoint ({type(exc).__name__}: {exc})") from None
-    if not isinstance(ckpt, dict) or "model_name" not in ckpt or "state_dict" not in ckpt:
+    ckpt = load_torch_file(path, "mov3d checkpoint")
+    if "model_name" not in ckpt or "state_dict" not in ckpt:
         raise MovError(f"{path} is not a mov3d checkpoint (no model_name/state_dict)")
     model = build_model(ckpt["model_name"], **ckpt["model_args"])
     try:
