@@ -103,3 +103,13 @@ def test_reconstruct_a_video_it_did_not_make(setup, tmp_path):
     assert any("no audio" in n for n in result["notes"])
     assert all(o["audio"] == "none" and "ground_truth" not in o for o in result["objects"])
     assert (tmp_path / "out" / "report.html").is_file()
+
+
+def test_cli_reports_a_bad_video_in_one_line(tmp_path, capsys):
+    from mov3d.cli import main
+
+    (tmp_path / "clip.mp4").write_text("not a video")
+    assert main(["reconstruct", str(tmp_path / "clip.mp4"), "--out", str(tmp_path / "out"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("mov3d: error:") and "clip.mp4" in err[0]
+    assert not (tmp_path / "out").exists()
