@@ -52,6 +52,8 @@ def test_experiments_table_and_reuse(data_root, tmp_path):
     assert first["rows"][1]["paper_iou"] == pytest.approx(0.227)
     md = (tmp_path / "exp" / "results.md").read_text()
     assert "3d-mov-v" in md and (tmp_path / "exp" / "iou_vs_views.png").is_file()
+    assert (tmp_path / "exp" / "categories.png").is_file()
+    assert (tmp_path / "exp" / "eval" / "single-1" / "3d-mov-v" / "gallery.png").is_file()
     log = tmp_path / "exp" / "runs" / "single-1" / "3d-mov-v" / "log.csv"
     before = log.read_text()
     again = run_experiments(tmp_path / "exp", **kw)  # finished runs are reused, not retrained

@@ -6,6 +6,8 @@ Methods: the mean-shape floor, 3D-MOV A, V and AV (add, concat, MFB), the T-L ne
 audio, 3D-R2N2 (visual only). Each run is a normal ``mov3d train`` run folder under
 ``OUT/runs/SETTING/METHOD``; rerunning the command resumes unfinished runs and reuses finished
 ones. Data: ``--single`` / ``--scenes`` folders, or generated into ``OUT/data`` at the scale's size.
+Writes ``results.md/.csv/.json``, ``iou_vs_views.png``, ``categories.png`` and, per run,
+``eval/SETTING/METHOD/`` (the ``mov3d eval`` report with its gallery).
 """
 
 from __future__ import annotations
@@ -64,7 +66,7 @@ def _make_data(out: Path, kind: str, scale: Scale, progress: bool) -> Path:
 def run_experiments(out: str | os.PathLike, *, single: str | None = None, scenes: str | None = None,
                     scale: str = "quick", methods: list[str] | None = None, settings: list[str] | None = None,
                     preset: str = "tiny", epochs: tuple[int, int, int] | None = None, progress: bool = True) -> dict:
-    from mov3d.evaluate.report import evaluate_checkpoint
+    from mov3d.evaluate.report import evaluate_checkpoint, write_eval_report
     from mov3d.train.trainer import TrainConfig, train
 
     if scale not in SCALES:
@@ -105,7 +107,8 @@ def run_experiments(out: str | os.PathLike, *, single: str | None = None, scenes
                                  **spec)
             run = out / "runs" / setting / method
             train(config, run, progress=progress)
-            evaluation = evaluate_checkpoint(run / "checkpoints" / "last.pt", root, views=config.views, gallery=0)
+            evaluation = evaluate_checkpoint(run / "checkpoints" / "last.pt", root, views=config.views, gallery=6)
+            write_eval_report(out / "eval" / setting / method, evaluation)  # per-run tables, bars, gallery
             summary = evaluation["results"]["all"]
             t = evaluation["threshold"]
             row = {"setting": setting, "method": method, "views": views, "threshold": t,
@@ -151,6 +154,32 @@ def _write(out: Path, rows: list[dict], notes: list[str]) -> None:
     with atomic_file(out / "results.md") as tmp:
         tmp.write_text("\n".join(lines) + "\n")
     _plot_views(out / "iou_vs_views.png", rows)
+    _plot_categories(out / "categories.png", rows)
+
+
+def _plot_categories(path: Path, rows: list[dict]) -> None:
+    """Grouped bars: test IoU per category, one bar per (setting, method)."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    cats = sorted({c for r in rows for c in r["categories"]})
+    if not cats:
+        return
+    width = 0.8 / max(len(rows), 1)
+    fig, ax = plt.subplots(figsize=(max(5, 1.1 * len(cats) + 2), 3.6), dpi=100)
+    for i, r in enumerate(rows):
+        ax.bar(np.arange(len(cats)) + i * width, [r["categories"].get(c, 0.0) for c in cats], width,
+               label=f"{r['method']} ({r['setting']})")
+    ax.set_xticks(np.arange(len(cats)) + 0.4 - width / 2, cats, rotation=45)
+    ax.set_ylabel("test IoU")
+    ax.set_ylim(0, 1)
+    ax.legend(fontsize=6, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, format="png")
+    plt.close(fig)
 
 
 def _plot_views(path: Path, rows: list[dict]) -> None:
