@@ -15,12 +15,32 @@ DEFAULT_AZIMUTH_DEG = -55.0
 _LIGHT = np.array([-0.4, -0.6, 0.7])
 
 
-def _figure(size_px: int):
+def pyplot():
+    """matplotlib.pyplot on the file-only Agg backend (no display needed)."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
+    return plt
+
+
+def save_figure(fig, path: str | os.PathLike, *, tight: bool = False) -> Path:
+    """Write a figure as PNG atomically and close it."""
+    import matplotlib.pyplot as plt
+
+    try:
+        if tight:
+            fig.tight_layout()
+        with atomic_file(path) as tmp:
+            fig.savefig(tmp, format="png")
+    finally:
+        plt.close(fig)
+    return Path(path)
+
+
+def _figure(size_px: int):
+    plt = pyplot()
     fig = plt.figure(figsize=(size_px / 100, size_px / 100), dpi=100)
     ax = fig.add_subplot(projection="3d")
     return plt, fig, ax
@@ -80,11 +100,7 @@ THREE_VIEWS = (("front", 0.0, -90.0), ("side", 0.0, 0.0), ("top", 90.0, -90.0))
 def save_three_views(path: str | os.PathLike, vertices: np.ndarray, faces: np.ndarray, *, title: str = "",
                      size_px: int = 300) -> Path:
     """Front, side and top views of a mesh in grid units, side by side in one PNG."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig = plt.figure(figsize=(3 * size_px / 100, size_px / 100 + (0.3 if title else 0)), dpi=100)
     try:
         for i, (name, elevation, azimuth) in enumerate(THREE_VIEWS):

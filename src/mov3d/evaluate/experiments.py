@@ -159,17 +159,15 @@ def _write(out: Path, rows: list[dict], notes: list[str]) -> None:
 
 def _plot_categories(path: Path, rows: list[dict]) -> None:
     """Grouped bars: test IoU per category, one bar per (setting, method)."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
     import numpy as np
+
+    from mov3d.viz import pyplot, save_figure
 
     cats = sorted({c for r in rows for c in r["categories"]})
     if not cats:
         return
     width = 0.8 / max(len(rows), 1)
-    fig, ax = plt.subplots(figsize=(max(5, 1.1 * len(cats) + 2), 3.6), dpi=100)
+    fig, ax = pyplot().subplots(figsize=(max(5, 1.1 * len(cats) + 2), 3.6), dpi=100)
     for i, r in enumerate(rows):
         ax.bar(np.arange(len(cats)) + i * width, [r["categories"].get(c, 0.0) for c in cats], width,
                label=f"{r['method']} ({r['setting']})")
@@ -177,18 +175,13 @@ def _plot_categories(path: Path, rows: list[dict]) -> None:
     ax.set_ylabel("test IoU")
     ax.set_ylim(0, 1)
     ax.legend(fontsize=6, ncol=2)
-    fig.tight_layout()
-    fig.savefig(path, format="png")
-    plt.close(fig)
+    save_figure(fig, path, tight=True)
 
 
 def _plot_views(path: Path, rows: list[dict]) -> None:
-    import matplotlib
+    from mov3d.viz import pyplot, save_figure
 
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(5, 3.4), dpi=100)
+    fig, ax = pyplot().subplots(figsize=(5, 3.4), dpi=100)
     for method in dict.fromkeys(r["method"] for r in rows):
         pts = sorted((r["views"], r["iou"], r["setting"]) for r in rows if r["method"] == method)
         for kind, marker in (("single", "o"), ("scenes", "s")):
@@ -200,6 +193,4 @@ def _plot_views(path: Path, rows: list[dict]) -> None:
     ax.set_ylabel("test IoU")
     ax.set_ylim(0, 1)
     ax.legend(fontsize=6, ncol=2)
-    fig.tight_layout()
-    fig.savefig(path, format="png")
-    plt.close(fig)
+    save_figure(fig, path, tight=True)

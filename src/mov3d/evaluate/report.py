@@ -99,33 +99,23 @@ def _fmt(v) -> str:
 
 
 def _category_bars(path: Path, rows: dict, key: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    from mov3d.viz import pyplot, save_figure
 
     cats = sorted(k for k in rows if k.startswith("category/"))
-    fig, ax = plt.subplots(figsize=(max(4, 0.7 * len(cats) + 2), 3.2), dpi=100)
+    fig, ax = pyplot().subplots(figsize=(max(4, 0.7 * len(cats) + 2), 3.2), dpi=100)
     ax.bar([c.split("/", 1)[1] for c in cats], [rows[c][key] for c in cats], color="#5b7bd5")
     ax.set_ylabel(f"test IoU ({key})")
     ax.set_ylim(0, 1)
     ax.tick_params(axis="x", rotation=45)
-    fig.tight_layout()
-    fig.savefig(path, format="png")
-    plt.close(fig)
+    save_figure(fig, path, tight=True)
 
 
 def _gallery(path: Path, items: list, threshold: float) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
     from mov3d.shapes.voxelize import occupancy_to_mesh
-    from mov3d.viz import draw_mesh
+    from mov3d.viz import draw_mesh, pyplot, save_figure
 
     n = len(items)
-    fig = plt.figure(figsize=(6, 2 * n), dpi=90)
+    fig = pyplot().figure(figsize=(6, 2 * n), dpi=90)
     for i, (frame, prob, target, category) in enumerate(items):
         ax = fig.add_subplot(n, 3, 3 * i + 1)
         ax.imshow(frame, cmap="gray", vmin=0, vmax=1)
@@ -138,9 +128,7 @@ def _gallery(path: Path, items: list, threshold: float) -> None:
                 draw_mesh(ax, mesh.vertices, mesh.faces)
             ax.set_axis_off()
             ax.set_title(name, fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, format="png")
-    plt.close(fig)
+    save_figure(fig, path, tight=True)
 
 
 def checkpoint_of(run: str | os.PathLike) -> Path:
