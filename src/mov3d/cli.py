@@ -450,6 +450,8 @@ def cmd_bench(args) -> int:
 # -- parser ---------------------------------------------------------------------------------------
 
 def build_parser() -> argparse.ArgumentParser:
+    from mov3d.tracking.trackers import TRACKERS
+
     parser = argparse.ArgumentParser(
         prog="mov3d",
         description="Reconstruct the 3D shape and material of sounding objects from video frames and "
@@ -627,7 +629,7 @@ def build_parser() -> argparse.ArgumentParser:
                                      "onsets assigned to tracks, and CLEAR-MOT figures when VIDEO is a generated "
                                      "sample with meta.json).")
     trk.add_argument("video", metavar="VIDEO", help="any video PyAV reads (mp4, mkv, webm, mov, ...)")
-    trk.add_argument("--tracker", default="avot", choices=["avot", "avot-noaudio", "opencv", "gt"],
+    trk.add_argument("--tracker", default="avot", choices=TRACKERS,
                      help="avot (audio-visual detector + association, default), avot-noaudio, opencv (CSRT), "
                           "gt (a generated sample's own boxes)")
     trk.add_argument("--out", required=True, help="output folder")
@@ -645,7 +647,7 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("video", metavar="VIDEO", help="any video PyAV reads; its soundtrack is used when present")
     rec.add_argument("--out", required=True, help="output folder")
     rec.add_argument("--model", default=None, help="a 3D-MOV checkpoint (default: the shipped AV model)")
-    rec.add_argument("--tracker", default="avot", choices=["avot", "avot-noaudio", "opencv", "gt"])
+    rec.add_argument("--tracker", default="avot", choices=TRACKERS)
     rec.add_argument("--weights", default=None, help="detector weights (default: the shipped ones)")
     rec.add_argument("--threshold", type=float, default=None,
                      help="occupancy threshold for the mesh (default: the model's, chosen on validation data)")

@@ -65,9 +65,7 @@ def atomic_dir(path: str | os.PathLike) -> Iterator[Path]:
     written here replaces its namesake atomically; on failure nothing in ``path`` changes.
     """
     path = Path(path)
-    _check_parent(path)
-    if path.exists() and not path.is_dir():
-        raise MovError(f"cannot write folder {path}: a file of that name exists")
+    check_writable_dir(path)
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.tmp-", dir=path.parent))
     try:
         yield tmp

@@ -65,7 +65,7 @@ def predict_object(model, window: int, crops: np.ndarray, patches: np.ndarray) -
     return occupancy, material
 
 
-def _object_audio(video: Path, tracks, meta: dict | None, mix):
+def _object_audio(video: Path, tracks, meta: dict | None):
     """Per track id: its own source where the video is a generated sample (tracks matched to the
     ground-truth objects by overlap), else nothing (the mix is used)."""
     from mov3d.acoustics.wav import read_wav
@@ -86,7 +86,7 @@ def _object_audio(video: Path, tracks, meta: dict | None, mix):
 
 
 def _mesh_json(mesh, color) -> str:
-    v = np.round(np.asarray(mesh.vertices, float) - 0.0, 4).ravel().tolist()
+    v = np.round(np.asarray(mesh.vertices, float), 4).ravel().tolist()
     return json.dumps({"v": v, "f": np.asarray(mesh.faces).ravel().tolist(), "color": list(color)})
 
 
@@ -123,7 +123,7 @@ def reconstruct(video: str | os.PathLike, out: str | os.PathLike, *, model: str 
         raise MovError(f"{video}: no object was found (tracker {tracker}); nothing to reconstruct")
     clock = time.perf_counter()
     meta = find_meta(video)
-    sources, labels = _object_audio(video, tracks, meta, mix_signal)
+    sources, labels = _object_audio(video, tracks, meta)
     inputs = track_inputs(video, tracks, sources=sources, mix=(mix_signal, 44100) if mix_signal is not None
                           else None, max_side=max_side)
     onsets = assign_onsets(tracks, detect_onsets(mix_signal, 44100)) if mix_signal is not None else []

@@ -69,7 +69,9 @@ def decode_frames(video: Path) -> np.ndarray:
         raise MovError(f"{video}: cannot decode ({exc})") from None
 
 
-def _cached(sample: Path, settings: dict, cache_root: Path | None, build) -> dict:
+def cached_arrays(sample: Path, settings: dict, cache_root: Path | None, build) -> dict:
+    """The arrays ``build(meta)`` makes from ``sample``, cached under ``<root>/.preprocess/<key of
+    settings>/<sample>.npz`` (``root``: ``cache_root`` or the dataset folder)."""
     from mov3d.fileio import atomic_file
     from mov3d.shapes.grid import write_npz
 
@@ -112,7 +114,7 @@ def single_arrays(sample: Path, cache_root: Path | None = None, size: int = CROP
                 "voxels": VoxelGrid.load(sample / "voxels.npz").occupancy,
                 "material": np.array(meta["object"]["material_id"], np.int64)}
 
-    return _cached(sample, {"kind": "single", "size": size}, cache_root, build)
+    return cached_arrays(sample, {"kind": "single", "size": size}, cache_root, build)
 
 
 def scene_arrays(sample: Path, cache_root: Path | None = None, size: int = CROP_SIZE) -> dict:
@@ -139,4 +141,4 @@ def scene_arrays(sample: Path, cache_root: Path | None = None, size: int = CROP_
         return {"crops": np.stack(crops), "patches": np.stack(patches), "voxels": np.stack(voxels),
                 "materials": np.array(materials, np.int64)}
 
-    return _cached(sample, {"kind": "scene", "size": size}, cache_root, build)
+    return cached_arrays(sample, {"kind": "scene", "size": size}, cache_root, build)

@@ -125,6 +125,7 @@ def run_experiments(out: str | os.PathLike, *, single: str | None = None, scenes
 
 
 def _write(out: Path, rows: list[dict], notes: list[str]) -> None:
+    from mov3d.evaluate.report import _fmt as f
     from mov3d.fileio import atomic_file
 
     (out).mkdir(parents=True, exist_ok=True)
@@ -137,7 +138,6 @@ def _write(out: Path, rows: list[dict], notes: list[str]) -> None:
         w.writerow(keys)
         for r in rows:
             w.writerow([r[k] if r[k] is not None else "" for k in keys])
-    f = lambda v: "" if v is None else (f"{v:.3f}" if isinstance(v, float) else str(v))  # noqa: E731
     lines = ["| setting | method | IoU (val-chosen t) | t | IoU@0.3 | IoU@0.4 | BCE | material acc. | paper IoU |",
              "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:

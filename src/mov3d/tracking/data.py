@@ -15,7 +15,7 @@ def detector_arrays(sample: Path, size: int) -> dict:
     """frames (F, size, size, 3) uint8, patches (F, 64, 25) float16, boxes (F, n_obj, 4) float32 in
     input pixels (empty boxes are zeros), from one scene sample (cached)."""
     from mov3d.acoustics.wav import read_wav
-    from mov3d.datasets.preprocess import _cached
+    from mov3d.datasets.preprocess import cached_arrays
     from mov3d.scenes.video import VideoReader
     from mov3d.tracking.audio import clip_reference, patches_at
     from mov3d.tracking.detector import prepare_frame
@@ -38,7 +38,7 @@ def detector_arrays(sample: Path, size: int) -> dict:
                     boxes[f, k] = (b[0] * sx, b[1] * sy, b[2] * sx, b[3] * sy)
         return {"frames": np.stack(frames), "patches": patches.astype(np.float16), "boxes": boxes}
 
-    return _cached(sample, {"kind": "detector", "size": size}, None, build)
+    return cached_arrays(sample, {"kind": "detector", "size": size}, None, build)
 
 
 class DetectionDataset:

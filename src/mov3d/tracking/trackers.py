@@ -149,15 +149,14 @@ def _opencv(reader, detector, audio, score_threshold, progress, notes) -> TrackS
                         trackers.append((tr, track))
                     started = True
                 continue
-            for entry in trackers:
-                tr, track = entry
+            for k, (tr, track) in enumerate(trackers):
                 if tr is None:
                     continue
                 ok, (x, y, w, h) = tr.update(bgr)
                 if ok and w > 0 and h > 0:
                     track.add(frame, [x, y, x + w, y + h], 1.0)
                 else:
-                    trackers[trackers.index(entry)] = (None, track)  # lost: CSRT does not re-acquire
+                    trackers[k] = (None, track)  # lost: CSRT does not re-acquire
     if not started:
         notes.append("no object was detected in any frame")
     return TrackSet([t for _, t in trackers], all_times, size, "opencv", notes)

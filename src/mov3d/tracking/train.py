@@ -54,7 +54,7 @@ def detection_f1(model, data, *, score_threshold: float = 0.5, iou: float = 0.5,
             dets = model.detect(images, audio.astype(np.float32), size, score_threshold=score_threshold)
         for i, (boxes, _) in zip(idx, dets, strict=True):
             gt = data.gt_boxes(i)
-            matched = _greedy_matches(iou_matrix(boxes, gt), iou)
+            matched = _matched_pairs(iou_matrix(boxes, gt), iou)
             tp += matched
             fp += len(boxes) - matched
             fn += len(gt) - matched
@@ -63,7 +63,8 @@ def detection_f1(model, data, *, score_threshold: float = 0.5, iou: float = 0.5,
     return {"precision": precision, "recall": recall, "f1": 2 * precision * recall / max(precision + recall, 1e-9)}
 
 
-def _greedy_matches(iou: np.ndarray, threshold: float) -> int:
+def _matched_pairs(iou: np.ndarray, threshold: float) -> int:
+    """Boxes paired one-to-one (Hungarian, most overlap) with IoU >= ``threshold``."""
     from scipy.optimize import linear_sum_assignment
 
     if iou.size == 0:
