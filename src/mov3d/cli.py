@@ -363,11 +363,14 @@ def cmd_experiments(args) -> int:
 
 def cmd_track(args) -> int:
     from mov3d.fileio import atomic_dir
+    from mov3d.scenes.video import VideoReader
     from mov3d.tracking.trackers import find_meta, track_video
 
     video = Path(args.video)
+    # the soundtrack, decoded once for tracking and onsets (gt tracks need neither)
+    y = None if args.no_audio or args.tracker == "gt" else VideoReader(video).audio(44100)
     tracks = track_video(video, args.tracker, weights=args.weights, use_audio=not args.no_audio,
-                         max_side=args.max_side, score_threshold=args.score, progress=not args.quiet)
+                         max_side=args.max_side, score_threshold=args.score, progress=not args.quiet, audio=y)
     for note in tracks.notes:
         print(f"note: {note}")
     summary = {"video": str(video), "tracker": tracks.tracker, "frames": tracks.n_frames,
@@ -381,15 +384,12 @@ def cmd_track(args) -> int:
             from mov3d.tracking.view import track_sheet
 
             track_sheet(video, tracks, tmp / "tracks.png", max_side=args.max_side)
-        if not args.no_audio and tracks.tracker != "gt":
-            from mov3d.scenes.video import VideoReader
+        if y is not None and tracks.tracker != "gt":
             from mov3d.tracking.onsets import assign_onsets, detect_onsets
 
-            y = VideoReader(video).audio(44100)
-            if y is not None:
-                onsets = assign_onsets(tracks, detect_onsets(y, 44100))
-                summary["onsets"] = [{"time_s": round(a.time_s, 4), "track": a.track_id,
-                                      "confidence": round(a.confidence, 3)} for a in onsets]
+            onsets = assign_onsets(tracks, detect_onsets(y, 44100))
+            summary["onsets"] = [{"time_s": round(a.time_s, 4), "track": a.track_id,
+                                  "confidence": round(a.confidence, 3)} for a in onsets]
         if meta is not None and tracks.tracker != "gt":
             from mov3d.tracking.evaluate import accumulate, summarize
             from mov3d.tracking.tracks import from_meta

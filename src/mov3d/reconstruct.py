@@ -116,7 +116,7 @@ def reconstruct(video: str | os.PathLike, out: str | os.PathLike, *, model: str 
     mix_signal = reader.audio(44100)
     timings["decode_audio_s"] = time.perf_counter() - clock
     clock = time.perf_counter()
-    tracks = track_video(video, tracker, weights=weights, max_side=max_side, progress=progress)
+    tracks = track_video(video, tracker, weights=weights, max_side=max_side, progress=progress, audio=mix_signal)
     timings["tracking_s"] = time.perf_counter() - clock
     notes = list(tracks.notes)
     if not tracks.tracks:

@@ -46,8 +46,12 @@ def find_meta(video: Path) -> dict | None:
 
 def track_video(video: str | os.PathLike, tracker: str = "avot", *, weights: str | os.PathLike | None = None,
                 use_audio: bool = True, max_side: int = 1024, score_threshold: float = 0.5,
-                progress: bool = False, associator_options: dict | None = None) -> TrackSet:
-    """Find and follow the objects of ``video``. See the module docstring for the trackers."""
+                progress: bool = False, associator_options: dict | None = None,
+                audio: np.ndarray | None = None) -> TrackSet:
+    """Find and follow the objects of ``video``. See the module docstring for the trackers.
+
+    ``audio``: the soundtrack as mono float at 44.1 kHz when the caller has already decoded it
+    (None: read it from the video)."""
     from mov3d.scenes.video import VideoReader
 
     if tracker not in TRACKERS:
@@ -61,7 +65,10 @@ def track_video(video: str | os.PathLike, tracker: str = "avot", *, weights: str
         return from_meta(meta)
     reader = VideoReader(video, max_side=max_side)
     notes = []
-    audio = reader.audio(44100) if use_audio and tracker != "avot-noaudio" else None
+    if not use_audio or tracker == "avot-noaudio":
+        audio = None
+    elif audio is None:
+        audio = reader.audio(44100)
     if use_audio and reader.has_audio is False:
         notes.append("the video has no audio track: visual-only tracking")
     if tracker == "avot-noaudio":
