@@ -9,7 +9,8 @@ import torch
 from mov3d.datasets.synth import synth
 from mov3d.errors import MovError
 from mov3d.scenes.single import SingleConfig
-from mov3d.train.trainer import TrainConfig, Trainer, load_checkpoint, train
+from mov3d.shapes.categories import category_names
+from mov3d.train.trainer import TrainConfig, Trainer, category_ids, load_checkpoint, train
 
 
 @pytest.fixture(scope="module")
@@ -89,6 +90,35 @@ def test_bad_input(data_root, tmp_path):
     train(_config(data_root, variant="v"), tmp_path / "v", progress=False)
     with pytest.raises(MovError, match="another model"):
         Trainer(_config(data_root, variant="a"), tmp_path / "v", progress=False).run()
+
+
+def test_category_ids_follow_the_package_list():
+    names = category_names()
+    assert category_ids(["mug", "table", "no-such-kind"]).tolist() == [names.index("mug"), names.index("table"), -1]
+
+
+def test_category_head_is_trained_and_saved(data_root, tmp_path):
+    trainer = Trainer(_config(data_root, variant="v", category_weight=1.0), tmp_path / "c", progress=False)
+    head = trainer.model.category_head
+    assert head is not None and head.out_features == len(category_names())
+    batch = next(iter(trainer._loader(trainer.train_data, 2, 0, shuffle=False)))
+    loss, parts, _ = trainer._loss("joint", batch, trainer.model)
+    # the term is the cross-entropy of the head's logits against the batch's categories
+    with torch.no_grad():
+        logits = trainer.model(batch["frames"], batch["audio"])["category_logits"]
+    expected = torch.nn.functional.cross_entropy(logits, category_ids(batch["category"]))
+    assert torch.allclose(parts["category_ce"], expected, atol=1e-6)
+    loss.backward()
+    assert head.weight.grad is not None and head.weight.grad.abs().sum() > 0
+    metrics = trainer.run()
+    assert 0 <= metrics["category_accuracy"] <= 1
+    model, _ = load_checkpoint(tmp_path / "c" / "checkpoints" / "last.pt")
+    assert model.category_head is not None
+    assert "category_accuracy" in (tmp_path / "c" / "log.csv").read_text().splitlines()[0]
+    # no head unless asked for, and only 3D-MOV has one
+    assert Trainer(_config(data_root, variant="v"), tmp_path / "n", progress=False).model.category_head is None
+    with pytest.raises(MovError, match="category"):
+        TrainConfig(data=str(data_root), model="tl", category_weight=1.0).validate()
 
 
 def test_baselines_train(data_root, tmp_path):

@@ -37,15 +37,20 @@ class ThreeDMOV(nn.Module):
         audio_gate: AV add/concat: scale the audio code by a learned per-feature gate that starts
             at zero, so that training starts from the visual model and mixes audio in only as far
             as it lowers the loss (ReZero-style, Bachlechner et al. 2020).
+        n_categories: when > 0, a linear head on the fused code classifies the shape category
+            (``category_logits``), trained as an auxiliary loss: the code is pushed to carry what
+            kind of object it sees, which the decoder then turns into that kind's shape (not in the
+            paper; on our scene data the network does not find this alone, see docs/results.md).
 
     ``forward(frames, audio)`` returns a dict: ``occupancy_logits`` (B, N, N, N), ``material_logits``
-    (B, n_materials) (None for ``"v"``), ``frames_recon``/``audio_recon`` (B, T, 1, H, W) or None.
+    (B, n_materials) (None for ``"v"``), ``category_logits`` (B, n_categories) or None,
+    ``frames_recon``/``audio_recon`` (B, T, 1, H, W) or None.
     """
 
     def __init__(self, variant: str = "av", fusion: str = "add", res: int = 32, n_materials: int = 12,
                  image_size: int = 84, channels: tuple[int, int, int] = (32, 64, 64), embed_dim: int = 256,
                  modality_dropout: float = 0.0, code_norm: bool = False, code_dropout: float = 0.0,
-                 audio_gate: bool = False):
+                 audio_gate: bool = False, n_categories: int = 0):
         super().__init__()
         for name, value in (("modality_dropout", modality_dropout), ("code_dropout", code_dropout)):
             if not 0.0 <= value < 1.0:
@@ -69,6 +74,10 @@ class ThreeDMOV(nn.Module):
         if audio_gate and (variant != "av" or fusion == "mfb"):
             raise ParameterError("audio_gate needs the AV variant with add or concat fusion")
         self.audio_gate = nn.Parameter(torch.zeros(embed_dim)) if audio_gate else None
+        if n_categories < 0:
+            raise ParameterError(f"n_categories must be >= 0, got {n_categories}")
+        code_dim = self.fusion.out_dim if self.fusion else embed_dim
+        self.category_head = nn.Linear(code_dim, n_categories) if n_categories else None
 
     def encode(self, frames: torch.Tensor | None, audio: torch.Tensor | None) -> dict:
         out = {"frames_recon": None, "audio_recon": None, "visual_code": None, "audio_code": None}
@@ -107,6 +116,7 @@ class ThreeDMOV(nn.Module):
         else:
             code = out["visual_code"] if self.variant == "v" else out["audio_code"]
         out["occupancy_logits"] = self.decoder(self.code_dropout(code))
+        out["category_logits"] = self.category_head(code) if self.category_head is not None else None
         out["material_logits"] = self.material_head(out["audio_code"]) if self.material_head else None
         return out
 

@@ -24,8 +24,12 @@ import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    import torch
 
 from mov3d.errors import MovError, ParameterError
 
@@ -54,6 +58,7 @@ class TrainConfig:
     thresholds: tuple[float, ...] = (0.3, 0.4, 0.5)
     modality_dropout: float = 0.0
     unimodal_weight: float = 0.0  # AV: weight of the BCE of each modality decoded alone (auxiliary)
+    category_weight: float = 0.0  # 3D-MOV: weight of the auxiliary shape-category cross-entropy (0: no head)
     model_options: dict = field(default_factory=dict)  # more ThreeDMOV arguments (code_norm, code_dropout)
 
     def validate(self) -> TrainConfig:
@@ -68,6 +73,8 @@ class TrainConfig:
             raise ParameterError("epochs must be three non-negative counts (autoencoder, decoder, joint)")
         if self.batch_size < 1 or not self.lr > 0:
             raise ParameterError("batch_size and lr must be positive")
+        if self.category_weight < 0 or (self.category_weight > 0 and self.model != "3d-mov"):
+            raise ParameterError("category_weight must be >= 0, and only 3d-mov models have a category head")
         return self
 
 
@@ -115,15 +122,28 @@ def _dataset(config: TrainConfig, split: str):
 
 def model_args(config: TrainConfig, res: int) -> dict:
     from mov3d.models.presets import get_preset
+    from mov3d.shapes.categories import category_names
 
     p = get_preset(config.preset)
     if config.model == "3d-mov":
         gate = {"audio_gate": True} if p.get("audio_gate") and config.variant == "av" and config.fusion != "mfb" \
             else {}
+        categories = {"n_categories": len(category_names())} if config.category_weight > 0 else {}
         return {"variant": config.variant, "fusion": config.fusion, "res": res, "channels": tuple(p["channels"]),
                 "embed_dim": p["embed_dim"], "modality_dropout": config.modality_dropout,
-                **gate, **config.model_options}
+                **gate, **categories, **config.model_options}
     return {"res": res}
+
+
+def category_ids(categories: list[str]) -> torch.Tensor:
+    """Indices into :func:`~mov3d.shapes.categories.category_names` of a batch's category names
+    (-1, ignored by the loss, for a name the package does not know)."""
+    import torch
+
+    from mov3d.shapes.categories import category_names
+
+    index = {name: i for i, name in enumerate(category_names())}
+    return torch.tensor([index.get(c, -1) for c in categories], dtype=torch.long)
 
 
 def load_checkpoint(path: str | os.PathLike):
@@ -205,7 +225,6 @@ class Trainer:
         return list(m.parameters())
 
     def _loss(self, stage: str, batch: dict, model) -> tuple:
-        import torch
         from torch.nn import functional as F
 
         frames = batch["frames"].to(self.device)
@@ -236,6 +255,9 @@ class Trainer:
         if out.get("material_logits") is not None:
             parts["material_ce"] = self.config.material_weight * F.cross_entropy(
                 out["material_logits"], batch["material"].to(self.device))
+        if out.get("category_logits") is not None:
+            parts["category_ce"] = self.config.category_weight * F.cross_entropy(
+                out["category_logits"], category_ids(batch["category"]).to(self.device), ignore_index=-1)
         if self.model_name == "3d-mov" and stage == "joint":
             for key, target in (("frames_recon", frames), ("audio_recon", audio)):
                 if out[key] is not None:
@@ -278,7 +300,7 @@ class Trainer:
 
         data = self.val_data if self.val_data is not None else self.train_data
         self.model.eval()
-        ious, n, correct = torch.zeros(len(self.config.thresholds)), 0, 0
+        ious, n, correct, cat_correct = torch.zeros(len(self.config.thresholds)), 0, 0, 0
         with torch.no_grad():
             for batch in self._loader(data, 9, 0, shuffle=False):
                 out = self.model(batch["frames"].to(self.device), batch["audio"].to(self.device))
@@ -288,14 +310,19 @@ class Trainer:
                 n += iou.shape[0]
                 if out.get("material_logits") is not None:
                     correct += int((out["material_logits"].argmax(1).cpu() == batch["material"]).sum())
+                if out.get("category_logits") is not None:
+                    predicted = out["category_logits"].argmax(1).cpu()
+                    cat_correct += int((predicted == category_ids(batch["category"])).sum())
         self.model.train()
         if self.world > 1:  # each rank saw its shard: sum over ranks
-            totals = torch.cat([ious, torch.tensor([float(n), float(correct)])])
+            totals = torch.cat([ious, torch.tensor([float(n), float(correct), float(cat_correct)])])
             torch.distributed.all_reduce(totals)
-            ious, n, correct = totals[:-2], int(totals[-2]), int(totals[-1])
+            ious, n, correct, cat_correct = totals[:-3], int(totals[-3]), int(totals[-2]), int(totals[-1])
         metrics = {f"iou@{t}": float(v / max(n, 1)) for t, v in zip(self.config.thresholds, ious, strict=True)}
         if getattr(self.model, "material_head", None) is not None:
             metrics["material_accuracy"] = correct / max(n, 1)
+        if getattr(self.model, "category_head", None) is not None:
+            metrics["category_accuracy"] = cat_correct / max(n, 1)
         return metrics
 
     def run(self) -> dict:
@@ -384,7 +411,7 @@ class Trainer:
         path = self.out / "log.csv"
         new = not path.exists()
         keys = ["stage", "epoch", "step", "train_loss", *[f"iou@{t}" for t in self.config.thresholds],
-                "material_accuracy"]
+                "material_accuracy"] + (["category_accuracy"] if self.config.category_weight > 0 else [])
         with open(path, "a", newline="") as fh:
             w = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
             if new:
