@@ -29,6 +29,24 @@ def test_accumulator_matches_direct_iou(rng):
     assert s["all"]["bce"] == pytest.approx(float(bce), rel=1e-5)
 
 
+def test_category_accuracy_counts_argmax_hits():
+    from mov3d.shapes.categories import category_names
+
+    names = category_names()
+    cats = ["bowl", "chair", "mug"]
+    logits = torch.full((3, len(names)), -5.0)
+    for i, guess in enumerate(["bowl", "table", "mug"]):  # right, wrong, right
+        logits[i, names.index(guess)] = 5.0
+    acc = Accumulator()
+    acc.update(torch.full((3, 4, 4, 4), 0.5), torch.ones(3, 4, 4, 4), categories=cats, category_logits=logits)
+    s = acc.summary(0.4)
+    assert s["all"]["category_accuracy"] == pytest.approx(2 / 3)
+    assert s["category/chair"]["category_accuracy"] == 0 and s["category/mug"]["category_accuracy"] == 1
+    acc2 = Accumulator()
+    acc2.update(torch.full((3, 4, 4, 4), 0.5), torch.ones(3, 4, 4, 4), categories=cats)
+    assert "category_accuracy" not in acc2.summary(0.4)["all"]  # no head, no figure
+
+
 def test_cases():
     assert cases("mug", "glass", True) == ["hollow/concave", "transparent", "occluded"]
     assert cases("chair", "wood", False) == ["solid/convex", "opaque"]

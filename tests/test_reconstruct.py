@@ -11,6 +11,7 @@ from mov3d.datasets.synth import synth
 from mov3d.errors import MovError
 from mov3d.reconstruct import predict_object, reconstruct
 from mov3d.scenes.sample import SceneConfig
+from mov3d.shapes.categories import category_names
 from mov3d.tracking.train import DetectorConfig, train_detector
 from mov3d.train.trainer import TrainConfig, train
 
@@ -21,8 +22,8 @@ def setup(tmp_path_factory):
     config = SceneConfig(objects=(1, 2), width=96, height=96, duration_s=1.0, fps=15, res=16, mesh_res=24,
                          categories=["table", "mug", "hollow_box"], split_fractions=(1.0, 0.0, 0.0))
     synth("scenes", root / "ds", n=2, seed=4, config=config, progress=False)
-    train(TrainConfig(data=str(root / "ds"), epochs=(1, 1, 1), batch_size=8, max_items=16), root / "run",
-          progress=False)
+    train(TrainConfig(data=str(root / "ds"), epochs=(1, 1, 1), batch_size=8, max_items=16, category_weight=1.0),
+          root / "run", progress=False)
     train_detector(DetectorConfig(data=str(root / "ds"), width=4, epochs=1, batch_size=8), root / "det",
                    progress=False)
     return root
@@ -44,6 +45,8 @@ def test_reconstruct_writes_every_object(setup, tmp_path):
         assert p.shape == (16, 16, 16) and 0 <= p.min() and p.max() <= 1
         assert obj["audio"] == "source"  # a generated sample: each object's own sound
         assert abs(sum(obj["material_probabilities"].values()) - 1) < 0.5
+        assert obj["category"] == max(obj["category_probabilities"], key=obj["category_probabilities"].get)
+        assert obj["category"] in category_names()
         assert 0 <= obj["ground_truth"]["iou"] <= 1
         assert obj["occupied_voxels"] == int((p >= result["threshold"]).sum())
     for name in ("report.html", "result.json", "viewer.js", "tracks.png", "tracks.txt"):
@@ -57,12 +60,13 @@ def test_window_averaging_is_the_mean_of_windows(setup):
     model, _ = load_model(setup / "run" / "checkpoints" / "last.pt")
     rng = np.random.default_rng(0)
     crops, patches = rng.random((6, 84, 84), np.float32), rng.random((6, 64, 25), np.float32)
-    occ, mat = predict_object(model, 4, crops, patches)  # windows start at 0, 2 (and 2 = 6 - 4)
-    a, _ = predict_object(model, 4, crops[0:4], patches[0:4])
-    b, _ = predict_object(model, 4, crops[2:6], patches[2:6])
-    assert np.allclose(occ, (a + b) / 2, atol=1e-6)
-    short, _ = predict_object(model, 4, crops[:2], patches[:2])  # padded by repeating the last frame
-    assert short.shape == occ.shape
+    full = predict_object(model, 4, crops, patches)  # windows start at 0, 2 (and 2 = 6 - 4)
+    a = predict_object(model, 4, crops[0:4], patches[0:4])
+    b = predict_object(model, 4, crops[2:6], patches[2:6])
+    for field in ("occupancy", "material", "category"):
+        assert np.allclose(getattr(full, field), (getattr(a, field) + getattr(b, field)) / 2, atol=1e-6)
+    short = predict_object(model, 4, crops[:2], patches[:2])  # padded by repeating the last frame
+    assert short.occupancy.shape == full.occupancy.shape
 
 
 @pytest.mark.skipif(shutil.which("chromium") is None, reason="chromium is not installed")

@@ -121,6 +121,20 @@ def test_category_head_is_trained_and_saved(data_root, tmp_path):
         TrainConfig(data=str(data_root), model="tl", category_weight=1.0).validate()
 
 
+def test_extra_data_joins_the_training_split_only(data_root, tmp_path):
+    plain = Trainer(_config(data_root), tmp_path / "a", progress=False)
+    mixed = Trainer(_config(data_root, extra_data=(str(data_root),)), tmp_path / "b", progress=False)
+    assert len(mixed.train_data) == 2 * len(plain.train_data)
+    assert len(mixed.val_data) == len(plain.val_data)
+    mixed.run()  # set_epoch reaches every part; the run finishes
+    other = tmp_path / "coarse"
+    config = SingleConfig(views=2, hits=1, image_size=48, res=8, mesh_res=16, categories=["mug"],
+                          materials=["wood"], hit_duration_s=0.5, split_fractions=(1.0, 0.0, 0.0))
+    synth("single", other, n=1, seed=1, config=config, progress=False)
+    with pytest.raises(MovError, match="cannot be trained together"):
+        Trainer(_config(data_root, extra_data=(str(other),)), tmp_path / "c", progress=False)
+
+
 def test_baselines_train(data_root, tmp_path):
     for model in ("tl", "mean"):
         metrics = train(_config(data_root, model=model), tmp_path / model, progress=False)

@@ -324,7 +324,7 @@ def cmd_train(args) -> int:
                          fusion=args.fusion, epochs=epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                          device=args.device, views=args.views, max_items=args.max_items, window=args.window,
                          unimodal_weight=args.unimodal_weight, modality_dropout=args.modality_dropout,
-                         category_weight=args.category_weight)
+                         category_weight=args.category_weight, extra_data=tuple(str(d) for d in args.extra_data))
     metrics = train(config, args.out, progress=not args.quiet)
     shown = ", ".join(f"{k} {v:.3f}" for k, v in metrics.items() if k.startswith("iou"))
     print(f"trained {args.model} ({args.variant}, {args.fusion}) in {metrics['seconds']:.0f} s -> {args.out}/; "
@@ -593,6 +593,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="AV: weight of the auxiliary BCE of each modality decoded alone (default 0)")
     tr.add_argument("--modality-dropout", type=float, default=0.0,
                     help="AV: probability of zeroing one modality's code per sample in training (default 0)")
+    tr.add_argument("--extra-data", nargs="+", default=[], metavar="DIR",
+                    help="more datasets whose training splits join the training items (e.g. a single-view set "
+                         "mixed into scene training: more distinct shapes); validation and test stay --data's")
     tr.add_argument("--category-weight", type=float, default=0.0,
                     help="3D-MOV: weight of an auxiliary shape-category head on the fused code (default 0: none)")
     tr.add_argument("--quiet", action="store_true")

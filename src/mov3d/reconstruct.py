@@ -1,12 +1,13 @@
 """``mov3d reconstruct VIDEO``: track every object, run 3D-MOV on each track, write what a person
 opens — per object ``objK.npz`` (occupancy probabilities), ``objK.ply`` (marching-cubes mesh),
-``objK_views.png`` (three views), ``objK_spectrogram.png``, the material with its probabilities;
+``objK_views.png`` (three views), ``objK_spectrogram.png``, the material with its probabilities (and
+the shape category with its probabilities, for a model trained with a category head);
 ``result.json`` and ``report.html`` (an offline page: the frames with tracks, each object's sound
 and an interactive 3D view of its mesh).
 
 The model sees, per track, windows of its preset's length (4 frames for ``tiny``, 10 for
 ``3d-mov``) of 84×84 grayscale crops and the aligned log-mel patches, with half-window stride; the
-occupancy and material probabilities are averaged over the windows.
+occupancy, material and category probabilities are averaged over the windows.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import os
 import time
 from importlib import resources
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -37,9 +39,19 @@ def load_model(path: str | os.PathLike | None = None):
     return model.eval(), ckpt
 
 
-def predict_object(model, window: int, crops: np.ndarray, patches: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-    """Occupancy probabilities (N, N, N) and material probabilities (n_materials,) or None for one
-    track's crops (F, 84, 84) and patches (F, 64, 25), averaged over half-overlapping windows."""
+class Prediction(NamedTuple):
+    """One track's reconstruction: occupancy probabilities (N, N, N); material probabilities
+    (n_materials,) and category probabilities (n_categories,), each None where the model has no
+    such head."""
+
+    occupancy: np.ndarray
+    material: np.ndarray | None
+    category: np.ndarray | None = None
+
+
+def predict_object(model, window: int, crops: np.ndarray, patches: np.ndarray) -> Prediction:
+    """The :class:`Prediction` for one track's crops (F, 84, 84) and patches (F, 64, 25), averaged
+    over half-overlapping windows."""
     import torch
 
     from mov3d.acoustics.spectrogram import pad_to_image
@@ -59,10 +71,12 @@ def predict_object(model, window: int, crops: np.ndarray, patches: np.ndarray) -
     with torch.no_grad():
         out = model(frames, audio)
     occupancy = torch.sigmoid(out["occupancy_logits"]).mean(0).numpy()
-    material = None
+    material = category = None
     if out.get("material_logits") is not None:
         material = torch.softmax(out["material_logits"], 1).mean(0).numpy()
-    return occupancy, material
+    if out.get("category_logits") is not None:
+        category = torch.softmax(out["category_logits"], 1).mean(0).numpy()
+    return Prediction(occupancy, material, category)
 
 
 def _object_audio(video: Path, tracks, meta: dict | None):
@@ -146,8 +160,8 @@ def reconstruct(video: str | os.PathLike, out: str | os.PathLike, *, model: str 
                 gt_voxels[o["name"]] = VoxelGrid.load(path).occupancy
     objects = []
     with atomic_dir(out) as tmp:
-        for k, (obj, (occ, mat)) in enumerate(zip(inputs, predictions, strict=True), 1):
-            objects.append(_write_object(tmp, k, obj, occ, mat, material_names, level, labels, sources,
+        for k, (obj, pred) in enumerate(zip(inputs, predictions, strict=True), 1):
+            objects.append(_write_object(tmp, k, obj, pred, material_names, level, labels, sources,
                                          mix_signal, onsets, meta, gt_voxels))
         from mov3d.tracking.view import track_sheet
 
@@ -180,13 +194,15 @@ def _material_names(model) -> list[str]:
     return list(MATERIAL_NAMES)[:n]
 
 
-def _write_object(folder: Path, k: int, obj, occ, mat, material_names, level, labels, sources, mix, onsets,
-                  meta, gt_voxels) -> dict:
+def _write_object(folder: Path, k: int, obj, pred: Prediction, material_names, level, labels, sources, mix,
+                  onsets, meta, gt_voxels) -> dict:
     from mov3d.acoustics.spectrogram import save_spectrogram_png
+    from mov3d.shapes.categories import category_names
     from mov3d.shapes.grid import write_npz
     from mov3d.shapes.voxelize import occupancy_to_mesh
     from mov3d.viz import save_three_views
 
+    occ, mat = pred.occupancy, pred.material
     name = f"obj{k}"
     write_npz(folder / f"{name}.npz", {"probability": occ.astype(np.float32), "threshold": np.float32(level)})
     entry = {"name": name, "track": obj.track_id, "frames": len(obj.frames), "audio": obj.audio_source,
@@ -203,6 +219,11 @@ def _write_object(folder: Path, k: int, obj, occ, mat, material_names, level, la
         order = np.argsort(-mat)
         entry["material"] = material_names[order[0]]
         entry["material_probabilities"] = {material_names[i]: round(float(mat[i]), 4) for i in order[:5]}
+    if pred.category is not None:
+        names = category_names()[: len(pred.category)]
+        order = np.argsort(-pred.category)
+        entry["category"] = names[order[0]]
+        entry["category_probabilities"] = {names[i]: round(float(pred.category[i]), 4) for i in order[:5]}
     if obj.track_id in labels:
         entry["ground_truth_object"] = labels[obj.track_id]
         if meta is not None:

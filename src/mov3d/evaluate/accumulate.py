@@ -1,4 +1,5 @@
-"""Streaming evaluation: per-item IoU on a grid of thresholds, BCE and material accuracy, summed
+"""Streaming evaluation: per-item IoU on a grid of thresholds, BCE, material accuracy (and category
+accuracy, for a model with a category head), summed
 overall, per category and per case (hollow/concave, transparent, occluded), mergeable across DDP
 ranks (:meth:`Accumulator.all_reduce`), and the threshold chosen on validation data.
 """
@@ -30,26 +31,34 @@ class _Sums:
     correct: float = 0.0
     with_material: float = 0.0
     n: float = 0.0
+    category_correct: float = 0.0
+    with_category: float = 0.0
 
-    def add(self, iou: np.ndarray, bce: float, correct: bool | None) -> None:
+    def add(self, iou: np.ndarray, bce: float, correct: bool | None, category_correct: bool | None = None) -> None:
         self.iou += iou
         self.bce += bce
         self.n += 1
         if correct is not None:
             self.correct += float(correct)
             self.with_material += 1
+        if category_correct is not None:
+            self.category_correct += float(category_correct)
+            self.with_category += 1
 
     def vector(self) -> np.ndarray:
-        return np.concatenate([self.iou, [self.bce, self.correct, self.with_material, self.n]])
+        return np.concatenate([self.iou, [self.bce, self.correct, self.with_material, self.category_correct,
+                                          self.with_category, self.n]])  # the count last
 
     @classmethod
     def from_vector(cls, v: np.ndarray) -> _Sums:
         k = len(THRESHOLDS)
-        return cls(v[:k].copy(), float(v[k]), float(v[k + 1]), float(v[k + 2]), float(v[k + 3]))
+        bce, correct, with_material, category_correct, with_category, n = (float(x) for x in v[k:k + 6])
+        return cls(v[:k].copy(), bce, correct, with_material, n, category_correct, with_category)
 
 
 class Accumulator:
-    """``update(probabilities, targets, material_logits, materials, categories, occluded)`` per batch."""
+    """``update(probabilities, targets, material_logits, materials, categories, occluded,
+    category_logits)`` per batch (category logits index :func:`mov3d.shapes.categories.category_names`)."""
 
     def __init__(self, material_names: list[str] | None = None):
         from mov3d.acoustics.materials import MATERIAL_NAMES
@@ -61,10 +70,11 @@ class Accumulator:
         return self.groups.setdefault(key, _Sums())
 
     def update(self, probabilities, targets, material_logits=None, materials=None, categories=None,
-               occluded=None) -> None:
+               occluded=None, category_logits=None) -> None:
         import torch
 
         from mov3d.evaluate.metrics import voxel_iou
+        from mov3d.shapes.categories import category_names
 
         p = torch.as_tensor(probabilities).float().clamp(1e-7, 1 - 1e-7)
         t = torch.as_tensor(targets).float()
@@ -73,6 +83,10 @@ class Accumulator:
         correct = None
         if material_logits is not None and materials is not None:
             correct = (torch.as_tensor(material_logits).argmax(1).cpu() == torch.as_tensor(materials).cpu()).numpy()
+        named = None
+        if category_logits is not None and categories is not None:
+            names = category_names()
+            named = [names[int(j)] for j in torch.as_tensor(category_logits).argmax(1).cpu()]
         for i in range(len(iou)):
             c = None if correct is None else bool(correct[i])
             category = categories[i] if categories is not None else ""
@@ -80,8 +94,9 @@ class Accumulator:
             keys = ["all", f"category/{category}"] + [f"case/{x}" for x in
                                                        cases(category, material, bool(occluded[i]) if occluded
                                                              is not None else False)]
+            cc = None if named is None else named[i] == category
             for key in keys:
-                self._group(key).add(iou[i], float(bce[i]), c)
+                self._group(key).add(iou[i], float(bce[i]), c, cc)
 
     def all_reduce(self) -> None:
         """Sum every group over the DDP ranks (each rank must call it; groups are unioned first)."""
@@ -110,6 +125,8 @@ class Accumulator:
             row["bce"] = s.bce / max(s.n, 1)
             if s.with_material:
                 row["material_accuracy"] = s.correct / s.with_material
+            if s.with_category:
+                row["category_accuracy"] = s.category_correct / s.with_category
             out[key] = row
         return out
 

@@ -29,8 +29,10 @@ def evaluate_model(model, data, *, batch_size: int = 16, device: str = "cpu", ga
             out = model(batch["frames"].to(device), batch["audio"].to(device))
             p = torch.sigmoid(out["occupancy_logits"]).cpu()
             logits = out.get("material_logits")
+            category_logits = out.get("category_logits")
             acc.update(p, batch["voxels"], None if logits is None else logits.cpu(), batch["material"],
-                       list(batch["category"]), [bool(x) for x in batch["occluded"]])
+                       list(batch["category"]), [bool(x) for x in batch["occluded"]],
+                       None if category_logits is None else category_logits.cpu())
             for i in range(len(p)):
                 if len(shown) < gallery:
                     shown.append((batch["frames"][i, -1, 0].numpy(), p[i].numpy(), batch["voxels"][i].numpy(),
@@ -72,6 +74,8 @@ def write_eval_report(out: str | os.PathLike, evaluation: dict) -> Path:
         rows = evaluation["results"]
         t = evaluation["threshold"]
         keys = ["n", f"iou@{t:g}", "iou@0.3", "iou@0.4", "bce", "material_accuracy"]
+        if any("category_accuracy" in r for r in rows.values()):
+            keys.append("category_accuracy")
         keys = list(dict.fromkeys(keys))
         (tmp / "results.json").write_text(json.dumps({k: v for k, v in evaluation.items() if k != "gallery"},
                                                      indent=1) + "\n")

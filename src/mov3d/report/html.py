@@ -37,6 +37,11 @@ def write_report(folder: str | Path, result: dict) -> Path:
             rows = "".join(f"<tr><td>{html.escape(m)}</td><td>{p:.3f}</td></tr>"
                            for m, p in obj["material_probabilities"].items())
             material = f"<table><tr><th>material</th><th>p</th></tr>{rows}</table>"
+        if "category_probabilities" in obj:
+            rows = "".join(f"<tr><td>{html.escape(c)}</td><td>{p:.3f}</td></tr>"
+                           for c, p in obj["category_probabilities"].items())
+            material += f"<table><tr><th>category</th><th>p</th></tr>{rows}</table>"
+        category = f" · category: <b>{html.escape(obj['category'])}</b>" if "category" in obj else ""
         truth = ""
         if "ground_truth" in obj:
             g = obj["ground_truth"]
@@ -46,7 +51,7 @@ def write_report(folder: str | Path, result: dict) -> Path:
 <section class='object'>
   <h2>{html.escape(name)} <small>track {obj['track']} · {obj['frames']} frames · audio: {html.escape(obj['audio'])}
   </small></h2>
-  <p>material: <b>{html.escape(obj.get('material', 'not estimated'))}</b> · occupied voxels
+  <p>material: <b>{html.escape(obj.get('material', 'not estimated'))}</b>{category} · occupied voxels
   {obj['occupied_voxels']}</p>{truth}
   <div class='row'>{_img(obj.get('crops'), 'crops', 640)}</div>
   <div class='row'>{viewer}{_img(obj.get('views'), 'three views', 640)}</div>

@@ -22,7 +22,7 @@ import os
 import subprocess
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -60,6 +60,9 @@ class TrainConfig:
     unimodal_weight: float = 0.0  # AV: weight of the BCE of each modality decoded alone (auxiliary)
     category_weight: float = 0.0  # 3D-MOV: weight of the auxiliary shape-category cross-entropy (0: no head)
     model_options: dict = field(default_factory=dict)  # more ThreeDMOV arguments (code_norm, code_dropout)
+    # more datasets whose whole training splits join ``data``'s (validation and test stay ``data``'s; max_items
+    # limits ``data`` only); a single-view set mixed into scene training gives ``window`` views per item
+    extra_data: tuple[str, ...] = ()
 
     def validate(self) -> TrainConfig:
         from mov3d.models.presets import get_preset
@@ -93,7 +96,7 @@ def _env_info() -> dict:
             "numpy": numpy.__version__, "platform": sys.platform}
 
 
-def _dataset(config: TrainConfig, split: str):
+def _dataset(config: TrainConfig, split: str, *, limit: bool = True, views: int | None = None):
     from mov3d.datasets.torch_data import SceneDataset, SingleViewDataset, read_manifest
     from mov3d.models.presets import get_preset
 
@@ -104,20 +107,49 @@ def _dataset(config: TrainConfig, split: str):
             window = config.window or get_preset(config.preset)["window"]
             data = SceneDataset(root, split, window=window, augment=split == "train", seed=config.seed)
         elif kind == "single":
-            data = SingleViewDataset(root, split, views=config.views, augment=split == "train", seed=config.seed)
+            data = SingleViewDataset(root, split, views=views or config.views, augment=split == "train",
+                                     seed=config.seed)
         else:
             raise MovError(f"{root}: unknown dataset kind {kind!r}")
     except MovError as exc:
         if split != "train" and "no finished samples" in str(exc):
             return None
         raise
-    if config.max_items and len(data) > config.max_items:
-        import torch
+    return _spread(data, config.max_items) if limit else data
 
-        # evenly spread over the whole split (not the first samples only)
-        picks = np.linspace(0, len(data) - 1, config.max_items).round().astype(int)
-        return torch.utils.data.Subset(data, sorted(set(picks.tolist())))
-    return data
+
+def _spread(data, max_items: int):
+    """At most ``max_items`` items of ``data``, evenly spread over all of it (not the first ones)."""
+    if not max_items or len(data) <= max_items:
+        return data
+    import torch
+
+    picks = np.linspace(0, len(data) - 1, max_items).round().astype(int)
+    return torch.utils.data.Subset(data, sorted(set(picks.tolist())))
+
+
+def _training_set(config: TrainConfig):
+    """``data``'s training split (spread to ``max_items``), joined by the whole training splits of
+    ``extra_data``."""
+    if not config.extra_data:
+        return _dataset(config, "train")
+    import torch
+
+    from mov3d.datasets.torch_data import read_manifest
+    from mov3d.models.presets import get_preset
+
+    main = _dataset(config, "train")
+    window = config.window or get_preset(config.preset)["window"]
+    views = window if read_manifest(config.data).get("kind") == "scenes" else config.views
+    parts = [main]
+    for root in config.extra_data:
+        extra = _dataset(replace(config, data=str(root)), "train", limit=False, views=views)
+        for key in ("frames", "voxels"):
+            if tuple(extra[0][key].shape) != tuple(main[0][key].shape):
+                raise MovError(f"{root}: its items' {key} are {tuple(extra[0][key].shape)}, "
+                               f"{config.data}'s are {tuple(main[0][key].shape)}; they cannot be trained together")
+        parts.append(extra)
+    return torch.utils.data.ConcatDataset(parts)
 
 
 def model_args(config: TrainConfig, res: int) -> dict:
@@ -181,7 +213,7 @@ class Trainer:
         self.device = torch.device(config.device if not config.device.startswith("cuda") or self.world == 1
                                    else f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}")
         torch.manual_seed(config.seed)
-        self.train_data = _dataset(config, "train")
+        self.train_data = _training_set(config)
         self.val_data = _dataset(config, "val")
         res = int(self.train_data[0]["voxels"].shape[-1])
         from mov3d.models.mov3d_net import build_model
@@ -201,8 +233,9 @@ class Trainer:
         import torch
 
         base = data.dataset if isinstance(data, torch.utils.data.Subset) else data
-        if hasattr(base, "set_epoch"):
-            base.set_epoch(stage, epoch)
+        for part in base.datasets if isinstance(base, torch.utils.data.ConcatDataset) else [base]:
+            if hasattr(part, "set_epoch"):
+                part.set_epoch(stage, epoch)
 
         generator = torch.Generator().manual_seed(self.config.seed * 1000 + stage * 100 + epoch)
         if self.world > 1:
