@@ -59,6 +59,13 @@ def test_experiments_table_and_reuse(data_root, tmp_path):
     again = run_experiments(tmp_path / "exp", **kw)  # finished runs are reused, not retrained
     assert log.read_text() == before
     assert again["rows"][1]["iou"] == pytest.approx(first["rows"][1]["iou"])
+    # the table grows: another setting run into the same folder keeps the rows already there
+    run_experiments(tmp_path / "exp", **{**kw, "methods": ["mean"], "settings": ["single-5"]})
+    table = json.loads((tmp_path / "exp" / "results.json").read_text())
+    assert [(r["setting"], r["method"]) for r in table["rows"]] == [
+        ("single-1", "mean"), ("single-1", "3d-mov-v"), ("single-5", "mean")]
+    assert any("2 views per shape" in n for n in table["notes"])  # the data has 2 views, not 5
+    assert "single-5" in (tmp_path / "exp" / "results.md").read_text()
 
 
 def test_experiments_bad_names(tmp_path):

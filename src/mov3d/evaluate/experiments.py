@@ -82,6 +82,7 @@ def run_experiments(out: str | os.PathLike, *, single: str | None = None, scenes
     out = Path(out)
     sc = SCALES[scale]
     data = {"single": Path(single) if single else None, "scenes": Path(scenes) if scenes else None}
+    earlier = _earlier(out)  # a table in ``out`` grows: rows of other settings/methods are kept
     rows = []
     notes = []
     for setting in settings:
@@ -120,8 +121,27 @@ def run_experiments(out: str | os.PathLike, *, single: str | None = None, scenes
                    "categories": {k.split("/", 1)[1]: v[f"iou@{t:g}"] for k, v in evaluation["results"].items()
                                   if k.startswith("category/")}}
             rows.append(row)
-            _write(out, rows, notes)
+            _write(out, *_merge(earlier, rows, notes))
     return {"rows": rows, "notes": notes}
+
+
+def _earlier(out: Path) -> dict:
+    """Rows and notes of a results.json already in ``out`` (none if there is none or it is damaged)."""
+    try:
+        data = json.loads((out / "results.json").read_text())
+        return {"rows": list(data["rows"]), "notes": list(data.get("notes", []))}
+    except (OSError, ValueError, KeyError, TypeError):
+        return {"rows": [], "notes": []}
+
+
+def _merge(earlier: dict, rows: list[dict], notes: list[str]) -> tuple[list[dict], list[str]]:
+    """This run's rows replace earlier rows of the same (setting, method); the table is in the order of
+    SETTINGS, then METHODS."""
+    new = {(r["setting"], r["method"]) for r in rows}
+    kept = [r for r in earlier["rows"] if (r.get("setting"), r.get("method")) not in new]
+    order = {(s, m): (i, j) for i, s in enumerate(SETTINGS) for j, m in enumerate(METHODS)}
+    merged = sorted(kept + rows, key=lambda r: order.get((r["setting"], r["method"]), (99, 99)))
+    return merged, list(dict.fromkeys(earlier["notes"] + notes))
 
 
 def _write(out: Path, rows: list[dict], notes: list[str]) -> None:
