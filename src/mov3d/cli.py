@@ -587,7 +587,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--device", default="cpu", help="cpu or cuda")
     tr.add_argument("--views", type=int, default=1, help="single-view data: views per item")
-    tr.add_argument("--max-items", type=int, default=0, help="use at most this many training items (0: all)")
+    tr.add_argument("--max-items", type=int, default=0,
+                    help="use at most this many training items of each dataset, spread over it (0: all)")
     tr.add_argument("--window", type=int, default=0, help="scene data: frames per window (default: the preset's)")
     tr.add_argument("--unimodal-weight", type=float, default=0.0,
                     help="AV: weight of the auxiliary BCE of each modality decoded alone (default 0)")

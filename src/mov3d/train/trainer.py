@@ -60,8 +60,8 @@ class TrainConfig:
     unimodal_weight: float = 0.0  # AV: weight of the BCE of each modality decoded alone (auxiliary)
     category_weight: float = 0.0  # 3D-MOV: weight of the auxiliary shape-category cross-entropy (0: no head)
     model_options: dict = field(default_factory=dict)  # more ThreeDMOV arguments (code_norm, code_dropout)
-    # more datasets whose whole training splits join ``data``'s (validation and test stay ``data``'s; max_items
-    # limits ``data`` only); a single-view set mixed into scene training gives ``window`` views per item
+    # more datasets whose training splits join ``data``'s (validation and test stay ``data``'s; max_items
+    # limits each); a single-view set mixed into scene training gives ``window`` views per item
     extra_data: tuple[str, ...] = ()
 
     def validate(self) -> TrainConfig:
@@ -96,7 +96,7 @@ def _env_info() -> dict:
             "numpy": numpy.__version__, "platform": sys.platform}
 
 
-def _dataset(config: TrainConfig, split: str, *, limit: bool = True, views: int | None = None):
+def _dataset(config: TrainConfig, split: str, *, views: int | None = None):
     from mov3d.datasets.torch_data import SceneDataset, SingleViewDataset, read_manifest
     from mov3d.models.presets import get_preset
 
@@ -115,7 +115,7 @@ def _dataset(config: TrainConfig, split: str, *, limit: bool = True, views: int 
         if split != "train" and "no finished samples" in str(exc):
             return None
         raise
-    return _spread(data, config.max_items) if limit else data
+    return _spread(data, config.max_items)
 
 
 def _spread(data, max_items: int):
@@ -129,8 +129,7 @@ def _spread(data, max_items: int):
 
 
 def _training_set(config: TrainConfig):
-    """``data``'s training split (spread to ``max_items``), joined by the whole training splits of
-    ``extra_data``."""
+    """``data``'s training split joined by those of ``extra_data``, each spread to ``max_items``."""
     if not config.extra_data:
         return _dataset(config, "train")
     import torch
@@ -143,7 +142,7 @@ def _training_set(config: TrainConfig):
     views = window if read_manifest(config.data).get("kind") == "scenes" else config.views
     parts = [main]
     for root in config.extra_data:
-        extra = _dataset(replace(config, data=str(root)), "train", limit=False, views=views)
+        extra = _dataset(replace(config, data=str(root)), "train", views=views)
         for key in ("frames", "voxels"):
             if tuple(extra[0][key].shape) != tuple(main[0][key].shape):
                 raise MovError(f"{root}: its items' {key} are {tuple(extra[0][key].shape)}, "
