@@ -7,11 +7,14 @@ cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 work=${1:-data/shipped}
 mov3d=.venv/bin/mov3d
-$mov3d synth scenes --n 100 --out "$work/scenes" --seed 8 --objects 1-3 --duration 2 \
-  --categories chair,table,mug,bowl,bottle,hollow_box,monitor,night_stand,toilet --workers 2
+cats=chair,table,mug,bowl,bottle,hollow_box,monitor,night_stand,toilet
+$mov3d synth scenes --n 100 --out "$work/scenes" --seed 8 --objects 1-3 --duration 2 --categories $cats --workers 2
+# more scenes (new shapes; their training split joins the 3D-MOV training, validation and test stay the first set's)
+$mov3d synth scenes --n 100 --out "$work/scenes-more" --seed 9 --objects 1-3 --duration 2 --categories $cats --workers 2
 $mov3d train-tracker --data "$work/scenes" --out "$work/detector" --epochs 8
 $mov3d train-tracker --data "$work/scenes" --out "$work/detector-noaudio" --epochs 8 --no-audio
-$mov3d train --preset tiny --data "$work/scenes" --out "$work/av" --epochs 1 4 4 --max-items 2000
+$mov3d train --preset tiny --data "$work/scenes" --extra-data "$work/scenes-more" --out "$work/av" --epochs 1 4 4 \
+  --max-items 1000
 .venv/bin/python - "$work" <<'PY'
 import json, sys
 from pathlib import Path
@@ -20,7 +23,9 @@ from mov3d.train.trainer import export_checkpoint
 work = Path(sys.argv[1])
 dest = Path("src/mov3d/weights")
 ev = evaluate_checkpoint(work / "av" / "checkpoints" / "last.pt")
-figures = {"threshold": ev["threshold"], "test": ev["results"]["all"]}
+figures = {"data": "mov3d synth scenes --n 100 --seed 8, plus --n 100 --seed 9 whose training split joins the "
+                   "training (see MODEL_CARD.md); test split: the seed-8 set's test scenes",
+           "threshold_chosen_on_validation": ev["threshold"], "test": ev["results"]}
 export_checkpoint(work / "av" / "checkpoints" / "last.pt", dest / "3d-mov-av.pt", threshold=ev["threshold"],
                   figures=figures)
 import torch
