@@ -65,7 +65,8 @@ def _make_data(out: Path, kind: str, scale: Scale, progress: bool) -> Path:
 
 def run_experiments(out: str | os.PathLike, *, single: str | None = None, scenes: str | None = None,
                     scale: str = "quick", methods: list[str] | None = None, settings: list[str] | None = None,
-                    preset: str = "tiny", epochs: tuple[int, int, int] | None = None, progress: bool = True) -> dict:
+                    preset: str = "tiny", epochs: tuple[int, int, int] | None = None, progress: bool = True,
+                    device: str = "cpu") -> dict:
     from mov3d.evaluate.report import evaluate_checkpoint, write_eval_report
     from mov3d.train.trainer import TrainConfig, train
 
@@ -105,10 +106,11 @@ def run_experiments(out: str | os.PathLike, *, single: str | None = None, scenes
             config = TrainConfig(data=str(root), preset=preset, epochs=tuple(epochs or sc.epochs),
                                  max_items=sc.max_items,
                                  views=views if kind == "single" else 1, window=views if kind == "scenes" else 0,
-                                 **spec)
+                                 device=device, **spec)
             run = out / "runs" / setting / method
             train(config, run, progress=progress)
-            evaluation = evaluate_checkpoint(run / "checkpoints" / "last.pt", root, views=config.views, gallery=6)
+            evaluation = evaluate_checkpoint(run / "checkpoints" / "last.pt", root, views=config.views, gallery=6,
+                                             device=device)
             write_eval_report(out / "eval" / setting / method, evaluation)  # per-run tables, bars, gallery
             summary = evaluation["results"]["all"]
             t = evaluation["threshold"]
@@ -199,18 +201,24 @@ def _plot_categories(path: Path, rows: list[dict]) -> None:
 
 
 def _plot_views(path: Path, rows: list[dict]) -> None:
+    """Test IoU against views: one colour per method, circles for single-view data, squares for scenes."""
     from mov3d.viz import pyplot, save_figure
 
-    fig, ax = pyplot().subplots(figsize=(5, 3.4), dpi=100)
-    for method in dict.fromkeys(r["method"] for r in rows):
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=100)
+    colours = plt.get_cmap("tab10")
+    top = 0.0
+    for i, method in enumerate(dict.fromkeys(r["method"] for r in rows)):
         pts = sorted((r["views"], r["iou"], r["setting"]) for r in rows if r["method"] == method)
         for kind, marker in (("single", "o"), ("scenes", "s")):
             xs = [p[0] for p in pts if p[2].startswith(kind)]
             ys = [p[1] for p in pts if p[2].startswith(kind)]
             if xs:
-                ax.plot(xs, ys, marker=marker, label=f"{method} ({kind})")
-    ax.set_xlabel("views")
-    ax.set_ylabel("test IoU")
-    ax.set_ylim(0, 1)
-    ax.legend(fontsize=6, ncol=2)
+                ax.plot(xs, ys, marker=marker, color=colours(i % 10), label=method if kind == "single" or not any(
+                    p[2].startswith("single") for p in pts) else None)
+                top = max(top, *ys)
+    ax.set_xlabel("views (circles: single-view data; squares: scenes, frames per window)")
+    ax.set_ylabel("test IoU (val-chosen threshold)")
+    ax.set_ylim(0, min(1.0, top + 0.1))
+    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
     save_figure(fig, path, tight=True)

@@ -42,7 +42,7 @@ def evaluate_model(model, data, *, batch_size: int = 16, device: str = "cpu", ga
 
 
 def evaluate_checkpoint(checkpoint: str | os.PathLike, data: str | os.PathLike | None = None, *,
-                        views: int | None = None, gallery: int = 8) -> dict:
+                        views: int | None = None, gallery: int = 8, device: str = "cpu") -> dict:
     """Validation-chosen threshold, then the test summary. ``data`` defaults to the run's own."""
     from mov3d.train.trainer import TrainConfig, _dataset, load_checkpoint
 
@@ -59,8 +59,8 @@ def evaluate_checkpoint(checkpoint: str | os.PathLike, data: str | os.PathLike |
         raise MovError(f"{config.data} has no test split to evaluate on")
     threshold = 0.4
     if val is not None:
-        threshold = evaluate_model(model, val)[0].best_threshold()
-    acc, shown = evaluate_model(model, test, gallery=gallery)
+        threshold = evaluate_model(model, val, device=device)[0].best_threshold()
+    acc, shown = evaluate_model(model, test, gallery=gallery, device=device)
     return {"checkpoint": str(checkpoint), "model": ckpt["model_name"], "model_args": ckpt["model_args"],
             "data": config.data, "views": config.views, "threshold": threshold,
             "results": acc.summary(threshold), "gallery": shown}
