@@ -68,6 +68,13 @@ def test_experiments_table_and_reuse(data_root, tmp_path):
     assert "single-5" in (tmp_path / "exp" / "results.md").read_text()
 
 
+def test_experiments_extra_data_reaches_the_runs_config(data_root, tmp_path):
+    run_experiments(tmp_path / "exp", single=str(data_root), methods=["mean"], settings=["single-1"],
+                    epochs=(1, 1, 1), progress=False, extra_data=(str(data_root),))
+    config = json.loads((tmp_path / "exp" / "runs" / "single-1" / "mean" / "config.json").read_text())
+    assert config["extra_data"] == [str(data_root)]
+
+
 def test_experiments_bad_names(tmp_path):
     with pytest.raises(MovError, match="unknown method"):
         run_experiments(tmp_path, methods=["nope"])

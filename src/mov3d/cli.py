@@ -353,7 +353,8 @@ def cmd_experiments(args) -> int:
     result = run_experiments(args.out, single=args.single, scenes=args.scenes, scale=args.scale,
                              methods=args.methods.split(",") if args.methods else None,
                              settings=args.settings.split(",") if args.settings else None,
-                             preset=args.preset, progress=not args.quiet, device=args.device)
+                             preset=args.preset, progress=not args.quiet, device=args.device,
+                             extra_data=tuple(args.extra_data))
     print((Path(args.out) / "results.md").read_text())
     for note in result["notes"]:
         print(f"note: {note}")
@@ -626,6 +627,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="quick (minutes per run on a laptop CPU, default) or paper (epochs of the paper)")
     ex.add_argument("--preset", default="tiny")
     ex.add_argument("--device", default="cpu", help="cpu or cuda (training and evaluation)")
+    ex.add_argument("--extra-data", nargs="+", default=[], metavar="DIR",
+                    help="more datasets whose training splits join the training of the settings of their kind "
+                         "(single-view or scenes); validation and test stay --single's/--scenes'")
     ex.add_argument("--methods", default=None, help="comma-separated subset of the methods")
     ex.add_argument("--settings", default=None, help="comma-separated subset of single-1,single-5,scenes-10")
     ex.add_argument("--quiet", action="store_true")

@@ -66,7 +66,7 @@ def _make_data(out: Path, kind: str, scale: Scale, progress: bool) -> Path:
 def run_experiments(out: str | os.PathLike, *, single: str | None = None, scenes: str | None = None,
                     scale: str = "quick", methods: list[str] | None = None, settings: list[str] | None = None,
                     preset: str = "tiny", epochs: tuple[int, int, int] | None = None, progress: bool = True,
-                    device: str = "cpu") -> dict:
+                    device: str = "cpu", extra_data: tuple[str, ...] = ()) -> dict:
     from mov3d.evaluate.report import evaluate_checkpoint, write_eval_report
     from mov3d.train.trainer import TrainConfig, train
 
@@ -101,12 +101,13 @@ def run_experiments(out: str | os.PathLike, *, single: str | None = None, scenes
             if views > available:
                 notes.append(f"{setting}: the data has {available} views per shape; using {available}")
                 views = available
+        extra = tuple(str(d) for d in extra_data if read_manifest(d).get("kind") == kind)
         for method in methods:
             spec = METHODS[method]
             config = TrainConfig(data=str(root), preset=preset, epochs=tuple(epochs or sc.epochs),
                                  max_items=sc.max_items,
                                  views=views if kind == "single" else 1, window=views if kind == "scenes" else 0,
-                                 device=device, **spec)
+                                 device=device, extra_data=extra, **spec)
             run = out / "runs" / setting / method
             train(config, run, progress=progress)
             evaluation = evaluate_checkpoint(run / "checkpoints" / "last.pt", root, views=config.views, gallery=6,
