@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -25,25 +27,33 @@ def pyplot():
     return plt
 
 
-def save_figure(fig, path: str | os.PathLike, *, tight: bool = False) -> Path:
-    """Write a figure as PNG atomically and close it."""
+@contextmanager
+def png_figure(fig, path: str | os.PathLike, *, tight: bool = False) -> Iterator:
+    """Draw into ``fig`` inside the block; on leaving it the figure is written to ``path`` as PNG,
+    atomically (after ``tight_layout`` when ``tight``). The figure is closed either way; if drawing
+    fails, nothing is written."""
     import matplotlib.pyplot as plt
 
     try:
+        yield fig
         if tight:
             fig.tight_layout()
         with atomic_file(path) as tmp:
             fig.savefig(tmp, format="png")
     finally:
         plt.close(fig)
+
+
+def save_figure(fig, path: str | os.PathLike, *, tight: bool = False) -> Path:
+    """Write a figure as PNG atomically and close it."""
+    with png_figure(fig, path, tight=tight):
+        pass
     return Path(path)
 
 
 def _figure(size_px: int):
-    plt = pyplot()
-    fig = plt.figure(figsize=(size_px / 100, size_px / 100), dpi=100)
-    ax = fig.add_subplot(projection="3d")
-    return plt, fig, ax
+    fig = pyplot().figure(figsize=(size_px / 100, size_px / 100), dpi=100)
+    return fig, fig.add_subplot(projection="3d")
 
 
 def draw_mesh(ax, vertices: np.ndarray, faces: np.ndarray, *, color=(0.72, 0.74, 0.8),
@@ -72,16 +82,12 @@ def draw_mesh(ax, vertices: np.ndarray, faces: np.ndarray, *, color=(0.72, 0.74,
 def save_mesh_preview(path: str | os.PathLike, vertices: np.ndarray, faces: np.ndarray, *, title: str = "",
                       size_px: int = 512, **view) -> Path:
     """Write a lit 3/4-view PNG of a mesh in grid units (the grid cube is [-0.5, 0.5]³)."""
-    plt, fig, ax = _figure(size_px)
-    try:
+    fig, ax = _figure(size_px)
+    with png_figure(fig, path):
         draw_mesh(ax, np.asarray(vertices, float), np.asarray(faces), **view)
         if title:
             fig.suptitle(title, fontsize=11)
         fig.subplots_adjust(0, 0, 1, 0.95 if title else 1)
-        with atomic_file(path) as tmp:
-            fig.savefig(tmp, format="png")
-    finally:
-        plt.close(fig)
     return Path(path)
 
 
@@ -100,9 +106,8 @@ THREE_VIEWS = (("front", 0.0, -90.0), ("side", 0.0, 0.0), ("top", 90.0, -90.0))
 def save_three_views(path: str | os.PathLike, vertices: np.ndarray, faces: np.ndarray, *, title: str = "",
                      size_px: int = 300) -> Path:
     """Front, side and top views of a mesh in grid units, side by side in one PNG."""
-    plt = pyplot()
-    fig = plt.figure(figsize=(3 * size_px / 100, size_px / 100 + (0.3 if title else 0)), dpi=100)
-    try:
+    fig = pyplot().figure(figsize=(3 * size_px / 100, size_px / 100 + (0.3 if title else 0)), dpi=100)
+    with png_figure(fig, path):
         for i, (name, elevation, azimuth) in enumerate(THREE_VIEWS):
             ax = fig.add_subplot(1, 3, i + 1, projection="3d")
             draw_mesh(ax, np.asarray(vertices, float), np.asarray(faces), elevation_deg=elevation,
@@ -111,8 +116,4 @@ def save_three_views(path: str | os.PathLike, vertices: np.ndarray, faces: np.nd
         if title:
             fig.suptitle(title, fontsize=11)
         fig.subplots_adjust(0, 0, 1, 0.88 if title else 0.95, wspace=0)
-        with atomic_file(path) as tmp:
-            fig.savefig(tmp, format="png")
-    finally:
-        plt.close(fig)
     return Path(path)

@@ -144,19 +144,15 @@ def save_spectrogram_png(path: str | os.PathLike, y: np.ndarray, *, sr: int = 44
     optional vertical markers (impact times)."""
     import librosa
     import librosa.display
-    import matplotlib
 
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    from mov3d.fileio import atomic_file
+    from mov3d.viz import png_figure, pyplot
 
     y = _check_signal(y, sr)
     n_fft = 2048
     mel = librosa.feature.melspectrogram(y=y, sr=sr, n_fft=n_fft, hop_length=512, n_mels=n_mels, window="hann")
     db = librosa.power_to_db(mel, ref=np.max, top_db=80.0)
-    fig, ax = plt.subplots(figsize=(8, 4), dpi=100)
-    try:
+    fig, ax = pyplot().subplots(figsize=(8, 4), dpi=100)
+    with png_figure(fig, path, tight=True):
         img = librosa.display.specshow(db, sr=sr, hop_length=512, x_axis="s", y_axis="mel", ax=ax, cmap="magma")
         ax.set_xlabel("time (s)")
         ax.set_ylabel("frequency (Hz)")
@@ -165,9 +161,4 @@ def save_spectrogram_png(path: str | os.PathLike, y: np.ndarray, *, sr: int = 44
             ax.axvline(t, color="cyan", lw=1, ls="--")
         if title:
             ax.set_title(title)
-        fig.tight_layout()
-        with atomic_file(path) as tmp:
-            fig.savefig(tmp, format="png")
-    finally:
-        plt.close(fig)
     return Path(path)

@@ -15,16 +15,11 @@ BOX_COLOURS = [(230, 60, 60), (60, 200, 80), (70, 120, 240)]
 def contact_sheet(sample: str | Path, out: str | Path | None = None, n_frames: int = 6) -> Path:
     """Scene sample: frames with their boxes, the mix's spectrogram with impact markers, each
     object's voxels. Single-view sample: its views, a hit's spectrogram, the voxels."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
     import soundfile as sf
 
-    from mov3d.fileio import atomic_file
     from mov3d.shapes.grid import VoxelGrid
     from mov3d.shapes.voxelize import occupancy_to_mesh
-    from mov3d.viz import draw_mesh
+    from mov3d.viz import draw_mesh, png_figure, pyplot
 
     sample = Path(sample)
     meta_path = sample / "meta.json"
@@ -67,8 +62,8 @@ def contact_sheet(sample: str | Path, out: str | Path | None = None, n_frames: i
         labels = [f"{o['name']}: {o['category']} ({o['material']})" for o in meta["objects"]]
 
     cols = max(len(images), len(grids) + 2)
-    fig = plt.figure(figsize=(2.2 * cols, 5.0), dpi=100)
-    try:
+    fig = pyplot().figure(figsize=(2.2 * cols, 5.0), dpi=100)
+    with png_figure(fig, out, tight=True):
         for i, img in enumerate(images):
             ax = fig.add_subplot(2, cols, i + 1)
             ax.imshow(img)
@@ -94,9 +89,4 @@ def contact_sheet(sample: str | Path, out: str | Path | None = None, n_frames: i
             draw_mesh(ax, mesh.vertices, mesh.faces, color=np.array(BOX_COLOURS[k % 3]) / 255)
             ax.set_title(label, fontsize=7)
         fig.suptitle(f"{sample.name}  seed {meta['seed']}  split {meta.get('split')}", fontsize=9)
-        fig.tight_layout()
-        with atomic_file(out) as tmp:
-            fig.savefig(tmp, format="png")
-    finally:
-        plt.close(fig)
     return out
