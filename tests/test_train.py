@@ -9,8 +9,8 @@ import torch
 from mov3d.datasets.synth import synth
 from mov3d.errors import MovError
 from mov3d.scenes.single import SingleConfig
-from mov3d.shapes.categories import category_names
-from mov3d.train.trainer import TrainConfig, Trainer, category_ids, load_checkpoint, train
+from mov3d.shapes.categories import category_ids, category_names
+from mov3d.train.trainer import TrainConfig, Trainer, load_checkpoint, train
 
 
 @pytest.fixture(scope="module")
@@ -106,7 +106,7 @@ def test_category_head_is_trained_and_saved(data_root, tmp_path):
     # the term is the cross-entropy of the head's logits against the batch's categories
     with torch.no_grad():
         logits = trainer.model(batch["frames"], batch["audio"])["category_logits"]
-    expected = torch.nn.functional.cross_entropy(logits, category_ids(batch["category"]))
+    expected = torch.nn.functional.cross_entropy(logits, torch.as_tensor(category_ids(batch["category"])))
     assert torch.allclose(parts["category_ce"], expected, atol=1e-6)
     loss.backward()
     assert head.weight.grad is not None and head.weight.grad.abs().sum() > 0

@@ -109,6 +109,7 @@ def reconstruct(video: str | os.PathLike, out: str | os.PathLike, *, model: str 
                 max_side: int = 1024, progress: bool = True) -> dict:
     """Run the whole pipeline on ``video`` and write ``out/``; returns the ``result.json`` content."""
     from mov3d.fileio import atomic_dir, check_writable_dir
+    from mov3d.models.presets import frames_per_window
     from mov3d.scenes.video import VideoReader
     from mov3d.tracking.inputs import track_inputs
     from mov3d.tracking.onsets import assign_onsets, detect_onsets
@@ -119,11 +120,7 @@ def reconstruct(video: str | os.PathLike, out: str | os.PathLike, *, model: str 
     timings: dict[str, float] = {}
     clock = time.perf_counter()
     net, ckpt = load_model(model)
-    window = int(ckpt["config"].get("window") or 0)
-    if not window:
-        from mov3d.models.presets import get_preset
-
-        window = get_preset(ckpt["config"]["preset"])["window"]
+    window = frames_per_window(ckpt["config"]["preset"], ckpt["config"].get("window") or 0)
     timings["load_model_s"] = time.perf_counter() - clock
     clock = time.perf_counter()
     reader = VideoReader(video, max_side=max_side)

@@ -74,7 +74,7 @@ class Accumulator:
         import torch
 
         from mov3d.evaluate.metrics import voxel_iou
-        from mov3d.shapes.categories import category_names
+        from mov3d.shapes.categories import category_ids
 
         p = torch.as_tensor(probabilities).float().clamp(1e-7, 1 - 1e-7)
         t = torch.as_tensor(targets).float()
@@ -83,10 +83,9 @@ class Accumulator:
         correct = None
         if material_logits is not None and materials is not None:
             correct = (torch.as_tensor(material_logits).argmax(1).cpu() == torch.as_tensor(materials).cpu()).numpy()
-        named = None
+        category_hits = None
         if category_logits is not None and categories is not None:
-            names = category_names()
-            named = [names[int(j)] for j in torch.as_tensor(category_logits).argmax(1).cpu()]
+            category_hits = torch.as_tensor(category_logits).argmax(1).cpu().numpy() == category_ids(categories)
         for i in range(len(iou)):
             c = None if correct is None else bool(correct[i])
             category = categories[i] if categories is not None else ""
@@ -94,7 +93,7 @@ class Accumulator:
             keys = ["all", f"category/{category}"] + [f"case/{x}" for x in
                                                        cases(category, material, bool(occluded[i]) if occluded
                                                              is not None else False)]
-            cc = None if named is None else named[i] == category
+            cc = None if category_hits is None else bool(category_hits[i])
             for key in keys:
                 self._group(key).add(iou[i], float(bce[i]), c, cc)
 

@@ -21,6 +21,17 @@ def get_preset(name: str) -> dict:
         raise UnknownNameError(f"unknown preset {name!r}; known: {', '.join(PRESETS)}") from None
 
 
+def frames_per_window(preset: str, window: int = 0) -> int:
+    """``window`` when it is set (a run's ``--window``), else the preset's."""
+    return int(window) or get_preset(preset)["window"]
+
+
+def uses_audio_gate(settings: dict, variant: str, fusion: str) -> bool:
+    """Whether a model of these preset ``settings`` gets the zero-initialised audio gate: AV with add
+    or concat fusion, where the preset turns it on."""
+    return bool(settings.get("audio_gate")) and variant == "av" and fusion != "mfb"
+
+
 def summary(preset: str) -> list[dict]:
     """Parameter count and FLOPs (one sequence of ``window`` frames) of every model at ``preset``."""
     import torch
@@ -34,7 +45,7 @@ def summary(preset: str) -> list[dict]:
     rows = []
     models = [(f"3d-mov-{v}" + (f" ({f})" if v == "av" else ""),
                ThreeDMOV(v, f, p["res"], channels=p["channels"], embed_dim=p["embed_dim"],
-                         audio_gate=bool(p.get("audio_gate")) and v == "av" and f != "mfb"))
+                         audio_gate=uses_audio_gate(p, v, f)))
               for v, f in (("av", "add"), ("av", "concat"), ("av", "mfb"), ("a", "add"), ("v", "add"))]
     models += [("tl+audio", TLNetwork(p["res"])), ("r2n2", R2N2(p["res"])), ("mean-shape", MeanShape(p["res"]))]
     for name, model in models:

@@ -553,6 +553,13 @@ def category_names() -> list[str]:
     return list(CATEGORIES)
 
 
+def category_ids(names: list[str]) -> np.ndarray:
+    """Indices into :func:`category_names` of category names (int64; -1 for a name the package does
+    not know, which a loss ignores and a prediction never matches)."""
+    index = {name: i for i, name in enumerate(CATEGORIES)}
+    return np.array([index.get(c, -1) for c in names], dtype=np.int64)
+
+
 def get_category(name: str) -> Category:
     try:
         return CATEGORIES[name]

@@ -24,12 +24,8 @@ import sys
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
-
-if TYPE_CHECKING:
-    import torch
 
 from mov3d.errors import MovError, ParameterError
 
@@ -98,14 +94,14 @@ def _env_info() -> dict:
 
 def _dataset(config: TrainConfig, split: str, *, views: int | None = None):
     from mov3d.datasets.torch_data import SceneDataset, SingleViewDataset, read_manifest
-    from mov3d.models.presets import get_preset
+    from mov3d.models.presets import frames_per_window
 
     root = Path(config.data)
     kind = read_manifest(root).get("kind")
     try:
         if kind == "scenes":
-            window = config.window or get_preset(config.preset)["window"]
-            data = SceneDataset(root, split, window=window, augment=split == "train", seed=config.seed)
+            data = SceneDataset(root, split, window=frames_per_window(config.preset, config.window),
+                                augment=split == "train", seed=config.seed)
         elif kind == "single":
             data = SingleViewDataset(root, split, views=views or config.views, augment=split == "train",
                                      seed=config.seed)
@@ -135,11 +131,11 @@ def _training_set(config: TrainConfig):
     import torch
 
     from mov3d.datasets.torch_data import read_manifest
-    from mov3d.models.presets import get_preset
+    from mov3d.models.presets import frames_per_window
 
     main = _dataset(config, "train")
-    window = config.window or get_preset(config.preset)["window"]
-    views = window if read_manifest(config.data).get("kind") == "scenes" else config.views
+    scenes = read_manifest(config.data).get("kind") == "scenes"
+    views = frames_per_window(config.preset, config.window) if scenes else config.views
     parts = [main]
     for root in config.extra_data:
         extra = _dataset(replace(config, data=str(root)), "train", views=views)
@@ -152,29 +148,17 @@ def _training_set(config: TrainConfig):
 
 
 def model_args(config: TrainConfig, res: int) -> dict:
-    from mov3d.models.presets import get_preset
+    from mov3d.models.presets import get_preset, uses_audio_gate
     from mov3d.shapes.categories import category_names
 
     p = get_preset(config.preset)
     if config.model == "3d-mov":
-        gate = {"audio_gate": True} if p.get("audio_gate") and config.variant == "av" and config.fusion != "mfb" \
-            else {}
+        gate = {"audio_gate": True} if uses_audio_gate(p, config.variant, config.fusion) else {}
         categories = {"n_categories": len(category_names())} if config.category_weight > 0 else {}
         return {"variant": config.variant, "fusion": config.fusion, "res": res, "channels": tuple(p["channels"]),
                 "embed_dim": p["embed_dim"], "modality_dropout": config.modality_dropout,
                 **gate, **categories, **config.model_options}
     return {"res": res}
-
-
-def category_ids(categories: list[str]) -> torch.Tensor:
-    """Indices into :func:`~mov3d.shapes.categories.category_names` of a batch's category names
-    (-1, ignored by the loss, for a name the package does not know)."""
-    import torch
-
-    from mov3d.shapes.categories import category_names
-
-    index = {name: i for i, name in enumerate(category_names())}
-    return torch.tensor([index.get(c, -1) for c in categories], dtype=torch.long)
 
 
 def load_checkpoint(path: str | os.PathLike):
@@ -257,7 +241,10 @@ class Trainer:
         return list(m.parameters())
 
     def _loss(self, stage: str, batch: dict, model) -> tuple:
+        import torch
         from torch.nn import functional as F
+
+        from mov3d.shapes.categories import category_ids
 
         frames = batch["frames"].to(self.device)
         audio = batch["audio"].to(self.device)
@@ -289,7 +276,8 @@ class Trainer:
                 out["material_logits"], batch["material"].to(self.device))
         if out.get("category_logits") is not None:
             parts["category_ce"] = self.config.category_weight * F.cross_entropy(
-                out["category_logits"], category_ids(batch["category"]).to(self.device), ignore_index=-1)
+                out["category_logits"], torch.as_tensor(category_ids(batch["category"])).to(self.device),
+                ignore_index=-1)
         if self.model_name == "3d-mov" and stage == "joint":
             for key, target in (("frames_recon", frames), ("audio_recon", audio)):
                 if out[key] is not None:
@@ -329,6 +317,7 @@ class Trainer:
         import torch
 
         from mov3d.evaluate.metrics import voxel_iou
+        from mov3d.shapes.categories import category_ids
 
         data = self.val_data if self.val_data is not None else self.train_data
         self.model.eval()
@@ -344,7 +333,7 @@ class Trainer:
                     correct += int((out["material_logits"].argmax(1).cpu() == batch["material"]).sum())
                 if out.get("category_logits") is not None:
                     predicted = out["category_logits"].argmax(1).cpu()
-                    cat_correct += int((predicted == category_ids(batch["category"])).sum())
+                    cat_correct += int((predicted.numpy() == category_ids(batch["category"])).sum())
         self.model.train()
         if self.world > 1:  # each rank saw its shard: sum over ranks
             totals = torch.cat([ious, torch.tensor([float(n), float(correct), float(cat_correct)])])
