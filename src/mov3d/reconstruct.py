@@ -212,15 +212,12 @@ def _write_object(folder: Path, k: int, obj, pred: Prediction, material_names, l
         entry.update(mesh=f"{name}.ply", views=f"{name}_views.png", triangles=int(len(mesh.faces)))
     else:
         entry["mesh"] = None
-    if mat is not None:
-        order = np.argsort(-mat)
-        entry["material"] = material_names[order[0]]
-        entry["material_probabilities"] = {material_names[i]: round(float(mat[i]), 4) for i in order[:5]}
-    if pred.category is not None:
-        names = category_names()[: len(pred.category)]
-        order = np.argsort(-pred.category)
-        entry["category"] = names[order[0]]
-        entry["category_probabilities"] = {names[i]: round(float(pred.category[i]), 4) for i in order[:5]}
+    for key, probabilities, names in (("material", mat, material_names), ("category", pred.category,
+                                                                         category_names())):
+        if probabilities is not None:
+            top = _most_likely(probabilities, names)
+            entry[key] = next(iter(top))
+            entry[f"{key}_probabilities"] = top
     if obj.track_id in labels:
         entry["ground_truth_object"] = labels[obj.track_id]
         if meta is not None:
@@ -241,6 +238,12 @@ def _write_object(folder: Path, k: int, obj, pred: Prediction, material_names, l
     _crop_strip(folder / f"{name}_crops.png", obj.crops)
     entry["crops"] = f"{name}_crops.png"
     return entry
+
+
+def _most_likely(probabilities: np.ndarray, names: list[str], k: int = 5) -> dict[str, float]:
+    """The ``k`` most likely names with their probabilities (rounded), most likely first."""
+    order = np.argsort(-probabilities)[:k]
+    return {names[i]: round(float(probabilities[i]), 4) for i in order}
 
 
 def _crop_strip(path: Path, crops: np.ndarray, n: int = 8) -> None:

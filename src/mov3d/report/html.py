@@ -19,6 +19,11 @@ def _img(src: str | None, alt: str, width: int | None = None) -> str:
     return f"<img src='{html.escape(src)}' alt='{html.escape(alt)}'{w}>"
 
 
+def _probability_table(heading: str, probabilities: dict[str, float]) -> str:
+    rows = "".join(f"<tr><td>{html.escape(name)}</td><td>{p:.3f}</td></tr>" for name, p in probabilities.items())
+    return f"<table><tr><th>{html.escape(heading)}</th><th>p</th></tr>{rows}</table>"
+
+
 def write_report(folder: str | Path, result: dict) -> Path:
     folder = Path(folder)
     shutil.copyfile(str(resources.files("mov3d") / "report" / "viewer.js"), folder / "viewer.js")
@@ -32,15 +37,8 @@ def write_report(folder: str | Path, result: dict) -> Path:
             mesh_json.unlink()  # embedded below: the page needs no fetch (file:// forbids it)
             viewer = (f"<script type='application/json' id='mesh-{name}'>{data}</script>"
                       f"<canvas class='mov3d-mesh' data-mesh='mesh-{name}' width='320' height='320'></canvas>")
-        material = ""
-        if "material_probabilities" in obj:
-            rows = "".join(f"<tr><td>{html.escape(m)}</td><td>{p:.3f}</td></tr>"
-                           for m, p in obj["material_probabilities"].items())
-            material = f"<table><tr><th>material</th><th>p</th></tr>{rows}</table>"
-        if "category_probabilities" in obj:
-            rows = "".join(f"<tr><td>{html.escape(c)}</td><td>{p:.3f}</td></tr>"
-                           for c, p in obj["category_probabilities"].items())
-            material += f"<table><tr><th>category</th><th>p</th></tr>{rows}</table>"
+        material = "".join(_probability_table(key, obj[f"{key}_probabilities"]) for key in ("material", "category")
+                           if f"{key}_probabilities" in obj)
         category = f" · category: <b>{html.escape(obj['category'])}</b>" if "category" in obj else ""
         truth = ""
         if "ground_truth" in obj:
