@@ -211,12 +211,13 @@ def _plot_views(path: Path, rows: list[dict]) -> None:
     top = 0.0
     for i, method in enumerate(dict.fromkeys(r["method"] for r in rows)):
         pts = sorted((r["views"], r["iou"], r["setting"]) for r in rows if r["method"] == method)
+        label = method  # on the method's first line only
         for kind, marker in (("single", "o"), ("scenes", "s")):
             xs = [p[0] for p in pts if p[2].startswith(kind)]
             ys = [p[1] for p in pts if p[2].startswith(kind)]
             if xs:
-                ax.plot(xs, ys, marker=marker, color=colours(i % 10), label=method if kind == "single" or not any(
-                    p[2].startswith("single") for p in pts) else None)
+                ax.plot(xs, ys, marker=marker, color=colours(i % 10), label=label)
+                label = None
                 top = max(top, *ys)
     ax.set_xlabel("views (circles: single-view data; squares: scenes, frames per window)")
     ax.set_ylabel("test IoU (val-chosen threshold)")
