@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 import scipy.sparse.linalg as sla
 
-from mov3d.acoustics.eigen import available_factorizations, lowest_modes
+from eigen_bounds import assert_each_close, dense_rtol, lanczos_rtol
+from mov3d.acoustics.eigen import DENSE_LIMIT, available_factorizations, lowest_modes
 from mov3d.acoustics.fem import CORNERS, assemble, hex_mesh, lame, rigid_body_modes, unit_element_matrices
 from mov3d.errors import ParameterError
 
@@ -58,8 +59,28 @@ def test_node_ordering_does_not_change_the_physics():
     for order in ("nested", "lexicographic"):
         mesh = hex_mesh(occ, order=order)
         k, m = assemble(mesh, 0.3)
-        vals.append(lowest_modes(k, m, 10, deflate=rigid_body_modes(mesh)).values)
-    assert np.allclose(vals[0], vals[1], rtol=1e-9)
+        result = lowest_modes(k, m, 10, deflate=rigid_body_modes(mesh))
+        assert result.factorization == "dense"
+        vals.append(result.values)
+    # a permutation of the same matrices: both within the dense bound of the exact values
+    assert_each_close(vals[0], vals[1], 2 * dense_rtol(k, m, vals[1]), "nested vs lexicographic")
+
+
+def test_dense_path_deflates_the_rigid_modes_exactly(rng):
+    occ = np.zeros((8, 8, 8), bool)
+    occ[1:7, 2:6, 2:5] = True
+    mesh = hex_mesh(occ)
+    k, m = assemble(mesh, 0.3)
+    rigid = rigid_body_modes(mesh)
+    ours = lowest_modes(k, m, 12, deflate=rigid)
+    assert ours.factorization == "dense" and mesh.n_dof <= DENSE_LIMIT
+    x = ours.vectors
+    scale = np.linalg.norm(m @ rigid, axis=0)  # rigid modes are not normalised
+    assert np.abs((rigid.T @ (m @ x)) / scale[:, None]).max() < 1e-12
+    assert np.allclose(x.T @ (m @ x), np.eye(12), rtol=0, atol=1e-12)
+    dense_all = np.linalg.eigvalsh(np.linalg.solve(np.linalg.cholesky(m.toarray()), np.linalg.solve(
+        np.linalg.cholesky(m.toarray()), k.toarray()).T))  # L⁻¹ K L⁻ᵀ: the standard form, by numpy
+    assert_each_close(ours.values, dense_all[6:18], 2 * dense_rtol(k, m, dense_all[6:18]), "dense vs numpy")
 
 
 def test_block_lanczos_matches_plain_eigsh(rng):
@@ -71,10 +92,13 @@ def test_block_lanczos_matches_plain_eigsh(rng):
     occ = labels == np.argmax(np.bincount(labels.ravel())[1:]) + 1
     mesh = hex_mesh(occ)
     k, m = assemble(mesh, 0.28)
-    ours = lowest_modes(k, m, 20, deflate=rigid_body_modes(mesh))
-    plain = np.sort(sla.eigsh(k, k=26, M=m, sigma=-1e-3, which="LM", return_eigenvectors=False))
+    tol = 1e-5
+    ours = lowest_modes(k, m, 20, deflate=rigid_body_modes(mesh), tol=tol)
+    assert ours.factorization != "dense" and ours.solves > 1, "the iterative path must run here"
+    assert np.all(ours.residuals < tol)
+    plain = np.sort(sla.eigsh(k, k=27, M=m, sigma=-1e-3, which="LM", return_eigenvectors=False))
     assert np.all(np.abs(plain[:6]) < 1e-9 * plain[6]), "rigid-body modes are not ~0"
-    assert np.allclose(ours.values, plain[6:], rtol=1e-8)
+    assert_each_close(ours.values, plain[6:26], lanczos_rtol(plain[6:], tol=tol), "block Lanczos vs ARPACK")
     # found modes are M-orthonormal and M-orthogonal to the rigid-body modes
     x = ours.vectors
     assert np.allclose(x.T @ (m @ x), np.eye(20), atol=1e-8)
@@ -83,13 +107,18 @@ def test_block_lanczos_matches_plain_eigsh(rng):
 
 @pytest.mark.skipif(len(available_factorizations()) < 2, reason="CHOLMOD (scikit-sparse) not installed")
 def test_cholmod_and_superlu_agree():
-    occ = np.zeros((10, 10, 10), bool)
-    occ[2:8, 1:9, 3:6] = True
+    occ = np.zeros((14, 14, 14), bool)
+    occ[1:11, 1:13, 2:8] = True  # 3003 DOF: the iterative path, where the factorization is used
     mesh = hex_mesh(occ)
     k, m = assemble(mesh, 0.33)
-    a = lowest_modes(k, m, 15, deflate=rigid_body_modes(mesh), factorization="cholmod").values
-    b = lowest_modes(k, m, 15, deflate=rigid_body_modes(mesh), factorization="superlu").values
-    assert np.allclose(a, b, rtol=1e-9)
+    tol = 1e-5
+    a = lowest_modes(k, m, 15, deflate=rigid_body_modes(mesh), factorization="cholmod", tol=tol)
+    b = lowest_modes(k, m, 15, deflate=rigid_body_modes(mesh), factorization="superlu", tol=tol)
+    assert (a.factorization, b.factorization) == ("cholmod", "superlu")
+    # each within the Lanczos bound of the exact values, so within twice it of each other; the
+    # spectrum's gaps from a converged solve of 16 modes
+    reference = lowest_modes(k, m, 16, deflate=rigid_body_modes(mesh), tol=tol).values
+    assert_each_close(a.values, b.values, 2 * lanczos_rtol(reference, tol=tol), "CHOLMOD vs SuperLU")
 
 
 def test_bad_poisson_ratio_and_empty_grid():

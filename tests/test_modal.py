@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 import scipy.sparse.linalg as sla
 
+from eigen_bounds import assert_each_close, dense_rtol
 from mov3d.acoustics.fem import assemble, hex_mesh
 from mov3d.acoustics.materials import MATERIAL_NAMES, Material, get_material
 from mov3d.acoustics.modal import modal_model, shape_modes
@@ -55,7 +56,8 @@ def test_rigid_modes_are_removed_and_match_plain_eigsh():
     k, m = assemble(hex_mesh(occ), 0.3)
     plain = np.sort(sla.eigsh(k, k=18, M=m, sigma=-1e-4, which="LM", return_eigenvectors=False))
     assert np.all(np.abs(plain[:6]) < 1e-8 * plain[6])
-    assert np.allclose(ours.eigenvalues, plain[6:], rtol=1e-9)
+    assert ours.stats["factorization"] == "dense"  # 675 DOF: LAPACK on the rigid-mode complement
+    assert_each_close(ours.eigenvalues, plain[6:], dense_rtol(k, m, plain[6:]), "dense vs ARPACK")
     assert modal_model(grid, "glass", use_cache=False).frequencies_hz.min() > 20
 
 
@@ -74,9 +76,9 @@ def test_frequencies_scale_exactly_with_material_and_size():
     # shift near the lowest eigenvalue, so that ARPACK resolves the elastic modes next to the
     # rigid ones to full precision
     sigma = -0.5 * fb[0] ** 2
-    lam = np.sort(sla.eigsh(k * b.youngs_modulus_pa * h, k=16, M=m * b.density_kg_m3 * h**3, sigma=sigma,
-                            which="LM", return_eigenvectors=False))[6:]
-    assert np.allclose(fb[:10], np.sqrt(lam), rtol=1e-9)
+    k, m = k * b.youngs_modulus_pa * h, m * b.density_kg_m3 * h**3
+    lam = np.sort(sla.eigsh(k, k=16, M=m, sigma=sigma, which="LM", return_eigenvectors=False))[6:]
+    assert_each_close(fb[:10] ** 2, lam[:10], dense_rtol(k, m, lam[:10]), "ω² vs ARPACK")
 
 
 def test_damping_convention():
@@ -84,9 +86,10 @@ def test_damping_convention():
     occ[1:7, 2:6, 3:5] = True
     model = modal_model(VoxelGrid(occ, 0.05), "wood", use_cache=False)
     wood = get_material("wood")
-    assert np.allclose(model.damping, 0.5 * (wood.alpha + wood.beta * model.omega**2), rtol=1e-14)
+    # elementwise formulas on the same numbers: a few roundings apart
+    assert np.allclose(model.damping, 0.5 * (wood.alpha + wood.beta * model.omega**2), rtol=1e-14, atol=0)
     xi = model.damping / model.omega
-    assert np.allclose(2 * np.pi * model.frequencies_hz, model.omega * np.sqrt(1 - xi**2), rtol=1e-12)
+    assert np.allclose(2 * np.pi * model.frequencies_hz, model.omega * np.sqrt(1 - xi**2), rtol=1e-12, atol=0)
     assert np.all((model.frequencies_hz >= 20) & (model.frequencies_hz <= 20000))
 
 
@@ -117,7 +120,8 @@ def test_disconnected_pieces_are_analysed_separately():
     two[12, 12, 12] = False
     block = shape_modes(two, 0.3, max_modes=20, use_cache=False)
     expected = np.sort(np.concatenate([bar.eigenvalues, block.eigenvalues]))[:20]
-    assert np.allclose(together.eigenvalues, expected, rtol=1e-9)
+    # each piece is the same occupancy, so the same matrices and the same deterministic solve
+    assert np.allclose(together.eigenvalues, expected, rtol=1e-12, atol=0)
     assert together.dropped_voxels == 1 and together.stats["pieces"] == 2
 
 

@@ -105,14 +105,20 @@ DENSE_LIMIT = 1500  # below this many DOF a dense generalized eigh is faster and
 
 
 def _dense_modes(k: sp.spmatrix, m: sp.spmatrix, n_modes: int, deflate: np.ndarray | None) -> EigenResult:
-    """All eigenpairs of a small problem by LAPACK, the deflated (rigid-body) ones removed."""
+    """The lowest eigenpairs of a small problem by LAPACK, on the M-orthogonal complement of
+    ``span(deflate)`` (the rigid-body modes): with Z an orthonormal basis of ``{x : Rᵀ M x = 0}``,
+    ``(Zᵀ K Z) y = λ (Zᵀ M Z) y`` and ``x = Z y``. Exact deflation, so the eigenvalues keep LAPACK's
+    backward-stable accuracy (a penalty on the rigid modes instead costs ~log10(penalty) digits)."""
     clock = time.perf_counter()
     kd, md = k.toarray(), m.toarray()
-    if deflate is not None:  # push the rigid-body modes to the top of the spectrum
-        rigid = _m_orthonormalize(np.asarray(deflate, dtype=np.float64), m)
-        mr = md @ rigid
-        kd = kd + mr @ mr.T * (np.abs(kd).max() * 1e6)
-    theta, x = la.eigh(kd, md, subset_by_index=(0, n_modes - 1))
+    basis = None
+    if deflate is not None:
+        rigid = _m_orthonormalize(np.asarray(deflate, dtype=np.float64), m)  # (n, r)
+        q, _ = la.qr(md @ rigid, mode="full")  # (n, n); the last n - r columns are ⟂ M R
+        basis = q[:, rigid.shape[1]:]  # (n, n - r)
+        kd, md = basis.T @ kd @ basis, basis.T @ md @ basis
+    theta, y = la.eigh(0.5 * (kd + kd.T), 0.5 * (md + md.T), subset_by_index=(0, n_modes - 1))
+    x = y if basis is None else basis @ y  # (n, n_modes), M-orthonormal since Z is orthonormal
     res = np.linalg.norm(k @ x - (m @ x) * theta, axis=0) / (np.abs(theta) * np.linalg.norm(m @ x, axis=0))
     return EigenResult(theta, x, res, 0, len(theta), "dense", {"dense": time.perf_counter() - clock})
 

@@ -33,7 +33,7 @@ from mov3d.acoustics.materials import Material, get_material
 from mov3d.errors import MovError, ParameterError
 from mov3d.shapes.grid import VoxelGrid, write_npz
 
-SOLVER_VERSION = 1  # bump when a change alters the numbers: it invalidates the cache
+SOLVER_VERSION = 2  # bump when a change alters the numbers (2: exact deflation in the dense path)
 DEFAULT_MAX_MODES = 60
 AUDIBLE_HZ = (20.0, 20000.0)
 
@@ -80,11 +80,12 @@ class ShapeModes:
                        d["piece"], int(d["dropped_voxels"]), {"cached": True})
 
 
-def occupancy_key(occupancy: np.ndarray, poisson_ratio: float, max_modes: int) -> str:
-    """Content hash of a modal solve's inputs (the cache key)."""
+def occupancy_key(occupancy: np.ndarray, poisson_ratio: float, max_modes: int, min_piece_voxels: int = 8) -> str:
+    """Content hash of everything a modal solve's result depends on (the cache key)."""
     occ = np.ascontiguousarray(occupancy, dtype=bool)
     h = hashlib.sha256()
-    h.update(f"v{SOLVER_VERSION}|{occ.shape}|{float(poisson_ratio)!r}|{int(max_modes)}|".encode())
+    h.update(f"v{SOLVER_VERSION}|{occ.shape}|{float(poisson_ratio)!r}|{int(max_modes)}|{int(min_piece_voxels)}|"
+             .encode())
     h.update(np.packbits(occ).tobytes())
     return h.hexdigest()[:32]
 
@@ -132,7 +133,7 @@ def shape_modes(occupancy: np.ndarray, poisson_ratio: float, *, max_modes: int =
     from mov3d.acoustics.fem import lame
 
     lame(poisson_ratio)  # validates ν
-    key = occupancy_key(occ, poisson_ratio, max_modes)
+    key = occupancy_key(occ, poisson_ratio, max_modes, min_piece_voxels)
     cache_path = Path(cache_dir or default_cache_dir()) / "modes" / f"{key}.npz"
     if use_cache and cache_path.is_file():
         try:
