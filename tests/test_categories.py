@@ -31,18 +31,18 @@ def test_fifty_seeds(category):
             for side in (-0.5, 0.5):
                 pts = np.insert(face, axis, side, axis=1)
                 assert np.all(shape.sdf(pts) > 0), f"{category} seed {seed} pokes out of the grid"
-        occ = shape.voxelize(16).occupancy
+        occ = shape.voxelize(32).occupancy  # the ground truth's resolution; thin parts need 32³ to show
         assert occ.any(), f"{category} seed {seed} is empty"
         if seed < 10:
             # the longest side spans the grid (ShapeNetVox32's normalisation); the bounds are sampled
-            # at 1/96 of the extent, so allow one voxel; thin parts need 32³ to show
-            idx = np.argwhere(shape.voxelize(32).occupancy)
+            # at 1/96 of the extent, so allow one voxel
+            idx = np.argwhere(occ)
             extent = idx.max(0) - idx.min(0) + 1
             assert extent.max() >= 31, f"{category} seed {seed}: longest side spans {extent.max()} of 32"
         grids.append(np.packbits(occ).tobytes())
         params.append(repr(sorted(shape.params.items())))
     assert len(set(params)) == len(params), "two seeds drew the same parameters"
-    assert len(set(grids)) >= 0.9 * len(grids), "too many seeds give identical voxels at 16³"
+    assert len(set(grids)) >= 0.9 * len(grids), "too many seeds give identical voxels at 32³"
 
 
 @pytest.mark.parametrize("category", category_names())
@@ -123,6 +123,11 @@ def test_unknown_category_and_bad_seed():
 
 
 def test_seed_streams_are_independent_across_categories():
-    a = make_shape("chair", 3).voxelize(16).occupancy
-    b = make_shape("table", 3).voxelize(16).occupancy
-    assert not np.array_equal(a, b)
+    from mov3d.shapes.categories import category_stream_key
+
+    names = category_names()
+    assert len({category_stream_key(n) for n in names}) == len(names)
+    # names that share their first bytes (the old key kept only four) still get their own stream
+    assert category_stream_key("hollow_box") != category_stream_key("hollow_cup")
+    assert category_stream_key("night_stand") != category_stream_key("night_table")
+    assert 0 <= category_stream_key("chair") < 2**64

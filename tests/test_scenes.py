@@ -108,16 +108,25 @@ def test_boxes_lie_in_the_frame_and_match_the_segmentation(scene):
 
 
 def test_every_impact_is_audible_in_its_source(scene):
+    from mov3d.acoustics.modal import modal_model
+
     _, result, _ = scene
+    sounding = 0
     for k, obj in enumerate(result.meta["objects"]):
         y = result.sources[f"obj{k}"].astype(np.float64)
-        if not obj["impacts"] or not np.any(y):
-            continue  # an object whose every mode is above 20 kHz is silent by design
+        if not obj["impacts"]:
+            assert not np.any(y), "an object never hit makes no sound"
+            continue
+        if not np.any(y):  # silent although hit: only if it has no mode in 20 Hz - 20 kHz
+            assert modal_model(result.grids[k], obj["material"]).n_modes == 0, f"obj{k} is hit but silent"
+            continue
+        sounding += 1
         first = int(np.ceil(obj["impacts"][0]["time_s"] * 44100))
         assert not np.any(y[:first]), "sound before the first impact"
         for imp in obj["impacts"]:
             start = int(np.ceil(imp["time_s"] * 44100))
             assert np.sum(y[start:start + 441] ** 2) > 0, f"impact at {imp['time_s']} s is silent"
+    assert sounding >= 1, "no object of the scene was hit and heard: the checks above checked nothing"
 
 
 def test_boxes_from_masks_handles_empty():

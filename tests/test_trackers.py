@@ -28,7 +28,9 @@ def scenes(tmp_path_factory):
 @pytest.fixture(scope="module")
 def weights(scenes, tmp_path_factory):
     out = tmp_path_factory.mktemp("det")
-    train_detector(DetectorConfig(data=str(scenes), width=4, epochs=2, batch_size=8, frame_step=1), out,
+    # enough training (~15 s) that the detector finds the objects of its training videos: the tracker
+    # tests below then check that tracking recovers them
+    train_detector(DetectorConfig(data=str(scenes), width=8, epochs=20, batch_size=4, frame_step=1), out,
                    progress=False)
     return out / "detector.pt"
 
@@ -70,7 +72,7 @@ def test_training_reduces_the_loss_and_weights_load(weights):
     losses = [float(r.split(",")[1]) for r in rows]
     assert losses[-1] < losses[0]
     det = load_detector(weights)
-    assert det.width == 4 and not det.training
+    assert det.width == 8 and not det.training
 
 
 def test_bad_weights(tmp_path):
@@ -85,16 +87,28 @@ def test_bad_weights(tmp_path):
 
 @pytest.mark.parametrize("tracker", ["avot", "opencv", "gt"])
 def test_trackers_run_on_a_generated_video(scenes, weights, tracker):
-    video = sorted(scenes.glob("scene_*/video.mp4"))[0]
+    video = scenes / "scene_000000" / "video.mp4"  # a training video of the detector
+    assert json.loads((scenes / "manifest.json").read_text())["splits"]["scene_000000"] == "train"
     tracks = track_video(video, tracker, weights=weights, score_threshold=0.3)
     meta = json.loads((video.parent / "meta.json").read_text())
     assert tracks.n_frames == meta["n_frames"] and tracks.size == (96, 96)
+    assert tracks.tracks, f"{tracker} found no track"
     for t in tracks.tracks:
         assert t.frames == sorted(t.frames) and all(0 <= f < tracks.n_frames for f in t.frames)
         b = np.asarray(t.boxes)
         assert np.all(b[:, 2] >= b[:, 0]) and np.all(b[:, 0] >= -1) and np.all(b[:, 2] <= 97)
     if tracker == "gt":
         assert len(tracks.tracks) == len(meta["objects"])
+        for t, obj in zip(tracks.tracks, meta["objects"], strict=True):  # the annotated boxes, unchanged
+            assert np.array_equal(np.asarray(t.boxes), np.asarray(obj["boxes"], float)[t.frames])
+    # every object of the scene that is ever in view is found: some track covers it (IoU > 0.5)
+    seen = [obj for obj in meta["objects"] if any(b[2] > b[0] and b[3] > b[1] for b in obj["boxes"])]
+    assert seen
+    for obj in seen:
+        truth = np.asarray(obj["boxes"], float)
+        best = max(float(iou_matrix(np.asarray(t.boxes)[i:i + 1], truth[f:f + 1])[0, 0])
+                   for t in tracks.tracks for i, f in enumerate(t.frames))
+        assert best > 0.5, f"{tracker}: {obj['name']} was never tracked (best IoU {best:.2f})"
 
 
 def test_track_cli_writes_everything(scenes, weights, tmp_path):

@@ -3,6 +3,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 import torch
 
@@ -28,6 +29,23 @@ def _config(root, **kw):
     return TrainConfig(**base)
 
 
+def _naive_val_iou(checkpoint, root, threshold):
+    """IoU of a saved model on the validation split, by a plain numpy loop (not the trainer's code)."""
+    from mov3d.datasets.torch_data import SingleViewDataset
+
+    model, _ = load_checkpoint(checkpoint)
+    model.eval()
+    ious = []
+    for item in SingleViewDataset(root, "val", views=1):
+        with torch.no_grad():
+            out = model(item["frames"][None], item["audio"][None])["occupancy_logits"]
+        pred = torch.sigmoid(out)[0].numpy() >= threshold
+        truth = item["voxels"].numpy() > 0.5
+        union = np.count_nonzero(pred | truth)
+        ious.append(np.count_nonzero(pred & truth) / union if union else 1.0)
+    return float(np.mean(ious))
+
+
 def _weights(model):
     return {k: v.clone() for k, v in model.state_dict().items()}
 
@@ -40,9 +58,14 @@ def test_three_stages_write_a_run_folder(data_root, tmp_path):
     assert json.loads((run / "config.json").read_text())["preset"] == "tiny"
     assert [line.split(",")[0] for line in (run / "log.csv").read_text().splitlines()[1:]] == [
         "autoencoder", "decoder", "joint"]
-    assert 0 <= metrics["iou@0.4"] <= 1
     model, ckpt = load_checkpoint(run / "checkpoints" / "last.pt")
     assert ckpt["model_name"] == "3d-mov" and ckpt["stage"] == 3 and ckpt["step"] > 0
+    # the reported figure is the saved model's IoU on the validation split
+    expected = _naive_val_iou(run / "checkpoints" / "last.pt", data_root, 0.4)
+    assert metrics["iou@0.4"] == pytest.approx(expected, abs=1e-6)
+    last = (run / "log.csv").read_text().splitlines()[-1].split(",")
+    assert float(last[(run / "log.csv").read_text().splitlines()[0].split(",").index("iou@0.4")]) == pytest.approx(
+        expected, abs=1e-5)
 
 
 def test_decoder_stage_freezes_the_encoders(data_root, tmp_path):
@@ -111,9 +134,18 @@ def test_category_head_is_trained_and_saved(data_root, tmp_path):
     loss.backward()
     assert head.weight.grad is not None and head.weight.grad.abs().sum() > 0
     metrics = trainer.run()
-    assert 0 <= metrics["category_accuracy"] <= 1
     model, _ = load_checkpoint(tmp_path / "c" / "checkpoints" / "last.pt")
     assert model.category_head is not None
+    # the reported accuracy counts argmax hits of the saved head on the validation split
+    from mov3d.datasets.torch_data import SingleViewDataset
+
+    model.eval()
+    hits = []
+    for item in SingleViewDataset(data_root, "val", views=1):
+        with torch.no_grad():
+            logits = model(item["frames"][None], item["audio"][None])["category_logits"][0]
+        hits.append(int(logits.argmax()) == category_names().index(item["category"]))
+    assert metrics["category_accuracy"] == pytest.approx(np.mean(hits))
     assert "category_accuracy" in (tmp_path / "c" / "log.csv").read_text().splitlines()[0]
     # no head unless asked for, and only 3D-MOV has one
     assert Trainer(_config(data_root, variant="v"), tmp_path / "n", progress=False).model.category_head is None
@@ -136,9 +168,20 @@ def test_extra_data_joins_the_training_split_only(data_root, tmp_path):
 
 
 def test_baselines_train(data_root, tmp_path):
+    from mov3d.datasets.torch_data import SingleViewDataset
+
     for model in ("tl", "mean"):
         metrics = train(_config(data_root, model=model), tmp_path / model, progress=False)
-        assert 0 <= metrics["iou@0.4"] <= 1
+        checkpoint = tmp_path / model / "checkpoints" / "last.pt"
+        assert metrics["iou@0.4"] == pytest.approx(_naive_val_iou(checkpoint, data_root, 0.4), abs=1e-6)
+    # the mean-shape baseline predicts the voxel-wise mean of the training shapes, whatever its input
+    fitted, _ = load_checkpoint(tmp_path / "mean" / "checkpoints" / "last.pt")
+    train_items = list(SingleViewDataset(data_root, "train", views=1))
+    mean = torch.stack([item["voxels"] for item in train_items]).mean(0)
+    noise = torch.rand(2, *train_items[0]["frames"].shape)
+    with torch.no_grad():
+        out = torch.sigmoid(fitted(noise, noise)["occupancy_logits"])
+    assert torch.allclose(out, mean.expand_as(out), atol=2e-4)  # the fit clamps to [1e-4, 1 - 1e-4]
 
 
 @pytest.mark.slow

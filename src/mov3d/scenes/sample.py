@@ -30,7 +30,7 @@ from mov3d.scenes.simulate import Impact, boxes_from_masks, simulate
 from mov3d.shapes.categories import category_names, get_category, make_shape
 from mov3d.shapes.grid import VoxelGrid
 
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2  # 2: a category's seed stream keyed by its whole name
 OBJECT_MATERIALS = ["ceramic", "glass", "wood", "plastic", "iron", "polycarbonate", "steel"]  # Sound20K-like
 SPLITS = ("train", "val", "test")
 

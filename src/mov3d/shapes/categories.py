@@ -616,6 +616,14 @@ class Shape:
                 "program": self.sdf.describe()}
 
 
+def category_stream_key(name: str) -> int:
+    """A 64-bit key from the whole of a category's name, which enters every draw's seed so that
+    chair 3 and table 3 are unrelated draws (whatever the names share)."""
+    import hashlib
+
+    return int.from_bytes(hashlib.sha256(name.encode()).digest()[:8], "little")
+
+
 def make_shape(category: str, seed: int) -> Shape:
     """Draw a shape of ``category`` from ``seed`` (any non-negative int) in the canonical pose."""
     from mov3d.errors import ParameterError
@@ -624,9 +632,7 @@ def make_shape(category: str, seed: int) -> Shape:
     cat = get_category(category)
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise ParameterError(f"seed must be a non-negative integer, got {seed!r}")
-    # The category's name enters the seed so that chair 3 and table 3 are unrelated draws.
-    name_key = int.from_bytes(cat.name.encode(), "little") % (2**32)
-    rng = np.random.default_rng([int(seed), name_key])
+    rng = np.random.default_rng([int(seed), category_stream_key(cat.name)])
     params = _Params(rng)
     raw = cat.generator(params)
     lo, hi = tight_bounds(raw, res=96)
