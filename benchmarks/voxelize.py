@@ -33,7 +33,7 @@ def trimesh_grid(mesh, res: int) -> np.ndarray:
 
 
 def run(argv: list[str]) -> dict:
-    from mov3d.evaluate.metrics import voxel_iou
+    from mov3d.metrics.voxel import voxel_iou
     from mov3d.shapes.categories import make_shape
     from mov3d.shapes.voxelize import voxelize_mesh, voxelize_sdf
 

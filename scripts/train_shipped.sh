@@ -19,7 +19,7 @@ $mov3d train --preset tiny --data "$work/scenes" --extra-data "$work/scenes-more
 import json, sys
 from pathlib import Path
 from mov3d.evaluate.report import evaluate_checkpoint
-from mov3d.train.trainer import export_checkpoint
+from mov3d.models.checkpoint import export_checkpoint
 work = Path(sys.argv[1])
 dest = Path("src/mov3d/weights")
 ev = evaluate_checkpoint(work / "av" / "checkpoints" / "last.pt")

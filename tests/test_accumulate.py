@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 import torch
 
-from mov3d.evaluate.accumulate import THRESHOLDS, Accumulator, cases
-from mov3d.evaluate.metrics import voxel_iou
+from mov3d.metrics.accumulate import THRESHOLDS, Accumulator, cases
+from mov3d.metrics.voxel import voxel_iou
 
 
 def test_accumulator_matches_direct_iou(rng):

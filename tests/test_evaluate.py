@@ -7,8 +7,8 @@ import pytest
 from mov3d.cli import main
 from mov3d.datasets.synth import synth
 from mov3d.errors import MovError
-from mov3d.evaluate.experiments import run_experiments
 from mov3d.evaluate.report import evaluate_checkpoint
+from mov3d.experiments import run_experiments
 from mov3d.scenes.single import SingleConfig
 from mov3d.train.trainer import TrainConfig, train
 
@@ -23,7 +23,8 @@ def data_root(tmp_path_factory):
 
 
 def test_eval_report(data_root, tmp_path):
-    train(TrainConfig(data=str(data_root), epochs=(1, 1, 1), batch_size=4), tmp_path / "run", progress=False)
+    metrics = train(TrainConfig(data=str(data_root), epochs=(1, 1, 1), batch_size=4), tmp_path / "run",
+                    progress=False)
     assert main(["eval", "--run", str(tmp_path / "run"), "--out", str(tmp_path / "rep")]) == 0
     results = json.loads((tmp_path / "rep" / "results.json").read_text())
     rows = results["results"]
@@ -33,15 +34,20 @@ def test_eval_report(data_root, tmp_path):
     for name in ("results.md", "results.csv", "categories.png", "gallery.png"):
         assert (tmp_path / "rep" / name).is_file()
     # the chosen threshold is the one that maximises the validation IoU
-    from mov3d.evaluate.accumulate import THRESHOLDS
-    from mov3d.evaluate.report import evaluate_model
-    from mov3d.train.trainer import _dataset, load_checkpoint
+    from mov3d.datasets.build import build_dataset
+    from mov3d.metrics import THRESHOLDS, evaluate_model
+    from mov3d.models.checkpoint import input_spec_of, load_checkpoint
 
     ev = evaluate_checkpoint(tmp_path / "run" / "checkpoints" / "last.pt")
     model, ckpt = load_checkpoint(tmp_path / "run" / "checkpoints" / "last.pt")
-    val_acc, _ = evaluate_model(model, _dataset(TrainConfig(data=str(data_root)), "val"))
+    val = build_dataset(data_root, "val", window=4, spec=input_spec_of(ckpt))
+    val_acc, _ = evaluate_model(model, val)
     s = val_acc.groups["all"]
     assert ev["threshold"] in THRESHOLDS and s.iou[THRESHOLDS.index(ev["threshold"])] == s.iou.max()
+    # training's validation figures and the evaluator's are one computation: they agree
+    summary = val_acc.summary(0.3, also=(0.3, 0.4, 0.5))["all"]
+    for key in ("iou@0.3", "iou@0.4", "iou@0.5", "bce", "material_accuracy"):
+        assert metrics[key] == pytest.approx(summary[key], abs=1e-9), key
 
 
 def test_experiments_table_and_reuse(data_root, tmp_path):

@@ -3,7 +3,7 @@ import pytest
 import torch
 
 from mov3d.errors import ParameterError
-from mov3d.evaluate.metrics import voxel_iou
+from mov3d.metrics.voxel import voxel_iou
 
 
 def _hand_case():

@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 import torch
 
-from mov3d.datasets.preprocess import crop_square, preprocess_key, scene_arrays
+from mov3d.datasets.inputs import InputSpec, crop_square
+from mov3d.datasets.preprocess import preprocess_key, scene_arrays
 from mov3d.datasets.synth import synth
 from mov3d.datasets.torch_data import SceneDataset, SingleViewDataset
 from mov3d.errors import MovError
@@ -18,7 +19,7 @@ def test_crop_keeps_aspect_and_pads():
     rows = np.flatnonzero(crop.mean(axis=1) > 0.5)
     assert 9 <= len(rows) <= 11 and abs(rows.mean() - 19.5) < 1  # a quarter of the height, centred
     assert crop[:, 5:35].mean(axis=0).min() > 0.2  # the full width
-    assert not crop_square(img, [5, 5, 5, 9]).any()  # empty box
+    assert not crop_square(img, [5, 5, 5, 9], size=84).any()  # empty box
     # a tall box at the right edge: its square (x 7..27) runs 7 px past the frame, which stays black
     edge = crop_square(np.ones((20, 20), np.float32), [15, 0, 20, 20], size=20)
     assert edge[:, 14:].max() == 0 and edge[:, :12].min() > 0.99
@@ -48,15 +49,19 @@ def test_scene_dataset_items(scene_root):
 def test_preprocess_cache_is_reused(scene_root):
     sample = sorted(p for p in scene_root.iterdir() if p.name.startswith("scene_"))[0]
     first = scene_arrays(sample)
-    cache = scene_root / ".preprocess" / preprocess_key({"kind": "scene", "size": 84}) / f"{sample.name}.npz"
-    assert cache.is_file()
+    cache = scene_root / ".preprocess" / preprocess_key({"kind": "scene", "inputs": InputSpec().to_dict()})
+    assert (cache / f"{sample.name}.npz").is_file()
     (sample / "video.mp4").rename(sample / "video.bak")  # a cached sample needs no decoding
     try:
         again = scene_arrays(sample)
     finally:
         (sample / "video.bak").rename(sample / "video.mp4")
     assert all(np.array_equal(first[k], again[k]) for k in first)
-    assert preprocess_key({"kind": "scene", "size": 64}) != preprocess_key({"kind": "scene", "size": 84})
+    # other settings are another cache, with other arrays: never a stale one
+    other = scene_arrays(sample, spec=InputSpec(n_mels=32))
+    assert other["patches"].shape[2] == 32 and first["patches"].shape[2] == 64
+    assert len(list((scene_root / ".preprocess").iterdir())) == 2
+    assert np.array_equal(other["crops"], first["crops"])
 
 
 def test_single_view_dataset(tmp_path):

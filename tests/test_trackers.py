@@ -151,7 +151,8 @@ def test_silent_and_large_video(tmp_path, weights):
 
 def test_track_inputs_crop_every_tracked_frame(scenes):
     from mov3d.acoustics.wav import read_wav
-    from mov3d.datasets.preprocess import crop_square, decode_frames
+    from mov3d.datasets.inputs import InputSpec, crop_input
+    from mov3d.datasets.preprocess import decode_frames
     from mov3d.tracking.inputs import track_inputs
 
     video = sorted(scenes.glob("scene_*/video.mp4"))[0]
@@ -163,6 +164,6 @@ def test_track_inputs_crop_every_tracked_frame(scenes):
         assert obj.audio_source == "mix" and obj.crops.shape == (len(t), 84, 84)
         assert obj.patches.shape == (len(t), 64, 25) and np.allclose(obj.times, np.asarray(tracks.times)[t.frames])
         f = t.frames[len(t) // 2]  # the same crop as the training preprocessing makes
-        assert np.allclose(obj.crops[len(t) // 2], crop_square(frames[f], np.round(t.box_at(f))), atol=1e-6)
+        assert np.array_equal(obj.crops[len(t) // 2], crop_input(frames[f], t.box_at(f), InputSpec()))
     silent = track_inputs(video, tracks)
     assert all(o.audio_source == "none" and not o.patches.any() for o in silent)

@@ -9,9 +9,10 @@ import torch
 
 from mov3d.datasets.synth import synth
 from mov3d.errors import MovError
+from mov3d.models.checkpoint import load_checkpoint
 from mov3d.scenes.single import SingleConfig
 from mov3d.shapes.categories import category_ids, category_names
-from mov3d.train.trainer import TrainConfig, Trainer, load_checkpoint, train
+from mov3d.train.trainer import TrainConfig, Trainer, train
 
 
 @pytest.fixture(scope="module")
@@ -69,17 +70,17 @@ def test_three_stages_write_a_run_folder(data_root, tmp_path):
 
 
 def test_decoder_stage_freezes_the_encoders(data_root, tmp_path):
-    trainer = Trainer(_config(data_root), tmp_path / "r", progress=False)
+    trainer = Trainer.from_config(_config(data_root), tmp_path / "r", progress=False)
     frozen = {id(p) for e in (trainer.model.visual, trainer.model.audio) for p in e.parameters()}
-    assert frozen and not frozen & {id(p) for p in trainer._trainable("decoder")}
-    assert frozen <= {id(p) for p in trainer._trainable("autoencoder")}
+    assert frozen and not frozen & {id(p) for p in trainer.model.trainable_parameters("decoder")}
+    assert frozen <= {id(p) for p in trainer.model.trainable_parameters("autoencoder")}
 
 
 def test_interrupted_training_resumes_to_the_same_weights(data_root, tmp_path):
-    straight = Trainer(_config(data_root, epochs=(1, 2, 1)), tmp_path / "a", progress=False)
+    straight = Trainer.from_config(_config(data_root, epochs=(1, 2, 1)), tmp_path / "a", progress=False)
     straight.run()
     # the same run, killed right after the checkpoint of the decoder stage's first epoch, then rerun
-    part = Trainer(_config(data_root, epochs=(1, 2, 1)), tmp_path / "b", progress=False)
+    part = Trainer.from_config(_config(data_root, epochs=(1, 2, 1)), tmp_path / "b", progress=False)
     save = part.save
 
     def save_then_die(*args, **kwargs):
@@ -90,7 +91,7 @@ def test_interrupted_training_resumes_to_the_same_weights(data_root, tmp_path):
     part.save = save_then_die
     with pytest.raises(KeyboardInterrupt):
         part.run()
-    resumed = Trainer(_config(data_root, epochs=(1, 2, 1)), tmp_path / "b", progress=False)
+    resumed = Trainer.from_config(_config(data_root, epochs=(1, 2, 1)), tmp_path / "b", progress=False)
     resumed.run()
     a, b = _weights(straight.model), _weights(resumed.model)
     assert all(torch.equal(a[k], b[k]) for k in a), "resumed run differs from the uninterrupted one"
@@ -112,7 +113,7 @@ def test_bad_input(data_root, tmp_path):
         load_checkpoint(tmp_path / "other.pt")
     train(_config(data_root, variant="v"), tmp_path / "v", progress=False)
     with pytest.raises(MovError, match="another model"):
-        Trainer(_config(data_root, variant="a"), tmp_path / "v", progress=False).run()
+        Trainer.from_config(_config(data_root, variant="a"), tmp_path / "v", progress=False).run()
 
 
 def test_category_ids_follow_the_package_list():
@@ -121,11 +122,11 @@ def test_category_ids_follow_the_package_list():
 
 
 def test_category_head_is_trained_and_saved(data_root, tmp_path):
-    trainer = Trainer(_config(data_root, variant="v", category_weight=1.0), tmp_path / "c", progress=False)
+    trainer = Trainer.from_config(_config(data_root, variant="v", category_weight=1.0), tmp_path / "c", progress=False)
     head = trainer.model.category_head
     assert head is not None and head.out_features == len(category_names())
     batch = next(iter(trainer._loader(trainer.train_data, 2, 0, shuffle=False)))
-    loss, parts, _ = trainer._loss("joint", batch, trainer.model)
+    loss, parts = trainer.loss("joint", batch)
     # the term is the cross-entropy of the head's logits against the batch's categories
     with torch.no_grad():
         logits = trainer.model(batch["frames"], batch["audio"])["category_logits"]
@@ -148,14 +149,15 @@ def test_category_head_is_trained_and_saved(data_root, tmp_path):
     assert metrics["category_accuracy"] == pytest.approx(np.mean(hits))
     assert "category_accuracy" in (tmp_path / "c" / "log.csv").read_text().splitlines()[0]
     # no head unless asked for, and only 3D-MOV has one
-    assert Trainer(_config(data_root, variant="v"), tmp_path / "n", progress=False).model.category_head is None
+    plain = Trainer.from_config(_config(data_root, variant="v"), tmp_path / "n", progress=False)
+    assert plain.model.category_head is None
     with pytest.raises(MovError, match="category"):
         TrainConfig(data=str(data_root), model="tl", category_weight=1.0).validate()
 
 
 def test_extra_data_joins_the_training_split_only(data_root, tmp_path):
-    plain = Trainer(_config(data_root), tmp_path / "a", progress=False)
-    mixed = Trainer(_config(data_root, extra_data=(str(data_root),)), tmp_path / "b", progress=False)
+    plain = Trainer.from_config(_config(data_root), tmp_path / "a", progress=False)
+    mixed = Trainer.from_config(_config(data_root, extra_data=(str(data_root),)), tmp_path / "b", progress=False)
     assert len(mixed.train_data) == 2 * len(plain.train_data)
     assert len(mixed.val_data) == len(plain.val_data)
     mixed.run()  # set_epoch reaches every part; the run finishes
@@ -164,7 +166,7 @@ def test_extra_data_joins_the_training_split_only(data_root, tmp_path):
                           materials=["wood"], hit_duration_s=0.5, split_fractions=(1.0, 0.0, 0.0))
     synth("single", other, n=1, seed=1, config=config, progress=False)
     with pytest.raises(MovError, match="cannot be trained together"):
-        Trainer(_config(data_root, extra_data=(str(other),)), tmp_path / "c", progress=False)
+        Trainer.from_config(_config(data_root, extra_data=(str(other),)), tmp_path / "c", progress=False)
 
 
 def test_baselines_train(data_root, tmp_path):

@@ -14,6 +14,7 @@ from pathlib import Path
 
 from mov3d import __version__
 from mov3d.errors import MovError, ParameterError
+from mov3d.models.presets import MODEL_NAMES
 
 
 def _res(text: str) -> int:
@@ -348,7 +349,7 @@ def cmd_eval(args) -> int:
 
 
 def cmd_experiments(args) -> int:
-    from mov3d.evaluate.experiments import run_experiments
+    from mov3d.experiments import run_experiments
 
     result = run_experiments(args.out, single=args.single, scenes=args.scenes, scale=args.scale,
                              methods=args.methods.split(",") if args.methods else None,
@@ -578,7 +579,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--preset", default="tiny", help="3d-mov (the paper's settings) or tiny (default)")
     tr.add_argument("--data", required=True, help="dataset folder")
     tr.add_argument("--out", required=True, help="run folder")
-    tr.add_argument("--model", default="3d-mov", choices=["3d-mov", "tl", "r2n2", "mean"])
+    tr.add_argument("--model", default="3d-mov", choices=MODEL_NAMES)
     tr.add_argument("--variant", default="av", choices=["av", "a", "v"])
     tr.add_argument("--fusion", default="add", choices=["add", "concat", "mfb"])
     tr.add_argument("--epochs", type=int, nargs=3, metavar=("AE", "DEC", "JOINT"), default=None,

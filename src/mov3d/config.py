@@ -27,3 +27,28 @@ def config_from_dict(cls, data: dict):
     except TypeError as exc:
         raise ParameterError(f"bad {cls.__name__}: {exc}") from None
     return config.validate() if hasattr(config, "validate") else config
+
+
+def run_environment() -> dict:
+    """What a run folder's ``env.json`` records: mov3d's version and git commit, Python, torch, numpy."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import numpy
+
+    from mov3d import __version__
+
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                                cwd=Path(__file__).resolve().parent, timeout=10).stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        commit = None
+    try:
+        import torch
+
+        torch_version = torch.__version__
+    except ImportError:
+        torch_version = None
+    return {"mov3d": __version__, "git_commit": commit, "python": sys.version.split()[0], "torch": torch_version,
+            "numpy": numpy.__version__, "platform": sys.platform}

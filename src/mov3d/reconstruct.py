@@ -31,7 +31,7 @@ def default_model() -> Path:
 
 def load_model(path: str | os.PathLike | None = None):
     """(model, checkpoint) — a 3D-MOV checkpoint; clear errors for anything else."""
-    from mov3d.train.trainer import load_checkpoint
+    from mov3d.models.checkpoint import load_checkpoint
 
     model, ckpt = load_checkpoint(path or default_model())
     if ckpt["model_name"] != "3d-mov":
@@ -50,8 +50,8 @@ class Prediction(NamedTuple):
 
 
 def predict_object(model, window: int, crops: np.ndarray, patches: np.ndarray) -> Prediction:
-    """The :class:`Prediction` for one track's crops (F, 84, 84) and patches (F, 64, 25), averaged
-    over half-overlapping windows."""
+    """The :class:`Prediction` for one track's crops (F, S, S) and patches (F, n_mels, n_steps)
+    (:mod:`mov3d.datasets.inputs`), averaged over half-overlapping windows."""
     import torch
 
     from mov3d.acoustics.spectrogram import pad_to_image
@@ -67,7 +67,7 @@ def predict_object(model, window: int, crops: np.ndarray, patches: np.ndarray) -
         starts.append(len(idx) - window)
     windows = np.stack([idx[s:s + window] for s in starts])
     frames = torch.from_numpy(crops[windows][:, :, None].astype(np.float32))
-    audio = torch.from_numpy(pad_to_image(patches[windows].astype(np.float32))[:, :, None])
+    audio = torch.from_numpy(pad_to_image(patches[windows].astype(np.float32), crops.shape[-1])[:, :, None])
     with torch.no_grad():
         out = model(frames, audio)
     occupancy = torch.sigmoid(out["occupancy_logits"]).mean(0).numpy()
@@ -109,6 +109,7 @@ def reconstruct(video: str | os.PathLike, out: str | os.PathLike, *, model: str 
                 max_side: int = 1024, progress: bool = True) -> dict:
     """Run the whole pipeline on ``video`` and write ``out/``; returns the ``result.json`` content."""
     from mov3d.fileio import atomic_dir, check_writable_dir
+    from mov3d.models.checkpoint import input_spec_of
     from mov3d.models.presets import frames_per_window
     from mov3d.scenes.video import VideoReader
     from mov3d.tracking.inputs import track_inputs
@@ -121,23 +122,24 @@ def reconstruct(video: str | os.PathLike, out: str | os.PathLike, *, model: str 
     clock = time.perf_counter()
     net, ckpt = load_model(model)
     window = frames_per_window(ckpt["config"]["preset"], ckpt["config"].get("window") or 0)
+    spec = input_spec_of(ckpt)
     timings["load_model_s"] = time.perf_counter() - clock
     clock = time.perf_counter()
     reader = VideoReader(video, max_side=max_side)
-    mix_signal = reader.audio(44100)
+    mix_signal = reader.audio(spec.sr)
     timings["decode_audio_s"] = time.perf_counter() - clock
     clock = time.perf_counter()
     tracks = track_video(video, tracker, weights=weights, max_side=max_side, progress=progress, audio=mix_signal)
     timings["tracking_s"] = time.perf_counter() - clock
-    notes = list(tracks.notes)
+    notes = list(ckpt["notes"]) + list(tracks.notes)
     if not tracks.tracks:
         raise MovError(f"{video}: no object was found (tracker {tracker}); nothing to reconstruct")
     clock = time.perf_counter()
     meta = find_meta(video)
     sources, labels = _object_audio(video, tracks, meta)
-    inputs = track_inputs(video, tracks, sources=sources, mix=(mix_signal, 44100) if mix_signal is not None
-                          else None, max_side=max_side)
-    onsets = assign_onsets(tracks, detect_onsets(mix_signal, 44100)) if mix_signal is not None else []
+    inputs = track_inputs(video, tracks, spec=spec, sources=sources,
+                          mix=(mix_signal, spec.sr) if mix_signal is not None else None, max_side=max_side)
+    onsets = assign_onsets(tracks, detect_onsets(mix_signal, spec.sr)) if mix_signal is not None else []
     timings["crops_and_audio_s"] = time.perf_counter() - clock
     clock = time.perf_counter()
     predictions = [predict_object(net, window, obj.crops, obj.patches) for obj in inputs]
@@ -146,7 +148,7 @@ def reconstruct(video: str | os.PathLike, out: str | os.PathLike, *, model: str 
         notes.append("no audio track: the audio input is silence, so the material is a guess")
     level = float(threshold if threshold is not None else ckpt.get("threshold", 0.4))
     clock = time.perf_counter()
-    material_names = _material_names(net)
+    labels_of_heads = ckpt["labels"]
     gt_voxels = {}
     if meta is not None:
         from mov3d.shapes.grid import VoxelGrid
@@ -158,8 +160,8 @@ def reconstruct(video: str | os.PathLike, out: str | os.PathLike, *, model: str 
     objects = []
     with atomic_dir(out) as tmp:
         for k, (obj, pred) in enumerate(zip(inputs, predictions, strict=True), 1):
-            objects.append(_write_object(tmp, k, obj, pred, material_names, level, labels, sources,
-                                         mix_signal, onsets, meta, gt_voxels))
+            objects.append(_write_object(tmp, k, obj, pred, labels_of_heads, level, labels, sources,
+                                         (mix_signal, spec.sr), onsets, meta, gt_voxels))
         from mov3d.tracking.view import track_sheet
 
         track_sheet(video, tracks, tmp / "tracks.png", max_side=max_side)
@@ -184,17 +186,10 @@ def reconstruct(video: str | os.PathLike, out: str | os.PathLike, *, model: str 
     return result
 
 
-def _material_names(model) -> list[str]:
-    from mov3d.acoustics.materials import MATERIAL_NAMES
-
-    n = model.material_head.out_features if getattr(model, "material_head", None) is not None else 0
-    return list(MATERIAL_NAMES)[:n]
-
-
-def _write_object(folder: Path, k: int, obj, pred: Prediction, material_names, level, labels, sources, mix,
-                  onsets, meta, gt_voxels) -> dict:
+def _write_object(folder: Path, k: int, obj, pred: Prediction, head_labels: dict, level, labels, sources,
+                  mix: tuple, onsets, meta, gt_voxels) -> dict:
+    """``head_labels``: the checkpoint's label lists; ``mix``: (signal or None, sr)."""
     from mov3d.acoustics.spectrogram import save_spectrogram_png
-    from mov3d.shapes.categories import category_names
     from mov3d.shapes.grid import write_npz
     from mov3d.shapes.voxelize import occupancy_to_mesh
     from mov3d.viz import save_three_views
@@ -212,8 +207,8 @@ def _write_object(folder: Path, k: int, obj, pred: Prediction, material_names, l
         entry.update(mesh=f"{name}.ply", views=f"{name}_views.png", triangles=int(len(mesh.faces)))
     else:
         entry["mesh"] = None
-    for key, probabilities, names in (("material", mat, material_names), ("category", pred.category,
-                                                                         category_names())):
+    for key, probabilities, names in (("material", mat, head_labels["materials"]),
+                                      ("category", pred.category, head_labels["categories"])):
         if probabilities is not None:
             top = _most_likely(probabilities, names)
             entry[key] = next(iter(top))
@@ -226,10 +221,10 @@ def _write_object(folder: Path, k: int, obj, pred: Prediction, material_names, l
                 entry["ground_truth"] = {"category": gt["category"], "material": gt["material"]}
                 truth = gt_voxels.get(labels[obj.track_id])
                 if truth is not None and truth.shape == occ.shape:
-                    from mov3d.evaluate.metrics import voxel_iou
+                    from mov3d.metrics.voxel import voxel_iou
 
                     entry["ground_truth"]["iou"] = round(float(voxel_iou(occ[None], truth[None], [level])[0, 0]), 4)
-    y, sr = sources.get(obj.track_id, (mix, 44100))
+    y, sr = sources.get(obj.track_id, mix)
     if y is not None and len(y):
         markers = [a.time_s for a in onsets if a.track_id == obj.track_id]
         save_spectrogram_png(folder / f"{name}_spectrogram.png", y, sr=sr, markers_s=markers,

@@ -1,16 +1,14 @@
-"""From dataset samples to network inputs: object crops and aligned spectrogram patches.
+"""From dataset samples to network inputs, cached.
 
-Crops follow the paper: the box's contents, grayscale, aspect ratio kept by padding the box to a
-square (around its centre, with black outside the frame), resized to 84×84, values in [0, 1].
-Audio: one 64×25 log-mel patch per frame (:func:`mov3d.acoustics.spectrogram.frame_patches`) of the
-object's own source (the paper's setting), zero-padded to 84×84 when batched.
-
-Single-view samples: every view resized to 84×84 grayscale, and the log-mel patch of the hit paired
-with it (:func:`mov3d.acoustics.spectrogram.clip_patch`).
+Scene samples: per object, every frame's crop and the aligned log-mel patch of the object's own
+source (the paper's setting), made by :func:`mov3d.datasets.inputs.object_inputs` — the function
+``mov3d reconstruct`` uses too. Single-view samples: every view resized to the crop size, grayscale,
+and the log-mel patch of the hit paired with it (:func:`mov3d.datasets.inputs.hit_input`).
 
 Preprocessed arrays are cached per sample in ``ROOT/.preprocess/<key>/<sample>.npz``, where the key
-hashes the preprocessing settings: a change of settings makes a new cache, a sample is decoded once
-(an epoch then reads a few small arrays per item instead of decoding video, PNGs and WAVs).
+hashes the kind of arrays, the :class:`~mov3d.datasets.inputs.InputSpec` and this module's version: a
+change of settings makes a new cache, and a sample is decoded once (an epoch then reads a few small
+arrays per item instead of decoding video, PNGs and WAVs).
 """
 
 from __future__ import annotations
@@ -21,36 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
+from mov3d.datasets.inputs import InputSpec, crops_to_uint8, object_inputs, to_gray
 from mov3d.errors import MovError
 
-CROP_SIZE = 84
-PREPROCESS_VERSION = 1
-
-
-def to_gray(rgb: np.ndarray) -> np.ndarray:
-    """(H, W, 3) uint8 -> (H, W) float32 in [0, 1] (ITU-R 601 luma)."""
-    return (np.asarray(rgb, np.float32) @ np.array([0.299, 0.587, 0.114], np.float32)) / 255.0
-
-
-def crop_square(gray: np.ndarray, box, size: int = CROP_SIZE) -> np.ndarray:
-    """Crop ``box = [x0, y0, x1, y1]`` (pixels, end exclusive) from a (H, W) image, padded to a square
-    around the box centre (outside the frame is 0), resized to (size, size). An empty box gives
-    zeros."""
-    from PIL import Image
-
-    x0, y0, x1, y1 = (int(v) for v in box)
-    if x1 <= x0 or y1 <= y0:
-        return np.zeros((size, size), np.float32)
-    side = max(x1 - x0, y1 - y0)
-    cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
-    sx0, sy0 = int(np.floor(cx - side / 2)), int(np.floor(cy - side / 2))
-    h, w = gray.shape
-    square = np.zeros((side, side), np.float32)
-    ix0, iy0 = max(sx0, 0), max(sy0, 0)
-    ix1, iy1 = min(sx0 + side, w), min(sy0 + side, h)
-    square[iy0 - sy0:iy1 - sy0, ix0 - sx0:ix1 - sx0] = gray[iy0:iy1, ix0:ix1]
-    img = Image.fromarray(square, mode="F").resize((size, size), Image.BILINEAR)
-    return np.clip(np.asarray(img, np.float32), 0.0, 1.0)
+PREPROCESS_VERSION = 2  # 2: arrays made by datasets.inputs under an InputSpec (hashed into the key)
 
 
 def preprocess_key(settings: dict) -> str:
@@ -90,55 +62,58 @@ def cached_arrays(sample: Path, settings: dict, cache_root: Path | None, build) 
     return arrays
 
 
-def single_arrays(sample: Path, cache_root: Path | None = None, size: int = CROP_SIZE) -> dict:
-    """Views (V, size, size) uint8, the paired hits' log-mel patches (V, 64, 25) float16, voxels
-    (N, N, N) bool and the material id of a single-view sample (cached)."""
+def single_arrays(sample: Path, cache_root: Path | None = None, spec: InputSpec | None = None) -> dict:
+    """Views (V, S, S) uint8, the paired hits' log-mel patches (V, n_mels, n_steps) float16, voxels
+    (N, N, N) bool and the material id of a single-view sample (cached; S = ``spec.crop_size``)."""
     from PIL import Image
 
-    from mov3d.acoustics.spectrogram import clip_patch
     from mov3d.acoustics.wav import read_wav
+    from mov3d.datasets.inputs import hit_input, view_input
     from mov3d.shapes.grid import VoxelGrid
 
     sample = Path(sample)
+    spec = spec or InputSpec()
 
     def build(meta: dict) -> dict:
         views, patches, hits = [], [], {}
         for v, view in enumerate(meta["views"]):
-            img = Image.open(sample / "views" / f"{v:02d}.png").convert("L").resize((size, size), Image.BILINEAR)
-            views.append(np.asarray(img, np.uint8))
+            with Image.open(sample / "views" / f"{v:02d}.png") as img:
+                views.append(view_input(img, spec))
             if view["hit"] not in hits:
                 y, sr = read_wav(sample / "audio" / f"hit{view['hit']}.wav")
-                hits[view["hit"]] = clip_patch(y, sr=sr).astype(np.float16)
+                hits[view["hit"]] = hit_input(y, sr, spec)
             patches.append(hits[view["hit"]])
         return {"views": np.stack(views), "patches": np.stack(patches),
                 "voxels": VoxelGrid.load(sample / "voxels.npz").occupancy,
                 "material": np.array(meta["object"]["material_id"], np.int64)}
 
-    return cached_arrays(sample, {"kind": "single", "size": size}, cache_root, build)
+    return cached_arrays(sample, {"kind": "single", "inputs": spec.to_dict()}, cache_root, build)
 
 
-def scene_arrays(sample: Path, cache_root: Path | None = None, size: int = CROP_SIZE) -> dict:
-    """Per-object crops (n_obj, F, size, size) uint8, audio patches (n_obj, F, 64, 25) float16,
-    voxels (n_obj, N, N, N) bool, material ids (n_obj,), from a scene sample (cached)."""
-    from mov3d.acoustics.spectrogram import frame_patches
+def scene_arrays(sample: Path, cache_root: Path | None = None, spec: InputSpec | None = None) -> dict:
+    """Per-object crops (n_obj, F, S, S) uint8, audio patches (n_obj, F, n_mels, n_steps) float16,
+    voxels (n_obj, N, N, N) bool, material ids (n_obj,), from a scene sample (cached; S =
+    ``spec.crop_size``). Crops and patches are :func:`~mov3d.datasets.inputs.object_inputs` of the
+    object's boxes in every frame and its own source."""
     from mov3d.acoustics.wav import read_wav
     from mov3d.shapes.grid import VoxelGrid
 
     sample = Path(sample)
+    spec = spec or InputSpec()
 
     def build(meta: dict) -> dict:
         frames = decode_frames(sample / "video.mp4")
         times = np.arange(len(frames)) / meta["fps"]
         crops, patches, voxels, materials = [], [], [], []
         for obj in meta["objects"]:
-            boxes = obj["boxes"][: len(frames)]
-            crops.append(np.stack([np.round(crop_square(frames[f], boxes[f], size) * 255).astype(np.uint8)
-                                   for f in range(len(boxes))]))
-            y, sr = read_wav(sample / "sources" / f"{obj['name']}.wav")
-            patches.append(frame_patches(y, times[: len(boxes)], sr=sr).astype(np.float16))
+            n = min(len(obj["boxes"]), len(frames))
+            audio = read_wav(sample / "sources" / f"{obj['name']}.wav")
+            c, p = object_inputs(frames[:n], obj["boxes"][:n], times[:n], audio, spec, video_times_s=times)
+            crops.append(crops_to_uint8(c))
+            patches.append(p.astype(np.float16))
             voxels.append(VoxelGrid.load(sample / "voxels" / f"{obj['name']}.npz").occupancy)
             materials.append(obj["material_id"])
         return {"crops": np.stack(crops), "patches": np.stack(patches), "voxels": np.stack(voxels),
                 "materials": np.array(materials, np.int64)}
 
-    return cached_arrays(sample, {"kind": "scene", "size": size}, cache_root, build)
+    return cached_arrays(sample, {"kind": "scene", "inputs": spec.to_dict()}, cache_root, build)

@@ -1,8 +1,10 @@
 """torch Datasets over mov3d dataset folders.
 
-Every item is a dict: ``frames`` (T, 1, 84, 84) float in [0, 1], ``audio`` (T, 1, 84, 84) (64×25 log-mel
-patches zero-padded), ``voxels`` (N, N, N) float {0, 1}, ``material`` () long, plus ``sample``,
-``category`` and ``occluded`` (the object is partly hidden in some frame of the window).
+Every item is a dict: ``frames`` (T, 1, S, S) float in [0, 1], ``audio`` (T, 1, S, S) (the log-mel
+patches zero-padded; S and the patch settings come from the dataset's
+:class:`~mov3d.datasets.inputs.InputSpec`: 84 and 64×25 by default), ``voxels`` (N, N, N) float {0, 1},
+``material`` () long, plus ``sample``, ``category`` and ``occluded`` (the object is partly hidden in some
+frame of the window).
 
 - :class:`SceneDataset`: per tracked object, windows of ``window`` frames (default 10) taken with
   frame strides 1, 2 and 3 (the paper's augmentation), from ground-truth boxes; optional crop jitter
@@ -22,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mov3d.datasets.inputs import InputSpec, crops_from_uint8
 from mov3d.errors import MovError
 
 
@@ -68,8 +71,10 @@ class SceneDataset:
     """Object-track windows of a scene dataset (a torch ``Dataset``: ``len`` and ``[i]``)."""
 
     def __init__(self, root: str | Path, split: str | None = "train", *, window: int = 10,
-                 strides: tuple[int, ...] = (1, 2, 3), augment: bool = False, seed: int = 0):
+                 strides: tuple[int, ...] = (1, 2, 3), augment: bool = False, seed: int = 0,
+                 spec: InputSpec | None = None):
         self.root = Path(root)
+        self.spec = spec or InputSpec()
         self.manifest = _manifest(self.root, "scenes")
         self.window, self.strides, self.augment, self.seed = window, strides, augment, seed
         self.epoch_key: tuple[int, ...] = (0,)
@@ -104,7 +109,7 @@ class SceneDataset:
         if name not in self._cache:
             if len(self._cache) >= self.cache_samples:  # least recently used out
                 self._cache.pop(next(iter(self._cache)))
-            self._cache[name] = scene_arrays(self.root / name)
+            self._cache[name] = scene_arrays(self.root / name, spec=self.spec)
         else:
             self._cache[name] = self._cache.pop(name)  # most recently used last
         return self._cache[name]
@@ -117,10 +122,10 @@ class SceneDataset:
         name, k, start, stride = self.items[index]
         arrays = self._arrays(name)
         idx = np.arange(start, start + self.window * stride, stride)
-        crops = arrays["crops"][k, idx].astype(np.float32) / 255.0
+        crops = crops_from_uint8(arrays["crops"][k, idx])
         if self.augment:
             crops = _jitter(crops, _item_rng(self.seed, self.epoch_key, index))
-        audio = pad_to_image(arrays["patches"][k, idx].astype(np.float32))
+        audio = pad_to_image(arrays["patches"][k, idx].astype(np.float32), self.spec.crop_size)
         return {"frames": torch.from_numpy(crops[:, None]), "audio": torch.from_numpy(audio[:, None]),
                 "voxels": torch.from_numpy(arrays["voxels"][k].astype(np.float32)),
                 "material": torch.tensor(int(arrays["materials"][k])), "sample": name,
@@ -132,11 +137,12 @@ class SingleViewDataset:
     """Views of a single-view dataset with their paired impact sounds (preprocessed once per sample,
     :func:`mov3d.datasets.preprocess.single_arrays`)."""
 
-    def __init__(self, root: str | Path, split: str | None = "train", *, views: int = 1, image_size: int = 84,
-                 augment: bool = False, seed: int = 0):
+    def __init__(self, root: str | Path, split: str | None = "train", *, views: int = 1, augment: bool = False,
+                 seed: int = 0, spec: InputSpec | None = None):
         self.root = Path(root)
+        self.spec = spec or InputSpec()
         self.manifest = _manifest(self.root, "single")
-        self.views, self.image_size, self.augment, self.seed = views, image_size, augment, seed
+        self.views, self.augment, self.seed = views, augment, seed
         self.epoch_key: tuple[int, ...] = (0,)
         self.names = _samples(self.root, self.manifest, split)
         self.categories = {}
@@ -161,15 +167,15 @@ class SingleViewDataset:
         from mov3d.datasets.preprocess import single_arrays
 
         name = self.names[index]
-        arrays = single_arrays(self.root / name, size=self.image_size)
+        arrays = single_arrays(self.root / name, spec=self.spec)
         if self.augment:
             rng = _item_rng(self.seed, self.epoch_key, index)
             chosen = rng.permutation(len(arrays["views"]))[: self.views]
-            frames = _jitter(arrays["views"][chosen].astype(np.float32) / 255.0, rng)
+            frames = _jitter(crops_from_uint8(arrays["views"][chosen]), rng)
         else:
             chosen = np.arange(self.views)
-            frames = arrays["views"][chosen].astype(np.float32) / 255.0
-        audio = pad_to_image(arrays["patches"][chosen].astype(np.float32), self.image_size)
+            frames = crops_from_uint8(arrays["views"][chosen])
+        audio = pad_to_image(arrays["patches"][chosen].astype(np.float32), self.spec.crop_size)
         return {"frames": torch.from_numpy(frames[:, None]), "audio": torch.from_numpy(audio[:, None]),
                 "voxels": torch.from_numpy(arrays["voxels"].astype(np.float32)),
                 "material": torch.tensor(int(arrays["material"])), "sample": name,

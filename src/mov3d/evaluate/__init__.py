@@ -1,1 +1,1 @@
-"""Evaluation: metrics and (later) reports."""
+"""Evaluation reports: ``mov3d eval`` of a checkpoint on a dataset's validation and test splits."""

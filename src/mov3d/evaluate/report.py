@@ -8,61 +8,35 @@ from __future__ import annotations
 import csv
 import json
 import os
-from dataclasses import replace
 from pathlib import Path
 
 from mov3d.errors import MovError
 
 
-def evaluate_model(model, data, *, batch_size: int = 16, device: str = "cpu", gallery: int = 0):
-    """(Accumulator, gallery items [(frame (84, 84), probabilities, target, category)])."""
-    import torch
-
-    from mov3d.evaluate.accumulate import Accumulator
-
-    acc = Accumulator()
-    shown = []
-    model.eval().to(device)
-    loader = torch.utils.data.DataLoader(data, batch_size, shuffle=False)
-    with torch.no_grad():
-        for batch in loader:
-            out = model(batch["frames"].to(device), batch["audio"].to(device))
-            p = torch.sigmoid(out["occupancy_logits"]).cpu()
-            logits = out.get("material_logits")
-            category_logits = out.get("category_logits")
-            acc.update(p, batch["voxels"], None if logits is None else logits.cpu(), batch["material"],
-                       list(batch["category"]), [bool(x) for x in batch["occluded"]],
-                       None if category_logits is None else category_logits.cpu())
-            for i in range(len(p)):
-                if len(shown) < gallery:
-                    shown.append((batch["frames"][i, -1, 0].numpy(), p[i].numpy(), batch["voxels"][i].numpy(),
-                                  batch["category"][i]))
-    acc.all_reduce()
-    return acc, shown
-
-
 def evaluate_checkpoint(checkpoint: str | os.PathLike, data: str | os.PathLike | None = None, *,
                         views: int | None = None, gallery: int = 8, device: str = "cpu") -> dict:
-    """Validation-chosen threshold, then the test summary. ``data`` defaults to the run's own."""
-    from mov3d.train.trainer import TrainConfig, _dataset, load_checkpoint
+    """Validation-chosen threshold, then the test summary. ``data`` defaults to the run's own; the
+    inputs are made with the checkpoint's input spec, the windows and views are the run's."""
+    from mov3d.datasets.build import build_dataset
+    from mov3d.metrics import evaluate_model
+    from mov3d.models.checkpoint import input_spec_of, load_checkpoint
+    from mov3d.models.presets import frames_per_window
 
     model, ckpt = load_checkpoint(checkpoint)
-    from dataclasses import fields
-
-    known = {f.name for f in fields(TrainConfig)}
-    config = TrainConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in ckpt["config"].items()
-                            if k in known})
-    config = replace(config, data=str(data or config.data), max_items=0, views=views or config.views)
-    val = _dataset(config, "val")
-    test = _dataset(config, "test")
+    run = ckpt["config"]
+    root = str(data or run["data"])
+    views = views or int(run.get("views", 1))
+    made = dict(window=frames_per_window(run["preset"], run.get("window") or 0), views=views, seed=run.get("seed", 0),
+                spec=input_spec_of(ckpt), augment=False, required=False)
+    val, test = build_dataset(root, "val", **made), build_dataset(root, "test", **made)
     if test is None:
-        raise MovError(f"{config.data} has no test split to evaluate on")
+        raise MovError(f"{root} has no test split to evaluate on")
     threshold = 0.4
     if val is not None:
         threshold = evaluate_model(model, val, device=device)[0].best_threshold()
     acc, shown = evaluate_model(model, test, gallery=gallery, device=device)
     return {"checkpoint": str(checkpoint), "model": ckpt["model_name"], "model_args": ckpt["model_args"],
-            "data": config.data, "views": config.views, "threshold": threshold,
+            "data": root, "views": views, "threshold": threshold, "notes": ckpt["notes"],
             "results": acc.summary(threshold), "gallery": shown}
 
 
@@ -143,4 +117,4 @@ def checkpoint_of(run: str | os.PathLike) -> Path:
     return path
 
 
-__all__ = ["evaluate_model", "evaluate_checkpoint", "write_eval_report", "checkpoint_of"]
+__all__ = ["evaluate_checkpoint", "write_eval_report", "checkpoint_of"]

@@ -11,11 +11,36 @@ Inputs: ``frames`` (B, T, 1, 84, 84) grayscale crops in [0, 1] and ``audio`` (B,
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 from torch import nn
+from torch.nn import functional as F
 
 from mov3d.errors import ParameterError
 from mov3d.models.layers import ConvLSTMCell, FrameAutoencoder, Fusion, VoxelDecoder
+from mov3d.models.presets import MODEL_NAMES
+
+# Every model owns its training: ``stages`` (names, in order), ``trainable_parameters(stage)`` and
+# ``training_loss(stage, batch, weights, forward)`` -> (total, parts). ``batch`` holds ``frames``,
+# ``audio``, ``voxels``, ``material`` tensors on the model's device and ``category`` ids (-1:
+# unknown); ``forward`` is the module to call (a DistributedDataParallel wrapper, or the model).
+# ``args_for`` maps a training run's choices to constructor arguments. The trainer holds no
+# per-model branches.
+
+
+@dataclass(frozen=True)
+class LossWeights:
+    """Weights of the loss terms beside the voxel BCE."""
+
+    material: float = 0.2  # material cross-entropy
+    recon: float = 0.1  # frame/spectrogram reconstruction MSE in the joint stage
+    unimodal: float = 0.0  # AV: BCE of each modality decoded alone
+    category: float = 0.0  # cross-entropy of the optional category head
+
+
+def _bce(logits: torch.Tensor, voxels: torch.Tensor) -> torch.Tensor:
+    return F.binary_cross_entropy_with_logits(logits, voxels)
 
 
 class ThreeDMOV(nn.Module):
@@ -121,8 +146,85 @@ class ThreeDMOV(nn.Module):
         return out
 
 
-class MeanShape(nn.Module):
+    stages = ("autoencoder", "decoder", "joint")
+    has_category_head = True
+
+    @classmethod
+    def args_for(cls, *, res: int, preset: dict, variant: str, fusion: str, image_size: int = 84,
+                 modality_dropout: float = 0.0, n_categories: int = 0, n_materials: int = 12,
+                 options: dict | None = None) -> dict:
+        """Constructor arguments of a run: the preset's widths, the variant, fusion and heads."""
+        from mov3d.models.presets import uses_audio_gate
+
+        gate = {"audio_gate": True} if uses_audio_gate(preset, variant, fusion) else {}
+        categories = {"n_categories": n_categories} if n_categories else {}
+        return {"variant": variant, "fusion": fusion, "res": res, "image_size": image_size,
+                "channels": tuple(preset["channels"]), "embed_dim": preset["embed_dim"],
+                "modality_dropout": modality_dropout, "n_materials": n_materials, **gate, **categories,
+                **(options or {})}
+
+    def trainable_parameters(self, stage: str) -> list[nn.Parameter]:
+        """The paper's stages: the autoencoders alone, then everything else with them frozen, then all."""
+        ae = [p for e in (self.visual, self.audio) if e is not None for p in e.parameters()]
+        if stage == "autoencoder":
+            return ae
+        if stage == "decoder":
+            ids = {id(p) for p in ae}
+            return [p for p in self.parameters() if id(p) not in ids]
+        return list(self.parameters())
+
+    def training_loss(self, stage: str, batch: dict, weights: LossWeights, forward=None):
+        """MSE reconstruction (autoencoder stage); BCE + weighted material, category, unimodal and
+        (joint stage) reconstruction terms otherwise."""
+        forward = forward or self
+        frames, audio, voxels = batch["frames"], batch["audio"], batch["voxels"]
+        parts: dict[str, torch.Tensor] = {}
+        aux = stage != "autoencoder" and weights.unimodal > 0 and self.variant == "av"
+        out = forward(frames, audio, unimodal=True) if aux else forward(frames, audio)
+        if aux:
+            for key in ("v", "a"):
+                parts[f"bce_{key}_alone"] = weights.unimodal * _bce(out[f"occupancy_logits_{key}"], voxels)
+        recon = [(key, target) for key, target in (("frames_recon", frames), ("audio_recon", audio))
+                 if out[key] is not None]
+        if stage == "autoencoder":
+            for key, target in recon:
+                parts[f"mse_{key.split('_')[0]}"] = F.mse_loss(out[key], target)
+            return sum(parts.values()), parts
+        parts["bce"] = _bce(out["occupancy_logits"], voxels)
+        if out["material_logits"] is not None:
+            parts["material_ce"] = weights.material * F.cross_entropy(out["material_logits"], batch["material"])
+        if out["category_logits"] is not None:
+            parts["category_ce"] = weights.category * F.cross_entropy(out["category_logits"], batch["category"],
+                                                                      ignore_index=-1)
+        if stage == "joint":
+            for key, target in recon:
+                parts[f"mse_{key.split('_')[0]}"] = weights.recon * F.mse_loss(out[key], target)
+        return sum(parts.values()), parts
+
+
+class _OneStage:
+    """Models trained end to end on the voxel BCE (3D-R2N2)."""
+
+    stages = ("joint",)
+    has_category_head = False
+
+    @classmethod
+    def args_for(cls, *, res: int, **_choices) -> dict:
+        return {"res": res}
+
+    def trainable_parameters(self, stage: str) -> list[nn.Parameter]:
+        return list(self.parameters())
+
+    def training_loss(self, stage: str, batch: dict, weights: LossWeights, forward=None):
+        out = (forward or self)(batch["frames"], batch["audio"])
+        parts = {"bce": _bce(out["occupancy_logits"], batch["voxels"])}
+        return parts["bce"], parts
+
+
+class MeanShape(_OneStage, nn.Module):
     """The floor every method must clear: the mean training occupancy, whatever the input."""
+
+    stages = ()  # fitted (:meth:`fit`), not trained
 
     def __init__(self, res: int = 32):
         super().__init__()
@@ -154,7 +256,7 @@ class _Encoder2D(nn.Module):
         return self.net(x)
 
 
-class TLNetwork(nn.Module):
+class TLNetwork(_OneStage, nn.Module):
     """T-L network (Girdhar et al. 2016) fused with audio: a 3D autoencoder with a 64-d embedding
     (``autoencode(voxels)``); image and audio encoders regress that embedding (their features are
     added), and the shared 3D decoder turns it into voxels. Uses the last frame of the sequence."""
@@ -185,6 +287,20 @@ class TLNetwork(nn.Module):
         z = self.embed(frames, audio)
         return {"occupancy_logits": self.decoder(z), "material_logits": None, "embedding": z}
 
+    stages = ("autoencoder", "decoder", "joint")
+
+    def training_loss(self, stage: str, batch: dict, weights: LossWeights, forward=None):
+        """T-L's stages: the voxel autoencoder (BCE), then the image/audio encoders regress its
+        embedding (MSE), then everything on the BCE of decoded images."""
+        if stage == "joint":
+            return super().training_loss(stage, batch, weights, forward)
+        z, logits = self.autoencode(batch["voxels"])
+        if stage == "autoencoder":
+            parts = {"bce": _bce(logits, batch["voxels"])}
+        else:
+            parts = {"embed_mse": F.mse_loss(self.embed(batch["frames"], batch["audio"]), z.detach())}
+        return sum(parts.values()), parts
+
 
 class ConvGRU3d(nn.Module):
     """3D convolutional GRU on a small grid (3D-R2N2's recurrent core): the input is a (B, D) vector
@@ -207,7 +323,7 @@ class ConvGRU3d(nn.Module):
         return (1 - u) * h + u * n
 
 
-class R2N2(nn.Module):
+class R2N2(_OneStage, nn.Module):
     """3D-R2N2 (Choy et al. 2016) at 84² input: 2D conv encoder per view, a 3D conv GRU on a 4³
     grid over the views, and a 3D decoder (4³ -> 8 -> 16 -> 32, then to N)."""
 
@@ -232,12 +348,18 @@ class R2N2(nn.Module):
         return {"occupancy_logits": self.decoder(h).squeeze(1), "material_logits": None}
 
 
+MODELS: dict[str, type[nn.Module]] = dict(zip(MODEL_NAMES, (ThreeDMOV, TLNetwork, R2N2, MeanShape), strict=True))
+
+
+def model_class(name: str) -> type[nn.Module]:
+    if name not in MODELS:
+        raise ParameterError(f"unknown model {name!r}; known: {', '.join(MODELS)}")
+    return MODELS[name]
+
+
 def build_model(name: str, **kwargs) -> nn.Module:
     """``"3d-mov"`` (kwargs: variant, fusion, res, ...), ``"tl"``, ``"r2n2"`` or ``"mean"``."""
-    builders = {"3d-mov": ThreeDMOV, "tl": TLNetwork, "r2n2": R2N2, "mean": MeanShape}
-    if name not in builders:
-        raise ParameterError(f"unknown model {name!r}; known: {', '.join(builders)}")
-    return builders[name](**kwargs)
+    return model_class(name)(**kwargs)
 
 
 def count_parameters(model: nn.Module) -> int:

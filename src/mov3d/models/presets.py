@@ -8,6 +8,10 @@ from __future__ import annotations
 
 from mov3d.errors import UnknownNameError
 
+# The one list of model names (CLI choices, config validation); models/mov3d_net.py maps each to its
+# class. Kept here, free of torch, so that the CLI can list them without importing it.
+MODEL_NAMES = ("3d-mov", "tl", "r2n2", "mean")
+
 PRESETS: dict[str, dict] = {
     "3d-mov": {"channels": (32, 64, 64), "embed_dim": 256, "res": 32, "window": 10, "audio_gate": True},
     "tiny": {"channels": (8, 16, 16), "embed_dim": 64, "res": 32, "window": 4, "audio_gate": True},

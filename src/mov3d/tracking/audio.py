@@ -1,27 +1,23 @@
 """Per-frame audio features for tracking: log-mel patches of the mix at each frame's time, with one
 loudness reference for the whole clip (so that loud and quiet moments stay distinguishable, and a
-frame's patch does not depend on which other frames are asked for at the same time)."""
+frame's patch does not depend on which other frames are asked for at the same time). The settings
+are the default :class:`~mov3d.datasets.inputs.InputSpec`'s (a ``"clip"`` reference)."""
 
 from __future__ import annotations
 
 import numpy as np
 
+from mov3d.datasets.inputs import InputSpec
 
-def clip_reference(y: np.ndarray, sr: int, *, window_s: float = 0.03) -> float:
+DETECTOR_SPEC = InputSpec(loudness_ref="clip")
+
+
+def clip_reference(y: np.ndarray, sr: int) -> float:
     """The largest mel-band power of any 30 ms window of the clip (the 0 dB of its patches)."""
-    from mov3d.acoustics.spectrogram import N_MELS, _mel_power_at
+    from mov3d.datasets.inputs import clip_reference as reference
+    from mov3d.datasets.inputs import resampled
 
-    y = np.asarray(y, np.float32)
-    if y.size == 0 or not np.any(y):
-        return 1.0
-    win = int(round(window_s * sr))
-    n_fft = 1 << int(np.ceil(np.log2(win)))
-    centres = np.arange(win // 2, len(y), max(win // 2, 1))
-    best = 0.0
-    for chunk in np.array_split(centres, max(1, len(centres) // 4096)):
-        power = _mel_power_at(y, chunk, sr=sr, win_length=win, n_fft=n_fft, n_mels=N_MELS, fmin=0.0, fmax=None)
-        best = max(best, float(power.max()))
-    return best or 1.0
+    return reference(resampled(y, sr, DETECTOR_SPEC), DETECTOR_SPEC)
 
 
 def patches_at(y: np.ndarray | None, sr: int, times_s, ref: float) -> np.ndarray:

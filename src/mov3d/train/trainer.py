@@ -1,15 +1,18 @@
-"""Training: the paper's three stages, resumable, reproducible, on one or many processes.
+"""Training: each model's stages (the paper's three for 3D-MOV), resumable, reproducible, on one or many
+processes.
 
-Stages for 3D-MOV (Section V-B): ``autoencoder`` (MSE on the reconstructed frames and spectrograms),
-``decoder`` (BCE on the voxels + cross-entropy on the material, the convolutional/recurrent encoders
-frozen), ``joint`` (everything, all losses). T-L: voxel autoencoder, then the image/audio encoders
-regress its embedding, then joint BCE. 3D-R2N2: BCE throughout. Mean shape: fitted, not trained.
+The model owns its stages, which parameters each trains and its loss
+(:mod:`mov3d.models.mov3d_net`: ``stages``, ``trainable_parameters``, ``training_loss``); the
+:class:`Trainer` receives a built model and datasets (:meth:`Trainer.from_config` builds them from a
+:class:`TrainConfig`) and runs the stages. Validation goes through the same
+:func:`mov3d.metrics.evaluate_model` as ``mov3d eval``, so ``log.csv`` and the eval report agree.
 
 A run folder holds ``config.json`` (resolved), ``env.json`` (git commit, versions), ``log.csv``,
-TensorBoard events when ``tensorboard`` is installed, and ``checkpoints/last.pt`` (model constructor
-arguments, config, stage, epoch, step, model and optimizer state; loads with ``weights_only=True``).
-Every epoch's data order is drawn from ``(seed, stage, epoch)``, so a run resumed from its last
-checkpoint ends exactly where an uninterrupted one does.
+TensorBoard events when ``tensorboard`` is installed, and ``checkpoints/last.pt``
+(:mod:`mov3d.models.checkpoint`: constructor arguments, input spec, label lists, config, stage,
+epoch, step, model and optimizer state; loads with ``weights_only=True``). Every epoch's data order
+is drawn from ``(seed, stage, epoch)``, so a run resumed from its last checkpoint ends exactly where
+an uninterrupted one does.
 
 Multi-process: run under ``torchrun``; gloo on CPU, NCCL on CUDA; rank 0 writes.
 """
@@ -19,13 +22,9 @@ from __future__ import annotations
 import csv
 import json
 import os
-import subprocess
-import sys
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-
-import numpy as np
 
 from mov3d.errors import MovError, ParameterError
 
@@ -59,81 +58,63 @@ class TrainConfig:
     # more datasets whose training splits join ``data``'s (validation and test stay ``data``'s; max_items
     # limits each); a single-view set mixed into scene training gives ``window`` views per item
     extra_data: tuple[str, ...] = ()
+    inputs: dict = field(default_factory=dict)  # InputSpec fields that differ from its defaults
 
     def validate(self) -> TrainConfig:
+        from mov3d.datasets.inputs import InputSpec
+        from mov3d.metrics import THRESHOLDS
+        from mov3d.models.mov3d_net import model_class
         from mov3d.models.presets import get_preset
 
         get_preset(self.preset)
-        if self.model not in ("3d-mov", "tl", "r2n2", "mean"):
-            raise ParameterError(f"unknown model {self.model!r}; known: 3d-mov, tl, r2n2, mean")
+        model_class(self.model)
+        InputSpec.from_dict(self.inputs)
+        if any(t not in THRESHOLDS for t in self.thresholds):
+            raise ParameterError(f"thresholds must lie on the evaluation grid {THRESHOLDS[0]}..{THRESHOLDS[-1]} "
+                                 f"in steps of 0.05, got {self.thresholds}")
         if self.variant not in ("av", "a", "v") or self.fusion not in ("add", "concat", "mfb"):
             raise ParameterError("variant must be av|a|v and fusion add|concat|mfb")
         if len(self.epochs) != 3 or min(self.epochs) < 0:
             raise ParameterError("epochs must be three non-negative counts (autoencoder, decoder, joint)")
         if self.batch_size < 1 or not self.lr > 0:
             raise ParameterError("batch_size and lr must be positive")
-        if self.category_weight < 0 or (self.category_weight > 0 and self.model != "3d-mov"):
+        if self.category_weight < 0 or (self.category_weight > 0 and not model_class(self.model).has_category_head):
             raise ParameterError("category_weight must be >= 0, and only 3d-mov models have a category head")
         return self
 
+    @property
+    def input_spec(self):
+        from mov3d.datasets.inputs import InputSpec
 
-def _env_info() -> dict:
-    import numpy
-    import torch
+        return InputSpec.from_dict(self.inputs)
 
-    from mov3d import __version__
+    @property
+    def loss_weights(self):
+        from mov3d.models.mov3d_net import LossWeights
 
-    try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                                cwd=Path(__file__).resolve().parent, timeout=10).stdout.strip() or None
-    except (OSError, subprocess.SubprocessError):
-        commit = None
-    return {"mov3d": __version__, "git_commit": commit, "python": sys.version.split()[0], "torch": torch.__version__,
-            "numpy": numpy.__version__, "platform": sys.platform}
+        return LossWeights(material=self.material_weight, recon=self.recon_weight, unimodal=self.unimodal_weight,
+                           category=self.category_weight)
 
 
 def _dataset(config: TrainConfig, split: str, *, views: int | None = None):
-    from mov3d.datasets.torch_data import SceneDataset, SingleViewDataset, read_manifest
+    from mov3d.datasets.build import build_dataset
     from mov3d.models.presets import frames_per_window
 
-    root = Path(config.data)
-    kind = read_manifest(root).get("kind")
-    try:
-        if kind == "scenes":
-            data = SceneDataset(root, split, window=frames_per_window(config.preset, config.window),
-                                augment=split == "train", seed=config.seed)
-        elif kind == "single":
-            data = SingleViewDataset(root, split, views=views or config.views, augment=split == "train",
-                                     seed=config.seed)
-        else:
-            raise MovError(f"{root}: unknown dataset kind {kind!r}")
-    except MovError as exc:
-        if split != "train" and "no finished samples" in str(exc):
-            return None
-        raise
-    return _spread(data, config.max_items)
-
-
-def _spread(data, max_items: int):
-    """At most ``max_items`` items of ``data``, evenly spread over all of it (not the first ones)."""
-    if not max_items or len(data) <= max_items:
-        return data
-    import torch
-
-    picks = np.linspace(0, len(data) - 1, max_items).round().astype(int)
-    return torch.utils.data.Subset(data, sorted(set(picks.tolist())))
+    return build_dataset(config.data, split, window=frames_per_window(config.preset, config.window),
+                         views=views or config.views, seed=config.seed, max_items=config.max_items,
+                         spec=config.input_spec)
 
 
 def _training_set(config: TrainConfig):
     """``data``'s training split joined by those of ``extra_data``, each spread to ``max_items``."""
+    main = _dataset(config, "train")
     if not config.extra_data:
-        return _dataset(config, "train")
+        return main
     import torch
 
     from mov3d.datasets.torch_data import read_manifest
     from mov3d.models.presets import frames_per_window
 
-    main = _dataset(config, "train")
     scenes = read_manifest(config.data).get("kind") == "scenes"
     views = frames_per_window(config.preset, config.window) if scenes else config.views
     parts = [main]
@@ -148,69 +129,87 @@ def _training_set(config: TrainConfig):
 
 
 def model_args(config: TrainConfig, res: int) -> dict:
-    from mov3d.models.presets import get_preset, uses_audio_gate
+    """The constructor arguments of ``config``'s model for ``res``³ voxels."""
+    from mov3d.acoustics.materials import MATERIAL_NAMES
+    from mov3d.models.mov3d_net import model_class
+    from mov3d.models.presets import get_preset
     from mov3d.shapes.categories import category_names
 
-    p = get_preset(config.preset)
-    if config.model == "3d-mov":
-        gate = {"audio_gate": True} if uses_audio_gate(p, config.variant, config.fusion) else {}
-        categories = {"n_categories": len(category_names())} if config.category_weight > 0 else {}
-        return {"variant": config.variant, "fusion": config.fusion, "res": res, "channels": tuple(p["channels"]),
-                "embed_dim": p["embed_dim"], "modality_dropout": config.modality_dropout,
-                **gate, **categories, **config.model_options}
-    return {"res": res}
+    return model_class(config.model).args_for(
+        res=res, preset=get_preset(config.preset), variant=config.variant, fusion=config.fusion,
+        image_size=config.input_spec.crop_size, modality_dropout=config.modality_dropout,
+        n_categories=len(category_names()) if config.category_weight > 0 else 0, n_materials=len(MATERIAL_NAMES),
+        options=config.model_options)
 
 
-def load_checkpoint(path: str | os.PathLike):
-    """(model, checkpoint dict) from a checkpoint file; clear errors for a wrong or corrupt file."""
-    from mov3d.fileio import load_torch_file
-    from mov3d.models.mov3d_net import build_model
+@dataclass(frozen=True)
+class Distributed:
+    """This process's place in a torchrun job (world 1, rank 0 alone) and its device."""
 
-    ckpt = load_torch_file(path, "mov3d checkpoint")
-    if "model_name" not in ckpt or "state_dict" not in ckpt:
-        raise MovError(f"{path} is not a mov3d checkpoint (no model_name/state_dict)")
-    model = build_model(ckpt["model_name"], **ckpt["model_args"])
-    try:
-        model.load_state_dict(ckpt["state_dict"])
-    except RuntimeError as exc:
-        raise MovError(f"{path} does not fit model {ckpt['model_name']} {ckpt['model_args']}: {exc}") from None
-    return model, ckpt
+    world: int
+    rank: int
+    device: str
+
+    @classmethod
+    def from_env(cls, device: str) -> Distributed:
+        """From torchrun's ``WORLD_SIZE``/``RANK``/``LOCAL_RANK``; starts the process group (gloo on
+        CPU, NCCL on CUDA)."""
+        import torch
+
+        world, rank = int(os.environ.get("WORLD_SIZE", "1")), int(os.environ.get("RANK", "0"))
+        if world > 1 and not torch.distributed.is_initialized():
+            torch.distributed.init_process_group("nccl" if device.startswith("cuda") else "gloo")
+        if device.startswith("cuda") and not torch.cuda.is_available():
+            raise MovError("--device cuda was asked for, but no CUDA device is available")
+        if device.startswith("cuda") and world > 1:
+            device = f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}"
+        return cls(world, rank, device)
 
 
 class Trainer:
-    """Builds the model, data and optimizer from a :class:`TrainConfig` and runs the stages."""
+    """Runs a model's stages on built datasets; :meth:`from_config` builds everything from a config.
 
-    def __init__(self, config: TrainConfig, out: str | os.PathLike, *, progress: bool = True):
-        import torch
+    Args:
+        config: the run's settings (epochs, batch size, learning rate, loss weights, seed).
+        out: the run folder.
+        model: the model to train, built with ``model_args``; ``model_name`` names its class.
+        train_data, val_data: torch Datasets of mov3d items (``val_data`` None: validate on training).
+        dist: this process's place in a multi-process job.
+    """
 
-        self.config = config.validate()
+    def __init__(self, config: TrainConfig, out: str | os.PathLike, *, model, model_name: str, model_args: dict,
+                 train_data, val_data=None, dist: Distributed | None = None, progress: bool = True):
+        self.config = config
         self.out = Path(out)
         self.progress = progress
-        self.world = int(os.environ.get("WORLD_SIZE", "1"))
-        self.rank = int(os.environ.get("RANK", "0"))
-        if self.world > 1 and not torch.distributed.is_initialized():
-            backend = "nccl" if config.device.startswith("cuda") else "gloo"
-            torch.distributed.init_process_group(backend)
-        if config.device.startswith("cuda") and not torch.cuda.is_available():
-            raise MovError("--device cuda was asked for, but no CUDA device is available")
-        self.device = torch.device(config.device if not config.device.startswith("cuda") or self.world == 1
-                                   else f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}")
-        torch.manual_seed(config.seed)
-        self.train_data = _training_set(config)
-        self.val_data = _dataset(config, "val")
-        res = int(self.train_data[0]["voxels"].shape[-1])
-        from mov3d.models.mov3d_net import build_model
-
-        self.model_name = config.model
-        self.model_args = model_args(config, res)
-        self.model = build_model(config.model, **self.model_args).to(self.device)
+        self.dist = dist or Distributed(1, 0, config.device)
+        self.device = self.dist.device
+        self.train_data, self.val_data = train_data, val_data
+        self.model_name, self.model_args = model_name, model_args
+        self.model = model.to(self.device)
+        self.spec = config.input_spec
         self.state = {"stage": 0, "epoch": 0, "step": 0}
         self.log_rows: list[dict] = []
+
+    @classmethod
+    def from_config(cls, config: TrainConfig, out: str | os.PathLike, *, progress: bool = True) -> Trainer:
+        import torch
+
+        from mov3d.models.mov3d_net import build_model
+
+        config = config.validate()
+        dist = Distributed.from_env(config.device)
+        torch.manual_seed(config.seed)
+        train_data = _training_set(config)
+        res = int(train_data[0]["voxels"].shape[-1])
+        args = model_args(config, res)
+        return cls(config, out, model=build_model(config.model, **args), model_name=config.model, model_args=args,
+                   train_data=train_data, val_data=_dataset(config, "val"), dist=dist, progress=progress)
 
     # -- helpers ----------------------------------------------------------------------------------
     @property
     def is_main(self) -> bool:
-        return self.rank == 0
+        return self.dist.rank == 0
 
     def _loader(self, data, stage: int, epoch: int, shuffle: bool):
         import torch
@@ -221,192 +220,112 @@ class Trainer:
                 part.set_epoch(stage, epoch)
 
         generator = torch.Generator().manual_seed(self.config.seed * 1000 + stage * 100 + epoch)
-        if self.world > 1:
-            sampler = torch.utils.data.distributed.DistributedSampler(data, self.world, self.rank, shuffle=shuffle,
-                                                                      seed=self.config.seed * 1000 + stage * 100)
+        if self.dist.world > 1:
+            sampler = torch.utils.data.distributed.DistributedSampler(
+                data, self.dist.world, self.dist.rank, shuffle=shuffle, seed=self.config.seed * 1000 + stage * 100)
             sampler.set_epoch(epoch)
             return torch.utils.data.DataLoader(data, self.config.batch_size, sampler=sampler)
         return torch.utils.data.DataLoader(data, self.config.batch_size, shuffle=shuffle, generator=generator)
 
-    def _trainable(self, stage: str):
-        m = self.model
-        if self.model_name != "3d-mov":
-            return list(m.parameters())
-        ae = [p for e in (m.visual, m.audio) if e is not None for p in e.parameters()]
-        if stage == "autoencoder":
-            return ae
-        if stage == "decoder":
-            ids = {id(p) for p in ae}
-            return [p for p in m.parameters() if id(p) not in ids]
-        return list(m.parameters())
-
-    def _loss(self, stage: str, batch: dict, model) -> tuple:
+    def _on_device(self, batch: dict) -> dict:
+        """The loss's view of a batch: tensors on the device, category names as ids (-1: unknown)."""
         import torch
-        from torch.nn import functional as F
 
         from mov3d.shapes.categories import category_ids
 
-        frames = batch["frames"].to(self.device)
-        audio = batch["audio"].to(self.device)
-        voxels = batch["voxels"].to(self.device)
-        parts: dict[str, torch.Tensor] = {}
-        if self.model_name == "tl" and stage != "joint":
-            core = model.module if hasattr(model, "module") else model
-            z, logits = core.autoencode(voxels)
-            if stage == "autoencoder":
-                parts["bce"] = F.binary_cross_entropy_with_logits(logits, voxels)
-            else:
-                parts["embed_mse"] = F.mse_loss(core.embed(frames, audio), z.detach())
-            return sum(parts.values()), parts, logits
-        aux = (self.model_name == "3d-mov" and stage != "autoencoder" and self.config.unimodal_weight > 0
-               and self.config.variant == "av")
-        out = model(frames, audio, unimodal=True) if aux else model(frames, audio)
-        if aux:
-            for key in ("v", "a"):
-                parts[f"bce_{key}_alone"] = self.config.unimodal_weight * F.binary_cross_entropy_with_logits(
-                    out[f"occupancy_logits_{key}"], voxels)
-        if self.model_name == "3d-mov" and stage == "autoencoder":
-            for key, target in (("frames_recon", frames), ("audio_recon", audio)):
-                if out[key] is not None:
-                    parts[f"mse_{key.split('_')[0]}"] = F.mse_loss(out[key], target)
-            return sum(parts.values()), parts, out["occupancy_logits"]
-        parts["bce"] = F.binary_cross_entropy_with_logits(out["occupancy_logits"], voxels)
-        if out.get("material_logits") is not None:
-            parts["material_ce"] = self.config.material_weight * F.cross_entropy(
-                out["material_logits"], batch["material"].to(self.device))
-        if out.get("category_logits") is not None:
-            parts["category_ce"] = self.config.category_weight * F.cross_entropy(
-                out["category_logits"], torch.as_tensor(category_ids(batch["category"])).to(self.device),
-                ignore_index=-1)
-        if self.model_name == "3d-mov" and stage == "joint":
-            for key, target in (("frames_recon", frames), ("audio_recon", audio)):
-                if out[key] is not None:
-                    parts[f"mse_{key.split('_')[0]}"] = self.config.recon_weight * F.mse_loss(out[key], target)
-        return sum(parts.values()), parts, out["occupancy_logits"]
+        out = {k: batch[k].to(self.device) for k in ("frames", "audio", "voxels", "material")}
+        out["category"] = torch.as_tensor(category_ids(list(batch["category"]))).to(self.device)
+        return out
+
+    def loss(self, stage: str, batch: dict, forward=None):
+        """(total, parts) of the model's own loss for ``stage`` on a DataLoader batch."""
+        return self.model.training_loss(stage, self._on_device(batch), self.config.loss_weights, forward)
 
     # -- checkpoints ------------------------------------------------------------------------------
     def save(self, name: str = "last.pt", optimizer=None) -> None:
-        import torch
-
         if not self.is_main:
             return
-        from mov3d.fileio import atomic_file
+        from mov3d.models.checkpoint import save_checkpoint
 
-        ckpt = {"model_name": self.model_name, "model_args": self.model_args,
-                "config": json.loads(json.dumps(asdict(self.config))), **self.state,
-                "state_dict": self.model.state_dict(),
-                "optimizer": optimizer.state_dict() if optimizer is not None else None}
-        path = self.out / "checkpoints" / name
-        with atomic_file(path) as tmp:
-            torch.save(ckpt, tmp)
+        save_checkpoint(self.out / "checkpoints" / name, self.model, model_name=self.model_name,
+                        model_args=self.model_args, input_spec=self.spec,
+                        config=json.loads(json.dumps(asdict(self.config))), **self.state,
+                        optimizer=optimizer.state_dict() if optimizer is not None else None)
 
     def try_resume(self):
+        from mov3d.models.checkpoint import load_checkpoint
+
         path = self.out / "checkpoints" / "last.pt"
         if not path.is_file():
             return None
-        model, ckpt = load_checkpoint(path)
+        _, ckpt = load_checkpoint(path)
         if ckpt["model_name"] != self.model_name or json.dumps(ckpt["model_args"]) != json.dumps(self.model_args):
             raise MovError(f"{path} belongs to another model ({ckpt['model_name']} {ckpt['model_args']}); "
                            "use a new --out")
+        if ckpt["input_spec"] != self.spec.to_dict():
+            raise MovError(f"{path} was trained on other inputs ({ckpt['input_spec']}); use a new --out")
         self.model.load_state_dict(ckpt["state_dict"])
         self.state = {k: ckpt[k] for k in ("stage", "epoch", "step")}
         return ckpt.get("optimizer")
 
     # -- running ----------------------------------------------------------------------------------
     def evaluate(self) -> dict:
-        import torch
-
-        from mov3d.evaluate.metrics import voxel_iou
-        from mov3d.shapes.categories import category_ids
+        """Validation figures (the training split when there is no validation split) at the
+        config's thresholds, through the same :func:`~mov3d.metrics.evaluate_model` as ``mov3d eval``."""
+        from mov3d.metrics import evaluate_model
 
         data = self.val_data if self.val_data is not None else self.train_data
-        self.model.eval()
-        ious, n, correct, cat_correct = torch.zeros(len(self.config.thresholds)), 0, 0, 0
-        with torch.no_grad():
-            for batch in self._loader(data, 9, 0, shuffle=False):
-                out = self.model(batch["frames"].to(self.device), batch["audio"].to(self.device))
-                iou = voxel_iou(torch.sigmoid(out["occupancy_logits"]).cpu(), batch["voxels"] > 0.5,
-                                list(self.config.thresholds))
-                ious += iou.sum(0)
-                n += iou.shape[0]
-                if out.get("material_logits") is not None:
-                    correct += int((out["material_logits"].argmax(1).cpu() == batch["material"]).sum())
-                if out.get("category_logits") is not None:
-                    predicted = out["category_logits"].argmax(1).cpu()
-                    cat_correct += int((predicted.numpy() == category_ids(batch["category"])).sum())
-        self.model.train()
-        if self.world > 1:  # each rank saw its shard: sum over ranks
-            totals = torch.cat([ious, torch.tensor([float(n), float(correct), float(cat_correct)])])
-            torch.distributed.all_reduce(totals)
-            ious, n, correct, cat_correct = totals[:-3], int(totals[-3]), int(totals[-2]), int(totals[-1])
-        metrics = {f"iou@{t}": float(v / max(n, 1)) for t, v in zip(self.config.thresholds, ious, strict=True)}
-        if getattr(self.model, "material_head", None) is not None:
-            metrics["material_accuracy"] = correct / max(n, 1)
-        if getattr(self.model, "category_head", None) is not None:
-            metrics["category_accuracy"] = cat_correct / max(n, 1)
-        return metrics
+        acc, _ = evaluate_model(self.model, data, device=self.device, loader=self._loader(data, 9, 0, shuffle=False))
+        row = acc.summary(self.config.thresholds[0], also=tuple(self.config.thresholds))["all"]
+        keys = [f"iou@{t:g}" for t in self.config.thresholds] + ["bce", "material_accuracy", "category_accuracy"]
+        return {k: row[k] for k in keys if k in row}
+
+    def _fit(self) -> dict:
+        """A model without stages is fitted to the training voxels (the mean shape)."""
+        import torch
+
+        self.model.fit(torch.stack([self.train_data[i]["voxels"] for i in range(len(self.train_data))]))
+        self.save()
+        return self.evaluate()
 
     def run(self) -> dict:
         import torch
-        from tqdm import tqdm
 
         if self.is_main:
+            from mov3d.config import run_environment
+
             self.out.mkdir(parents=True, exist_ok=True)
             (self.out / "config.json").write_text(json.dumps(asdict(self.config), indent=2) + "\n")
-            (self.out / "env.json").write_text(json.dumps(_env_info(), indent=2) + "\n")
-        if self.model_name == "mean":
-            stack = torch.stack([self.train_data[i]["voxels"] for i in range(len(self.train_data))])
-            self.model.fit(stack)
-            self.save()
-            return self.evaluate()
+            (self.out / "env.json").write_text(json.dumps(run_environment(), indent=2) + "\n")
+        stages = self.model.stages
+        if not stages:
+            return self._fit()
         opt_state = self.try_resume()
         writer = self._tensorboard()
         model = self.model
-        if self.world > 1:
+        if self.dist.world > 1:
             model = torch.nn.parallel.DistributedDataParallel(self.model, find_unused_parameters=True)
-        stages = STAGES if self.model_name in ("3d-mov", "tl") else ("joint",)
-        epochs = dict(zip(STAGES, self.config.epochs, strict=True))
-        if stages == ("joint",):
-            epochs = {"joint": sum(self.config.epochs)}
+        # the config's three counts are (autoencoder, decoder, joint); a one-stage model trains their sum
+        epochs = dict(zip(STAGES, self.config.epochs, strict=True)) if len(stages) == 3 else {
+            stages[0]: sum(self.config.epochs)}
         metrics = {}
         for s_index, stage in enumerate(stages):
             if s_index < self.state["stage"]:
                 continue
-            params = self._trainable(stage)
-            for p in self.model.parameters():
-                p.requires_grad_(any(p is q for q in params))
-            optimizer = torch.optim.Adam(params, lr=self.config.lr)
-            if opt_state is not None and self.state["stage"] == s_index:
-                optimizer.load_state_dict(opt_state)
+            optimizer = self._optimizer(stage, opt_state if self.state["stage"] == s_index else None)
             opt_state = None
             start_epoch = self.state["epoch"] if self.state["stage"] == s_index else 0
             for epoch in range(start_epoch, epochs[stage]):
-                loader = self._loader(self.train_data, s_index, epoch, shuffle=True)
-                bar = tqdm(loader, desc=f"{stage} {epoch + 1}/{epochs[stage]}", disable=not (self.progress and
-                                                                                          self.is_main))
-                total, count = 0.0, 0
-                for batch in bar:
-                    loss, parts, _ = self._loss(stage, batch, model)
-                    if not torch.isfinite(loss):
-                        raise MovError(f"the loss became {loss.item()} at {stage} epoch {epoch + 1}, step "
-                                       f"{self.state['step']} ({ {k: v.item() for k, v in parts.items()} }); "
-                                       "lower --lr or check the data")
-                    optimizer.zero_grad()
-                    loss.backward()
-                    optimizer.step()
-                    self.state["step"] += 1
-                    total += loss.item() * len(batch["voxels"])
-                    count += len(batch["voxels"])
-                    bar.set_postfix(loss=f"{loss.item():.4f}")
+                train_loss = self._epoch(stage, s_index, epoch, epochs[stage], model, optimizer)
                 metrics = self.evaluate() if stage != "autoencoder" else {}
-                row = {"stage": stage, "epoch": epoch + 1, "step": self.state["step"],
-                       "train_loss": round(total / max(count, 1), 6), **{k: round(v, 5) for k, v in metrics.items()}}
+                row = {"stage": stage, "epoch": epoch + 1, "step": self.state["step"], "train_loss": train_loss,
+                       **{k: round(v, 5) for k, v in metrics.items()}}
                 self._log(row, writer)
                 self.state.update(stage=s_index, epoch=epoch + 1)
                 self.save(optimizer=optimizer)
             self.state.update(stage=s_index + 1, epoch=0)
             self.save()
-        if self.world > 1:
+        if self.dist.world > 1:
             # Gradients are averaged, so the parameters agree; BatchNorm's running statistics are
             # each rank's own: take rank 0's, so that every rank holds the same model.
             for buffer in self.model.buffers():
@@ -415,6 +334,42 @@ class Trainer:
         if writer is not None:
             writer.close()
         return metrics or self.evaluate()
+
+    def _optimizer(self, stage: str, state: dict | None):
+        """Adam over the stage's trainable parameters (the others frozen), resumed from ``state``."""
+        import torch
+
+        params = self.model.trainable_parameters(stage)
+        ids = {id(q) for q in params}
+        for p in self.model.parameters():
+            p.requires_grad_(id(p) in ids)
+        optimizer = torch.optim.Adam(params, lr=self.config.lr)
+        if state is not None:
+            optimizer.load_state_dict(state)
+        return optimizer
+
+    def _epoch(self, stage: str, s_index: int, epoch: int, n_epochs: int, model, optimizer) -> float:
+        """One training epoch; returns its mean training loss (per item)."""
+        import torch
+        from tqdm import tqdm
+
+        loader = self._loader(self.train_data, s_index, epoch, shuffle=True)
+        bar = tqdm(loader, desc=f"{stage} {epoch + 1}/{n_epochs}", disable=not (self.progress and self.is_main))
+        total, count = 0.0, 0
+        for batch in bar:
+            loss, parts = self.loss(stage, batch, model)
+            if not torch.isfinite(loss):
+                raise MovError(f"the loss became {loss.item()} at {stage} epoch {epoch + 1}, step "
+                               f"{self.state['step']} ({ {k: v.item() for k, v in parts.items()} }); "
+                               "lower --lr or check the data")
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            self.state["step"] += 1
+            total += loss.item() * len(batch["voxels"])
+            count += len(batch["voxels"])
+            bar.set_postfix(loss=f"{loss.item():.4f}")
+        return round(total / max(count, 1), 6)
 
     def _tensorboard(self):
         if not self.is_main:
@@ -431,7 +386,7 @@ class Trainer:
         self.log_rows.append(row)
         path = self.out / "log.csv"
         new = not path.exists()
-        keys = ["stage", "epoch", "step", "train_loss", *[f"iou@{t}" for t in self.config.thresholds],
+        keys = ["stage", "epoch", "step", "train_loss", *[f"iou@{t:g}" for t in self.config.thresholds], "bce",
                 "material_accuracy"] + (["category_accuracy"] if self.config.category_weight > 0 else [])
         with open(path, "a", newline="") as fh:
             w = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
@@ -453,33 +408,16 @@ class Trainer:
             h.update(name.encode())
             h.update(tensor.detach().cpu().contiguous().numpy().tobytes())
         self.out.mkdir(parents=True, exist_ok=True)
-        (self.out / f"weights_rank{self.rank}.sha256").write_text(h.hexdigest() + "\n")
+        (self.out / f"weights_rank{self.dist.rank}.sha256").write_text(h.hexdigest() + "\n")
         torch.distributed.barrier()
-
-
-def export_checkpoint(src: str | os.PathLike, dst: str | os.PathLike, *, half: bool = True, **extra) -> Path:
-    """A checkpoint for shipping: the weights (float16 by default: half the bytes; they load into
-    the float32 model unchanged in use), constructor arguments and config, no optimizer state, plus
-    ``extra`` fields (e.g. the validation-chosen ``threshold`` and figures)."""
-    import torch
-
-    from mov3d.fileio import atomic_file
-
-    model, ckpt = load_checkpoint(src)
-    state = {k: (v.half() if half and v.is_floating_point() else v) for k, v in model.state_dict().items()}
-    out = {k: v for k, v in ckpt.items() if k not in ("optimizer", "state_dict")}
-    out.update(state_dict=state, **extra)
-    with atomic_file(dst) as tmp:
-        torch.save(out, tmp)
-    return Path(dst)
 
 
 def train(config: TrainConfig, out: str | os.PathLike, *, progress: bool = True) -> dict:
     """Run (or resume) a training run; returns the final validation metrics."""
     start = time.perf_counter()
-    metrics = Trainer(config, out, progress=progress).run()
+    metrics = Trainer.from_config(config, out, progress=progress).run()
     metrics["seconds"] = round(time.perf_counter() - start, 1)
     return metrics
 
 
-__all__ = ["TrainConfig", "Trainer", "train", "load_checkpoint", "export_checkpoint", "STAGES"]
+__all__ = ["TrainConfig", "Trainer", "Distributed", "train", "model_args", "STAGES"]

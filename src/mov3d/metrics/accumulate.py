@@ -10,8 +10,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mov3d.shapes.categories import CATEGORIES
+
 THRESHOLDS = tuple(round(t, 2) for t in np.arange(0.05, 0.96, 0.05))
-HOLLOW = frozenset({"bowl", "mug", "hollow_box", "bottle", "bathtub"})  # open or concave by construction
+# open (a visible cavity) or closed (a sealed one), as each category declares (Category.hollow)
+HOLLOW = frozenset(name for name, category in CATEGORIES.items() if category.hollow != "solid")
 TRANSPARENT = frozenset({"glass", "polycarbonate"})  # rendered see-through (alpha 0.3 and 0.55)
 
 
@@ -73,7 +76,7 @@ class Accumulator:
                occluded=None, category_logits=None) -> None:
         import torch
 
-        from mov3d.evaluate.metrics import voxel_iou
+        from mov3d.metrics.voxel import voxel_iou
         from mov3d.shapes.categories import category_ids
 
         p = torch.as_tensor(probabilities).float().clamp(1e-7, 1 - 1e-7)
@@ -133,3 +136,35 @@ class Accumulator:
 def _at(s: _Sums, threshold: float) -> float:
     k = int(np.argmin(np.abs(np.asarray(THRESHOLDS) - threshold)))
     return float(s.iou[k] / max(s.n, 1))
+
+
+def evaluate_model(model, data, *, batch_size: int = 16, device: str = "cpu", material_names: list[str] | None = None,
+                   gallery: int = 0, loader=None):
+    """Run ``model`` over ``data`` (a torch Dataset of mov3d items; or over ``loader``, e.g. one with a
+    DistributedSampler) into an :class:`Accumulator`, summed over DDP ranks.
+
+    Returns:
+        (Accumulator, gallery items [(last frame (S, S), probabilities (N, N, N), target, category)]).
+    """
+    import torch
+
+    acc = Accumulator(material_names)
+    shown = []
+    was_training = model.training
+    model.eval()
+    loader = loader if loader is not None else torch.utils.data.DataLoader(data, batch_size, shuffle=False)
+    with torch.no_grad():
+        for batch in loader:
+            out = model(batch["frames"].to(device), batch["audio"].to(device))
+            p = torch.sigmoid(out["occupancy_logits"]).cpu()
+            logits = out.get("material_logits")
+            category_logits = out.get("category_logits")
+            acc.update(p, batch["voxels"], None if logits is None else logits.cpu(), batch["material"],
+                       list(batch["category"]), [bool(x) for x in batch["occluded"]],
+                       None if category_logits is None else category_logits.cpu())
+            for i in range(min(len(p), gallery - len(shown))):
+                shown.append((batch["frames"][i, -1, 0].numpy(), p[i].numpy(), batch["voxels"][i].numpy(),
+                              batch["category"][i]))
+    model.train(was_training)
+    acc.all_reduce()
+    return acc, shown
