@@ -36,19 +36,44 @@ def _run(setup, out, **kw):
 
 
 def test_reconstruct_writes_every_object(setup, tmp_path):
+    from mov3d.datasets.preprocess import scene_arrays
+    from mov3d.models.checkpoint import input_spec_of
+    from mov3d.models.presets import frames_per_window
+    from mov3d.reconstruct import load_model
+    from mov3d.shapes.grid import VoxelGrid
+    from mov3d.tracking.tracks import from_meta
+
     video, result = _run(setup, tmp_path / "out")
     meta = json.loads((video.parent / "meta.json").read_text())
     assert len(result["objects"]) == len(meta["objects"])
+    model, ckpt = load_model(setup / "run" / "checkpoints" / "last.pt")
+    # an independent path to the same prediction: the training cache's inputs of each object's
+    # visible frames, windowed by predict_object
+    cached = scene_arrays(video.parent, spec=input_spec_of(ckpt))
+    frames = {t.label: t.frames for t in from_meta(meta).tracks}
+    names = [o["name"] for o in meta["objects"]]
     for obj in result["objects"]:
         with np.load(tmp_path / "out" / f"{obj['name']}.npz") as d:
             p = d["probability"]
         assert p.shape == (16, 16, 16) and 0 <= p.min() and p.max() <= 1
         assert obj["audio"] == "source"  # a generated sample: each object's own sound
-        assert abs(sum(obj["material_probabilities"].values()) - 1) < 0.5
+        truth_name = obj["ground_truth_object"]
+        k, f = names.index(truth_name), frames[truth_name]
+        window = frames_per_window(ckpt["config"]["preset"])
+        expected = predict_object(model, window, cached["crops"][k][f] / np.float32(255),
+                                  cached["patches"][k][f].astype(np.float32))
+        assert np.allclose(p, expected.occupancy, atol=1e-6)
+        top = sorted(range(len(expected.material)), key=lambda i: -expected.material[i])[:5]
+        assert obj["material_probabilities"] == pytest.approx(
+            {ckpt["labels"]["materials"][i]: float(expected.material[i]) for i in top}, abs=1e-4)
         assert obj["category"] == max(obj["category_probabilities"], key=obj["category_probabilities"].get)
         assert obj["category"] in category_names()
-        assert 0 <= obj["ground_truth"]["iou"] <= 1
-        assert obj["occupied_voxels"] == int((p >= result["threshold"]).sum())
+        truth = VoxelGrid.load(video.parent / "voxels" / f"{truth_name}.npz").occupancy
+        predicted = p >= result["threshold"]
+        union = np.count_nonzero(predicted | truth)
+        iou = np.count_nonzero(predicted & truth) / union if union else 1.0
+        assert obj["ground_truth"]["iou"] == pytest.approx(iou, abs=1e-4)
+        assert obj["occupied_voxels"] == int(predicted.sum())
     for name in ("report.html", "result.json", "viewer.js", "tracks.png", "tracks.txt"):
         assert (tmp_path / "out" / name).is_file()
     assert set(result["timings_s"]) >= {"tracking_s", "model_s", "writing_s"}

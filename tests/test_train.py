@@ -196,3 +196,34 @@ def test_two_processes_hold_identical_weights(data_root, tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     digests = [(out / f"weights_rank{r}.sha256").read_text() for r in (0, 1)]
     assert digests[0] == digests[1]
+
+
+def test_checkpoints_carry_their_input_spec_and_labels(data_root, tmp_path):
+    from mov3d.acoustics.materials import MATERIAL_NAMES
+    from mov3d.datasets.inputs import LEGACY_INPUT_SPEC, InputSpec
+    from mov3d.reconstruct import default_model
+
+    train(_config(data_root, epochs=(0, 1, 0), inputs={"n_mels": 32}), tmp_path / "r", progress=False)
+    path = tmp_path / "r" / "checkpoints" / "last.pt"
+    model, ckpt = load_checkpoint(path)
+    assert InputSpec.from_dict(ckpt["input_spec"]) == InputSpec(n_mels=32) and ckpt["notes"] == []
+    assert ckpt["labels"]["materials"] == MATERIAL_NAMES and ckpt["labels"]["categories"] == []
+    assert json.loads((tmp_path / "r" / "config.json").read_text())["inputs"] == {"n_mels": 32}
+    # a checkpoint from before: it loads, with the inputs of that time and a note saying so
+    old = {k: v for k, v in torch.load(path, weights_only=True).items() if k not in ("input_spec", "labels")}
+    torch.save(old, tmp_path / "old.pt")
+    _, loaded = load_checkpoint(tmp_path / "old.pt")
+    assert loaded["input_spec"] == LEGACY_INPUT_SPEC.to_dict() and len(loaded["notes"]) == 2
+    assert "input spec" in loaded["notes"][0] and loaded["labels"]["materials"] == MATERIAL_NAMES
+    # labels that do not fit the heads are an error, not a silent mislabelling
+    torch.save({**old, "input_spec": InputSpec().to_dict(), "labels": {"materials": ["wood"], "categories": []}},
+               tmp_path / "bad.pt")
+    with pytest.raises(MovError, match="1 materials labels"):
+        load_checkpoint(tmp_path / "bad.pt")
+    # the shipped model carries both
+    _, shipped = load_checkpoint(default_model())
+    assert shipped["notes"] == [] and shipped["input_spec"] == LEGACY_INPUT_SPEC.to_dict()
+    assert shipped["labels"]["materials"] == MATERIAL_NAMES[:12]
+    # resuming a run with other inputs is refused
+    with pytest.raises(MovError, match="other inputs"):
+        Trainer.from_config(_config(data_root, epochs=(0, 1, 0)), tmp_path / "r", progress=False).run()
