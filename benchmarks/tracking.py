@@ -36,7 +36,7 @@ def run(argv: list[str]) -> dict:
 
     from mov3d.datasets.torch_data import read_manifest
     from mov3d.scenes.video import VideoReader
-    from mov3d.tracking.evaluate import accumulate, match_tracks, summarize
+    from mov3d.tracking.mot import accumulate, match_tracks, summarize
     from mov3d.tracking.onsets import assign_onsets, detect_onsets, onset_accuracy
     from mov3d.tracking.trackers import default_weights, track_video
     from mov3d.tracking.tracks import from_meta

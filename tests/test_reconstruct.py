@@ -12,7 +12,7 @@ from mov3d.errors import MovError
 from mov3d.reconstruct import predict_object, reconstruct
 from mov3d.scenes.sample import SceneConfig
 from mov3d.shapes.categories import category_names
-from mov3d.tracking.train import DetectorConfig, train_detector
+from mov3d.tracking.detector_training import DetectorConfig, train_detector
 from mov3d.train.trainer import TrainConfig, train
 
 

@@ -13,7 +13,7 @@ from mov3d.scenes.video import write_video
 from mov3d.tracking.boxes import corners, iou_matrix
 from mov3d.tracking.detector import AVOTDetector, detection_loss, match_anchors
 from mov3d.tracking.trackers import track_video
-from mov3d.tracking.train import DetectorConfig, load_detector, train_detector
+from mov3d.tracking.detector_training import DetectorConfig, load_detector, train_detector
 
 
 @pytest.fixture(scope="module")
@@ -167,3 +167,31 @@ def test_track_inputs_crop_every_tracked_frame(scenes):
         assert np.array_equal(obj.crops[len(t) // 2], crop_input(frames[f], t.box_at(f), InputSpec()))
     silent = track_inputs(video, tracks)
     assert all(o.audio_source == "none" and not o.patches.any() for o in silent)
+
+
+def test_detector_training_resumes_to_the_same_weights(scenes, tmp_path, monkeypatch):
+    import mov3d.tracking.detector_training as dt
+
+    config = DetectorConfig(data=str(scenes), width=4, epochs=3, batch_size=8, frame_step=3)
+    train_detector(config, tmp_path / "straight", progress=False)
+    epoch_fn = dt._detector_epoch
+
+    def killed_in_the_third_epoch(*args):
+        if args[-2] == 2:
+            raise KeyboardInterrupt("killed")
+        return epoch_fn(*args)
+
+    monkeypatch.setattr(dt, "_detector_epoch", killed_in_the_third_epoch)
+    with pytest.raises(KeyboardInterrupt):
+        train_detector(config, tmp_path / "resumed", progress=False)
+    assert not (tmp_path / "resumed" / "detector.pt").exists()
+    monkeypatch.setattr(dt, "_detector_epoch", epoch_fn)
+    train_detector(config, tmp_path / "resumed", progress=False)
+    a = torch.load(tmp_path / "straight" / "detector.pt", weights_only=True)["state_dict"]
+    b = torch.load(tmp_path / "resumed" / "detector.pt", weights_only=True)["state_dict"]
+    assert all(torch.equal(a[k], b[k]) for k in a), "the resumed detector differs from the uninterrupted one"
+    assert (tmp_path / "resumed" / "log.csv").read_text() == (tmp_path / "straight" / "log.csv").read_text()
+    assert "git_commit" in json.loads((tmp_path / "resumed" / "env.json").read_text())
+    with pytest.raises(MovError, match="another config"):
+        train_detector(DetectorConfig(data=str(scenes), width=4, epochs=4, batch_size=8, frame_step=3),
+                       tmp_path / "resumed", progress=False)

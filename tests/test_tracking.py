@@ -4,7 +4,7 @@ import pytest
 from mov3d.errors import MovError
 from mov3d.tracking.associate import Associator, appearance
 from mov3d.tracking.boxes import corners, decode, encode, iou_matrix, make_anchors, nms
-from mov3d.tracking.evaluate import accumulate, match_tracks, summarize
+from mov3d.tracking.mot import accumulate, match_tracks, summarize
 from mov3d.tracking.onsets import assign_onsets, onset_accuracy
 from mov3d.tracking.tracks import Track, TrackSet, from_meta, read_mot
 

@@ -50,46 +50,35 @@ def cmd_shapes_list(args) -> int:
     return 0
 
 
-def write_shape_folder(out: Path, category: str, seed: int, res: int, *, size_m: float | None = None,
-                       mesh_res: int | None = None, preview: bool = True) -> dict:
-    """Write ``voxels.npz``, ``mesh.ply``, ``preview.png`` and ``shape.json`` into ``out`` atomically.
-
-    The mesh is in metres in the object frame, like the voxels. Returns the shape's summary.
-    """
-    from mov3d.fileio import atomic_dir
-    from mov3d.shapes.categories import make_shape
-    from mov3d.shapes.grid import check_res
-    from mov3d.shapes.io import save_mesh
-    from mov3d.viz import save_mesh_preview
-
-    res = check_res(res)
-    shape = make_shape(category, seed)
-    grid = shape.voxelize(res, size_m=size_m)
-    mesh = shape.mesh(mesh_res or max(64, 2 * res))
-    summary = {
-        "category": shape.category, "seed": shape.seed, "res": res, "size_m": grid.size_m,
-        "occupied_voxels": grid.count, "volume_m3": grid.volume_m3,
-        "mesh_faces": int(len(mesh.faces)), "mesh_watertight": bool(mesh.is_watertight),
-        "params": shape.params, "program": shape.sdf.describe(),
-    }
-    with atomic_dir(out) as tmp:
-        grid.save(tmp / "voxels.npz")
-        preview_title = f"{shape.category}  seed {shape.seed}  ({grid.count} voxels at {res}³)"
-        if preview:
-            save_mesh_preview(tmp / "preview.png", mesh.vertices, mesh.faces, title=preview_title)
-        mesh_m = mesh.copy()
-        mesh_m.apply_scale(grid.size_m)
-        save_mesh(tmp / "mesh.ply", mesh_m)
-        (tmp / "shape.json").write_text(json.dumps(summary, indent=2) + "\n")
-    return summary
-
-
 def cmd_shapes_make(args) -> int:
+    from mov3d.shapes.folder import write_shape_folder
+
     summary = write_shape_folder(Path(args.out), args.category, args.seed, args.res, size_m=args.size_m,
                                  mesh_res=args.mesh_res)
     print(f"wrote {args.out}/voxels.npz ({summary['occupied_voxels']} voxels at {summary['res']}³, "
           f"{summary['size_m']:.3f} m), mesh.ply ({summary['mesh_faces']} faces), preview.png, shape.json")
     return 0
+
+
+def _add_shapes(sub) -> None:
+    shapes = sub.add_parser("shapes", help="procedural shape categories",
+                            description="List the procedural categories or make one shape.")
+    shapes_sub = shapes.add_subparsers(dest="shapes_command", metavar="SUBCOMMAND", required=True)
+    lst = shapes_sub.add_parser("list", help="name the categories")
+    lst.add_argument("--json", action="store_true", help="print JSON")
+    lst.set_defaults(func=cmd_shapes_list)
+    make = shapes_sub.add_parser("make", help="make one shape: voxels.npz, mesh.ply, preview.png",
+                                 description="Draw a shape of CATEGORY from SEED and write DIR/voxels.npz, "
+                                             "DIR/mesh.ply (metres), DIR/preview.png and DIR/shape.json.")
+    make.add_argument("category", metavar="CATEGORY", help="a name from `mov3d shapes list`")
+    make.add_argument("--seed", type=int, default=0, help="non-negative integer (default: %(default)s)")
+    make.add_argument("--res", type=_res, default=32, help="voxels per side, 4-256 (default: %(default)s)")
+    make.add_argument("--size-m", type=_positive_float, default=None,
+                      help="edge of the grid cube in metres (default: the shape's natural size)")
+    make.add_argument("--mesh-res", type=_res, default=None,
+                      help="marching-cubes samples per side (default: max(64, 2*res))")
+    make.add_argument("--out", required=True, help="output folder (created; its files replaced atomically)")
+    make.set_defaults(func=cmd_shapes_make)
 
 
 def cmd_voxelize(args) -> int:
@@ -110,6 +99,24 @@ def cmd_voxelize(args) -> int:
     save_voxels(out, grid)
     print(f"wrote {out} ({grid.count} voxels at {res}³, grid edge {grid.size_m:.4g})")
     return 0
+
+
+def _add_voxelize(sub) -> None:
+    vox = sub.add_parser("voxelize", help="voxelize a mesh file (OFF/OBJ/PLY/STL) to .npz or .binvox",
+                         description="Normalise a mesh as ShapeNetVox32 does (centred, longest side spanning "
+                                     "the grid) and write its solid occupancy.")
+    vox.add_argument("mesh", metavar="MESHFILE", help="an .off, .obj, .ply or .stl file")
+    vox.add_argument("--res", type=_res, default=32, help="voxels per side, 4-256 (default: %(default)s)")
+    vox.add_argument("--out", required=True, help="FILE.npz or FILE.binvox (binvox is written y-up, as "
+                                                  "ShapeNetVox32)")
+    vox.add_argument("--up", choices=["z", "y"], default="z",
+                     help="the mesh's up axis: z (ModelNet, default) or y (ShapeNet); converted to z-up")
+    vox.add_argument("--fill", choices=["parity", "flood"], default="parity",
+                     help="parity: exact interior of a closed mesh (default); flood: surface voxels and what "
+                          "they enclose, for meshes with holes smaller than a voxel")
+    vox.add_argument("--size-m", type=_positive_float, default=None,
+                     help="grid edge to record (default: the mesh's longest side, in its own units)")
+    vox.set_defaults(func=cmd_voxelize)
 
 
 # -- demo -----------------------------------------------------------------------------------------
@@ -149,6 +156,8 @@ def _demo_shapes(args) -> int:
     out = Path(args.out)
     names = category_names()
     start = time.perf_counter()
+    from mov3d.shapes.folder import write_shape_folder
+
     rows = []
     for name in tqdm(names, desc="shapes", unit="shape", disable=not sys.stderr.isatty() and not args.progress):
         rows.append(write_shape_folder(out / name, name, args.seed, args.res))
@@ -173,6 +182,20 @@ def _contact_sheet(pngs: list[Path], path: Path) -> None:
         sheet.paste(tile.resize((w // 2, h // 2)), ((i % cols) * w // 2, (i // cols) * h // 2))
     with atomic_file(path) as tmp:
         sheet.save(tmp, format="PNG")
+
+
+def _add_demo(sub) -> None:
+    demo = sub.add_parser("demo", help="the main job on a built-in default: a generated scene -> reconstruction "
+                                       "report", description="Generate a short 3-object scene (video + sound), "
+                                       "reconstruct every object with the shipped model and write "
+                                       "OUT/reconstruction/report.html. --shapes instead makes one shape of every "
+                                       "category with a contact sheet.")
+    demo.add_argument("--out", default="mov3d-demo", help="output folder (default: %(default)s)")
+    demo.add_argument("--seed", type=int, default=0, help="scene / shape seed (default: %(default)s)")
+    demo.add_argument("--shapes", action="store_true", help="the shape gallery instead of the video demo")
+    demo.add_argument("--res", type=_res, default=32, help="voxels per side (default: %(default)s)")
+    demo.add_argument("--progress", action="store_true", help="show the progress bar even when not a terminal")
+    demo.set_defaults(func=cmd_demo)
 
 
 # -- sound --------------------------------------------------------------------------------------
@@ -240,6 +263,44 @@ def cmd_sound_hit(args) -> int:
     return 0
 
 
+def _add_sound(sub) -> None:
+    sound = sub.add_parser("sound", help="modal analysis and impact sounds",
+                           description="Modes of a voxel object, impact sounds from them, the material table.")
+    sound_sub = sound.add_subparsers(dest="sound_command", metavar="SUBCOMMAND", required=True)
+    mats = sound_sub.add_parser("materials", help="the material table with sources")
+    mats.add_argument("--json", action="store_true", help="print JSON")
+    mats.set_defaults(func=cmd_sound_materials)
+    modes = sound_sub.add_parser("modes", help="modal analysis of a voxel file -> MODES.npz",
+                                 description="Hex8 FEM modal analysis (free-free) of VOXELS (.npz or .binvox); "
+                                             "keeps the modes in 20 Hz-20 kHz. Solves are cached by content.")
+    modes.add_argument("voxels", metavar="VOXELS", help="a .npz (mov3d) or .binvox file")
+    modes.add_argument("--material", required=True, help="a name from `mov3d sound materials`")
+    modes.add_argument("--size-m", type=_positive_float, default=None,
+                       help="grid edge in metres (default: the file's size_m)")
+    modes.add_argument("--max-modes", type=int, default=60, help="modes to compute (default: %(default)s)")
+    modes.add_argument("--no-cache", action="store_true", help="neither read nor write the modal cache")
+    modes.add_argument("--out", required=True, help="MODES.npz")
+    modes.set_defaults(func=cmd_sound_modes)
+    hit = sound_sub.add_parser("hit", help="the sound of one impact -> HIT.wav (+ spectrogram PNG)",
+                               description="Synthesize an impact at POINT (metres, object frame: origin at the "
+                                           "grid centre, z up) along DIRECTION with IMPULSE N·s. A point off the "
+                                           "surface snaps to the nearest surface voxel within 2 voxels.")
+    hit.add_argument("modes", metavar="MODES.npz", help="written by `mov3d sound modes`")
+    hit.add_argument("--point", type=_vector, required=True, help="X,Y,Z in metres")
+    hit.add_argument("--direction", type=_vector, required=True, help="X,Y,Z (normalised)")
+    hit.add_argument("--impulse", type=float, default=0.01, help="N·s, > 0 (default: %(default)s)")
+    hit.add_argument("--time", type=float, default=0.0, help="hit time in the clip, s (default: %(default)s)")
+    hit.add_argument("--duration", type=_positive_float, default=None,
+                     help="clip length in s (default: until the last mode dies out)")
+    hit.add_argument("--sr", type=int, default=44100, help="sample rate (default: %(default)s)")
+    hit.add_argument("--radiation", choices=["none", "acceleration"], default="none",
+                     help="mode weighting: none (modal velocity, default) or acceleration")
+    hit.add_argument("--normalize", action="store_true", help="scale the peak to 1")
+    hit.add_argument("--png", default=None, help="also write a labelled spectrogram PNG here")
+    hit.add_argument("--out", required=True, help="HIT.wav (32-bit float)")
+    hit.set_defaults(func=cmd_sound_hit)
+
+
 # -- synth / view -------------------------------------------------------------------------------
 
 def _range(text: str) -> tuple[int, int]:
@@ -290,262 +351,7 @@ def cmd_synth(args) -> int:
     return 0
 
 
-def cmd_view(args) -> int:
-    from mov3d.scenes.view import contact_sheet
-
-    path = contact_sheet(args.sample, args.out)
-    print(f"wrote {path}")
-    return 0
-
-
-# -- model ----------------------------------------------------------------------------------------
-
-def cmd_model_summary(args) -> int:
-    from mov3d.models.presets import summary
-
-    rows = summary(args.preset)
-    if args.json:
-        print(json.dumps(rows, indent=2))
-        return 0
-    print(f"{'model':<22}{'parameters':>12}{'GFLOP/seq':>11}  (preset {args.preset}, {rows[0]['frames']} frames)")
-    for r in rows:
-        print(f"{r['model']:<22}{r['parameters']:>12,}{r['gflops_per_sequence']:>11.3f}")
-    return 0
-
-
-# -- train ----------------------------------------------------------------------------------------
-
-def cmd_train(args) -> int:
-    from mov3d.models.presets import get_preset
-    from mov3d.train.trainer import TrainConfig, train
-
-    get_preset(args.preset)
-    epochs = tuple(args.epochs) if args.epochs else ((2, 4, 2) if args.preset == "tiny" else (20, 40, 20))
-    config = TrainConfig(data=str(args.data), preset=args.preset, model=args.model, variant=args.variant,
-                         fusion=args.fusion, epochs=epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
-                         device=args.device, views=args.views, max_items=args.max_items, window=args.window,
-                         unimodal_weight=args.unimodal_weight, modality_dropout=args.modality_dropout,
-                         category_weight=args.category_weight, extra_data=tuple(str(d) for d in args.extra_data))
-    metrics = train(config, args.out, progress=not args.quiet)
-    shown = ", ".join(f"{k} {v:.3f}" for k, v in metrics.items() if k.startswith("iou"))
-    print(f"trained {args.model} ({args.variant}, {args.fusion}) in {metrics['seconds']:.0f} s -> {args.out}/; "
-          f"validation {shown}")
-    return 0
-
-
-# -- evaluate -------------------------------------------------------------------------------------
-
-def cmd_eval(args) -> int:
-    from mov3d.evaluate.report import checkpoint_of, evaluate_checkpoint, write_eval_report
-
-    evaluation = evaluate_checkpoint(checkpoint_of(args.run), args.data, views=args.views)
-    write_eval_report(args.out, evaluation)
-    t = evaluation["threshold"]
-    a = evaluation["results"]["all"]
-    mat = f", material accuracy {a['material_accuracy']:.3f}" if "material_accuracy" in a else ""
-    print(f"test IoU {a[f'iou@{t:g}']:.3f} at threshold {t:g} (chosen on validation; IoU@0.3 {a['iou@0.3']:.3f}, "
-          f"IoU@0.4 {a['iou@0.4']:.3f}), BCE {a['bce']:.3f}{mat} over {a['n']} items -> {args.out}/results.md")
-    return 0
-
-
-def cmd_experiments(args) -> int:
-    from mov3d.experiments import run_experiments
-
-    result = run_experiments(args.out, single=args.single, scenes=args.scenes, scale=args.scale,
-                             methods=args.methods.split(",") if args.methods else None,
-                             settings=args.settings.split(",") if args.settings else None,
-                             preset=args.preset, progress=not args.quiet, device=args.device,
-                             extra_data=tuple(args.extra_data))
-    print((Path(args.out) / "results.md").read_text())
-    for note in result["notes"]:
-        print(f"note: {note}")
-    return 0
-
-
-# -- track ----------------------------------------------------------------------------------------
-
-def cmd_track(args) -> int:
-    from mov3d.fileio import atomic_dir
-    from mov3d.scenes.video import VideoReader
-    from mov3d.tracking.trackers import find_meta, track_video
-
-    video = Path(args.video)
-    # the soundtrack, decoded once for tracking and onsets (gt tracks need neither)
-    y = None if args.no_audio or args.tracker == "gt" else VideoReader(video).audio(44100)
-    tracks = track_video(video, args.tracker, weights=args.weights, use_audio=not args.no_audio,
-                         max_side=args.max_side, score_threshold=args.score, progress=not args.quiet, audio=y)
-    for note in tracks.notes:
-        print(f"note: {note}")
-    summary = {"video": str(video), "tracker": tracks.tracker, "frames": tracks.n_frames,
-               "tracks": [{"id": t.id, "frames": len(t), "first": t.frames[0], "last": t.frames[-1]}
-                          for t in tracks.tracks]}
-    meta = find_meta(video)
-    with atomic_dir(args.out) as tmp:
-        tracks.write_mot(tmp / "tracks.txt")
-        tracks.write_json(tmp / "tracks.json")
-        if tracks.n_frames:
-            from mov3d.tracking.view import track_sheet
-
-            track_sheet(video, tracks, tmp / "tracks.png", max_side=args.max_side)
-        if y is not None and tracks.tracker != "gt":
-            from mov3d.tracking.onsets import assign_onsets, detect_onsets
-
-            onsets = assign_onsets(tracks, detect_onsets(y, 44100))
-            summary["onsets"] = [{"time_s": round(a.time_s, 4), "track": a.track_id,
-                                  "confidence": round(a.confidence, 3)} for a in onsets]
-        if meta is not None and tracks.tracker != "gt":
-            from mov3d.tracking.evaluate import accumulate, summarize
-            from mov3d.tracking.tracks import from_meta
-
-            summary["vs_ground_truth"] = {k: round(v, 4) for k, v in summarize(
-                accumulate(from_meta(meta), tracks)).items()}
-        (tmp / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
-    print(f"{len(tracks.tracks)} track(s) over {tracks.n_frames} frames -> {args.out}/ "
-          "(tracks.txt MOTChallenge, tracks.json, tracks.png, summary.json)")
-    if "vs_ground_truth" in summary:
-        g = summary["vs_ground_truth"]
-        print(f"against meta.json: MOTA {g['mota']:.3f}, IDF1 {g['idf1']:.3f}, ID switches "
-              f"{int(g['num_switches'])}, box IoU {g['box_iou']:.3f}")
-    return 0
-
-
-def cmd_reconstruct(args) -> int:
-    from mov3d.reconstruct import reconstruct
-
-    result = reconstruct(args.video, args.out, model=args.model, tracker=args.tracker, weights=args.weights,
-                         threshold=args.threshold, max_side=args.max_side, progress=not args.quiet)
-    for note in result["notes"]:
-        print(f"note: {note}")
-    for obj in result["objects"]:
-        truth = obj.get("ground_truth")
-        extra = f" (truth: {truth['category']}, {truth['material']}, IoU {truth.get('iou', float('nan')):.3f})" \
-            if truth else ""
-        print(f"  {obj['name']}: track {obj['track']}, {obj['frames']} frames, material "
-              f"{obj.get('material', '?')}, {obj['occupied_voxels']} voxels{extra}")
-    t = result["timings_s"]
-    print(f"{len(result['objects'])} object(s) in {sum(t.values()):.1f} s (video {result['duration_s']:.1f} s, "
-          f"real-time factor {result['real_time_factor']:.2f}) -> {Path(args.out) / 'report.html'}")
-    return 0
-
-
-def cmd_train_tracker(args) -> int:
-    from mov3d.tracking.train import DetectorConfig, train_detector
-
-    config = DetectorConfig(data=str(args.data), use_audio=not args.no_audio, width=args.width, epochs=args.epochs,
-                            batch_size=args.batch_size, lr=args.lr, seed=args.seed, frame_step=args.frame_step)
-    metrics = train_detector(config, args.out, progress=not args.quiet)
-    shown = ", ".join(f"{k} {v:.3f}" for k, v in metrics.items())
-    print(f"trained the detector -> {args.out}/detector.pt; validation {shown or '(no validation split)'}")
-    return 0
-
-
-# -- bench ----------------------------------------------------------------------------------------
-
-def cmd_bench(args) -> int:
-    try:
-        import benchmarks
-    except ImportError:
-        raise MovError("the benchmarks live in the repository's benchmarks/ folder: run `mov3d bench` "
-                       "from the repository root (or `python -m benchmarks`)") from None
-    return benchmarks.main([args.name, *args.bench_args])
-
-
-# -- parser ---------------------------------------------------------------------------------------
-
-def build_parser() -> argparse.ArgumentParser:
-    from mov3d.tracking.trackers import TRACKERS
-
-    parser = argparse.ArgumentParser(
-        prog="mov3d",
-        description="Reconstruct the 3D shape and material of sounding objects from video frames and "
-                    "impact sounds (3D-MOV), and make the data to train it.",
-        epilog="Run `mov3d COMMAND --help` for a command's options.")
-    parser.add_argument("--version", action="version", version=f"mov3d {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-
-    demo = sub.add_parser("demo", help="the main job on a built-in default: a generated scene -> reconstruction "
-                                       "report", description="Generate a short 3-object scene (video + sound), "
-                                       "reconstruct every object with the shipped model and write "
-                                       "OUT/reconstruction/report.html. --shapes instead makes one shape of every "
-                                       "category with a contact sheet.")
-    demo.add_argument("--out", default="mov3d-demo", help="output folder (default: %(default)s)")
-    demo.add_argument("--seed", type=int, default=0, help="scene / shape seed (default: %(default)s)")
-    demo.add_argument("--shapes", action="store_true", help="the shape gallery instead of the video demo")
-    demo.add_argument("--res", type=_res, default=32, help="voxels per side (default: %(default)s)")
-    demo.add_argument("--progress", action="store_true", help="show the progress bar even when not a terminal")
-    demo.set_defaults(func=cmd_demo)
-
-    shapes = sub.add_parser("shapes", help="procedural shape categories",
-                            description="List the procedural categories or make one shape.")
-    shapes_sub = shapes.add_subparsers(dest="shapes_command", metavar="SUBCOMMAND", required=True)
-    lst = shapes_sub.add_parser("list", help="name the categories")
-    lst.add_argument("--json", action="store_true", help="print JSON")
-    lst.set_defaults(func=cmd_shapes_list)
-    make = shapes_sub.add_parser("make", help="make one shape: voxels.npz, mesh.ply, preview.png",
-                                 description="Draw a shape of CATEGORY from SEED and write DIR/voxels.npz, "
-                                             "DIR/mesh.ply (metres), DIR/preview.png and DIR/shape.json.")
-    make.add_argument("category", metavar="CATEGORY", help="a name from `mov3d shapes list`")
-    make.add_argument("--seed", type=int, default=0, help="non-negative integer (default: %(default)s)")
-    make.add_argument("--res", type=_res, default=32, help="voxels per side, 4-256 (default: %(default)s)")
-    make.add_argument("--size-m", type=_positive_float, default=None,
-                      help="edge of the grid cube in metres (default: the shape's natural size)")
-    make.add_argument("--mesh-res", type=_res, default=None,
-                      help="marching-cubes samples per side (default: max(64, 2*res))")
-    make.add_argument("--out", required=True, help="output folder (created; its files replaced atomically)")
-    make.set_defaults(func=cmd_shapes_make)
-
-    vox = sub.add_parser("voxelize", help="voxelize a mesh file (OFF/OBJ/PLY/STL) to .npz or .binvox",
-                         description="Normalise a mesh as ShapeNetVox32 does (centred, longest side spanning "
-                                     "the grid) and write its solid occupancy.")
-    vox.add_argument("mesh", metavar="MESHFILE", help="an .off, .obj, .ply or .stl file")
-    vox.add_argument("--res", type=_res, default=32, help="voxels per side, 4-256 (default: %(default)s)")
-    vox.add_argument("--out", required=True, help="FILE.npz or FILE.binvox (binvox is written y-up, as "
-                                                  "ShapeNetVox32)")
-    vox.add_argument("--up", choices=["z", "y"], default="z",
-                     help="the mesh's up axis: z (ModelNet, default) or y (ShapeNet); converted to z-up")
-    vox.add_argument("--fill", choices=["parity", "flood"], default="parity",
-                     help="parity: exact interior of a closed mesh (default); flood: surface voxels and what "
-                          "they enclose, for meshes with holes smaller than a voxel")
-    vox.add_argument("--size-m", type=_positive_float, default=None,
-                     help="grid edge to record (default: the mesh's longest side, in its own units)")
-    vox.set_defaults(func=cmd_voxelize)
-
-    sound = sub.add_parser("sound", help="modal analysis and impact sounds",
-                           description="Modes of a voxel object, impact sounds from them, the material table.")
-    sound_sub = sound.add_subparsers(dest="sound_command", metavar="SUBCOMMAND", required=True)
-    mats = sound_sub.add_parser("materials", help="the material table with sources")
-    mats.add_argument("--json", action="store_true", help="print JSON")
-    mats.set_defaults(func=cmd_sound_materials)
-    modes = sound_sub.add_parser("modes", help="modal analysis of a voxel file -> MODES.npz",
-                                 description="Hex8 FEM modal analysis (free-free) of VOXELS (.npz or .binvox); "
-                                             "keeps the modes in 20 Hz-20 kHz. Solves are cached by content.")
-    modes.add_argument("voxels", metavar="VOXELS", help="a .npz (mov3d) or .binvox file")
-    modes.add_argument("--material", required=True, help="a name from `mov3d sound materials`")
-    modes.add_argument("--size-m", type=_positive_float, default=None,
-                       help="grid edge in metres (default: the file's size_m)")
-    modes.add_argument("--max-modes", type=int, default=60, help="modes to compute (default: %(default)s)")
-    modes.add_argument("--no-cache", action="store_true", help="neither read nor write the modal cache")
-    modes.add_argument("--out", required=True, help="MODES.npz")
-    modes.set_defaults(func=cmd_sound_modes)
-    hit = sound_sub.add_parser("hit", help="the sound of one impact -> HIT.wav (+ spectrogram PNG)",
-                               description="Synthesize an impact at POINT (metres, object frame: origin at the "
-                                           "grid centre, z up) along DIRECTION with IMPULSE N·s. A point off the "
-                                           "surface snaps to the nearest surface voxel within 2 voxels.")
-    hit.add_argument("modes", metavar="MODES.npz", help="written by `mov3d sound modes`")
-    hit.add_argument("--point", type=_vector, required=True, help="X,Y,Z in metres")
-    hit.add_argument("--direction", type=_vector, required=True, help="X,Y,Z (normalised)")
-    hit.add_argument("--impulse", type=float, default=0.01, help="N·s, > 0 (default: %(default)s)")
-    hit.add_argument("--time", type=float, default=0.0, help="hit time in the clip, s (default: %(default)s)")
-    hit.add_argument("--duration", type=_positive_float, default=None,
-                     help="clip length in s (default: until the last mode dies out)")
-    hit.add_argument("--sr", type=int, default=44100, help="sample rate (default: %(default)s)")
-    hit.add_argument("--radiation", choices=["none", "acceleration"], default="none",
-                     help="mode weighting: none (modal velocity, default) or acceleration")
-    hit.add_argument("--normalize", action="store_true", help="scale the peak to 1")
-    hit.add_argument("--png", default=None, help="also write a labelled spectrogram PNG here")
-    hit.add_argument("--out", required=True, help="HIT.wav (32-bit float)")
-    hit.set_defaults(func=cmd_sound_hit)
-
+def _add_synth(sub) -> None:
     synth = sub.add_parser("synth", help="generate a dataset: scenes (video) or single (views + sounds)",
                            description="Generate, extend or resume a dataset folder (one folder per sample, "
                                        "manifest.json with the config and the split of every sample).")
@@ -567,43 +373,148 @@ def build_parser() -> argparse.ArgumentParser:
     synth.add_argument("--quiet", action="store_true", help="no progress bar")
     synth.set_defaults(func=cmd_synth)
 
+
+def cmd_view(args) -> int:
+    from mov3d.scenes.view import contact_sheet
+
+    path = contact_sheet(args.sample, args.out)
+    print(f"wrote {path}")
+    return 0
+
+
+def _add_view(sub) -> None:
     view = sub.add_parser("view", help="contact sheet PNG of a sample (frames, boxes, spectrogram, voxels)")
     view.add_argument("sample", metavar="SAMPLE", help="a sample folder")
     view.add_argument("--out", default=None, help="PNG path (default: SAMPLE/contact_sheet.png)")
     view.set_defaults(func=cmd_view)
 
+
+# -- model ----------------------------------------------------------------------------------------
+
+def cmd_model_summary(args) -> int:
+    from mov3d.models.presets import summary
+
+    rows = summary(args.preset)
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    print(f"{'model':<22}{'parameters':>12}{'GFLOP/seq':>11}  (preset {args.preset}, {rows[0]['frames']} frames)")
+    for r in rows:
+        print(f"{r['model']:<22}{r['parameters']:>12,}{r['gflops_per_sequence']:>11.3f}")
+    return 0
+
+
+def _add_model(sub) -> None:
+    model = sub.add_parser("model", help="the networks: parameter counts and FLOPs")
+    model_sub = model.add_subparsers(dest="model_command", metavar="SUBCOMMAND", required=True)
+    msum = model_sub.add_parser("summary", help="parameters and FLOPs of every model at a preset")
+    msum.add_argument("preset", metavar="PRESET", help="3d-mov or tiny")
+    msum.add_argument("--json", action="store_true")
+    msum.set_defaults(func=cmd_model_summary)
+
+
+# -- train ----------------------------------------------------------------------------------------
+
+def cmd_train(args) -> int:
+    from dataclasses import fields
+
+    from mov3d.config import config_from_dict
+    from mov3d.models.presets import get_preset
+    from mov3d.train.trainer import TrainConfig, train
+
+    get_preset(args.preset)
+    values = {f.name: getattr(args, f.name) for f in fields(TrainConfig) if getattr(args, f.name, None) is not None}
+    values["data"] = str(args.data)
+    values["extra_data"] = [str(d) for d in args.extra_data]
+    values["epochs"] = args.epochs or ((2, 4, 2) if args.preset == "tiny" else (20, 40, 20))
+    values["inputs"] = dict(_key_value(item) for item in args.inputs)
+    config = config_from_dict(TrainConfig, values)
+    metrics = train(config, args.out, progress=not args.quiet)
+    shown = ", ".join(f"{k} {v:.3f}" for k, v in metrics.items() if k.startswith("iou"))
+    print(f"trained {args.model} ({args.variant}, {args.fusion}) in {metrics['seconds']:.0f} s -> {args.out}/; "
+          f"validation {shown}")
+    return 0
+
+
+def _key_value(text: str) -> tuple[str, object]:
+    """``KEY=VALUE`` with a JSON value (a bare word is a string): ``n_mels=32``, ``loudness_ref=frames``."""
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise ParameterError(f"expected KEY=VALUE, got {text!r}")
+    try:
+        return key, json.loads(value)
+    except json.JSONDecodeError:
+        return key, value
+
+
+def _field_flag(parser, cls, name: str, help: str, **kw) -> None:
+    """``--name-with-dashes`` for dataclass field ``name``: its type and default from the field."""
+    from dataclasses import MISSING, fields
+
+    field = next(f for f in fields(cls) if f.name == name)
+    default = field.default if field.default is not MISSING else None
+    kw.setdefault("type", type(default) if isinstance(default, int | float | str) else None)
+    parser.add_argument(f"--{name.replace('_', '-')}", default=default,
+                        help=f"{help} (default: %(default)s)" if default not in (None, "") else help,
+                        **{k: v for k, v in kw.items() if v is not None})
+
+
+def _add_train(sub) -> None:
+    from mov3d.train.trainer import TrainConfig
+
     tr = sub.add_parser("train", help="train 3D-MOV or a baseline (three stages, resumable)",
                         description="Train on a dataset made by `mov3d synth`. Rerunning the same command with the "
                                     "same --out resumes from the last checkpoint. Multi-process: torchrun "
                                     "--nproc_per_node N -m mov3d train ...")
-    tr.add_argument("--preset", default="tiny", help="3d-mov (the paper's settings) or tiny (default)")
     tr.add_argument("--data", required=True, help="dataset folder")
     tr.add_argument("--out", required=True, help="run folder")
-    tr.add_argument("--model", default="3d-mov", choices=MODEL_NAMES)
-    tr.add_argument("--variant", default="av", choices=["av", "a", "v"])
-    tr.add_argument("--fusion", default="add", choices=["add", "concat", "mfb"])
     tr.add_argument("--epochs", type=int, nargs=3, metavar=("AE", "DEC", "JOINT"), default=None,
                     help="epochs per stage (default: 2 4 2 for tiny, 20 40 20 for 3d-mov)")
-    tr.add_argument("--batch-size", type=int, default=16)
-    tr.add_argument("--lr", type=float, default=1e-3)
-    tr.add_argument("--seed", type=int, default=0)
-    tr.add_argument("--device", default="cpu", help="cpu or cuda")
-    tr.add_argument("--views", type=int, default=1, help="single-view data: views per item")
-    tr.add_argument("--max-items", type=int, default=0,
-                    help="use at most this many training items of each dataset, spread over it (0: all)")
-    tr.add_argument("--window", type=int, default=0, help="scene data: frames per window (default: the preset's)")
-    tr.add_argument("--unimodal-weight", type=float, default=0.0,
-                    help="AV: weight of the auxiliary BCE of each modality decoded alone (default 0)")
-    tr.add_argument("--modality-dropout", type=float, default=0.0,
-                    help="AV: probability of zeroing one modality's code per sample in training (default 0)")
+    for name, help_text, extra in (
+            ("preset", "3d-mov (the paper's settings) or tiny", {}),
+            ("model", "the network", {"choices": MODEL_NAMES}),
+            ("variant", "3D-MOV: audio-visual, audio or visual only", {"choices": ["av", "a", "v"]}),
+            ("fusion", "3D-MOV AV: how the codes are fused", {"choices": ["add", "concat", "mfb"]}),
+            ("batch_size", "items per batch", {}),
+            ("lr", "Adam's learning rate", {}),
+            ("seed", "seed of the model, the data order and augmentation", {}),
+            ("device", "cpu or cuda", {}),
+            ("views", "single-view data: views per item", {}),
+            ("max_items", "use at most this many training items of each dataset, spread over it (0: all)", {}),
+            ("window", "scene data: frames per window (0: the preset's)", {}),
+            ("unimodal_weight", "AV: weight of the auxiliary BCE of each modality decoded alone", {}),
+            ("modality_dropout", "AV: probability of zeroing one modality's code per sample in training", {}),
+            ("category_weight", "3D-MOV: weight of an auxiliary shape-category head on the fused code (0: none)",
+             {}),
+            ("material_weight", "weight of the material cross-entropy", {}),
+            ("recon_weight", "weight of the reconstruction MSE in the joint stage", {})):
+        _field_flag(tr, TrainConfig, name, help_text, **extra)
     tr.add_argument("--extra-data", nargs="+", default=[], metavar="DIR",
                     help="more datasets whose training splits join the training items (e.g. a single-view set "
                          "mixed into scene training: more distinct shapes); validation and test stay --data's")
-    tr.add_argument("--category-weight", type=float, default=0.0,
-                    help="3D-MOV: weight of an auxiliary shape-category head on the fused code (default 0: none)")
+    tr.add_argument("--inputs", nargs="+", default=[], metavar="KEY=VALUE",
+                    help="input spec fields other than the defaults (mov3d.datasets.inputs.InputSpec), e.g. "
+                         "n_mels=32 loudness_ref=frames; stored in every checkpoint")
     tr.add_argument("--quiet", action="store_true")
     tr.set_defaults(func=cmd_train)
 
+
+# -- evaluate -------------------------------------------------------------------------------------
+
+def cmd_eval(args) -> int:
+    from mov3d.evaluate.report import checkpoint_of, evaluate_checkpoint, write_eval_report
+
+    evaluation = evaluate_checkpoint(checkpoint_of(args.run), args.data, views=args.views)
+    write_eval_report(args.out, evaluation)
+    t = evaluation["threshold"]
+    a = evaluation["results"]["all"]
+    mat = f", material accuracy {a['material_accuracy']:.3f}" if "material_accuracy" in a else ""
+    print(f"test IoU {a[f'iou@{t:g}']:.3f} at threshold {t:g} (chosen on validation; IoU@0.3 {a['iou@0.3']:.3f}, "
+          f"IoU@0.4 {a['iou@0.4']:.3f}), BCE {a['bce']:.3f}{mat} over {a['n']} items -> {args.out}/results.md")
+    return 0
+
+
+def _add_eval(sub) -> None:
     ev = sub.add_parser("eval", help="evaluate a trained run on a dataset's test split -> REPORT/",
                         description="Choose the occupancy threshold on the validation split, then report test IoU "
                                     "(also at 0.3 and 0.4), BCE and material accuracy, per category and per case "
@@ -615,6 +526,22 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--views", type=int, default=None, help="single-view data: views per item (default: the run's)")
     ev.set_defaults(func=cmd_eval)
 
+
+def cmd_experiments(args) -> int:
+    from mov3d.experiments import run_experiments
+
+    result = run_experiments(args.out, single=args.single, scenes=args.scenes, scale=args.scale,
+                             methods=args.methods.split(",") if args.methods else None,
+                             settings=args.settings.split(",") if args.settings else None,
+                             preset=args.preset, progress=not args.quiet, device=args.device,
+                             extra_data=tuple(args.extra_data))
+    print((Path(args.out) / "results.md").read_text())
+    for note in result["notes"]:
+        print(f"note: {note}")
+    return 0
+
+
+def _add_experiments(sub) -> None:
     ex = sub.add_parser("experiments", help="reproduce the paper's comparison: train + evaluate every method",
                         description="`mov3d experiments paper --out REPORT`: trains (or reuses) and evaluates the "
                                     "mean shape, 3D-MOV A/V/AV (add, concat, MFB), T-L + audio and 3D-R2N2 on "
@@ -636,6 +563,29 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--quiet", action="store_true")
     ex.set_defaults(func=cmd_experiments)
 
+
+# -- track ----------------------------------------------------------------------------------------
+
+def cmd_track(args) -> int:
+    from mov3d.tracking.run import track_to_folder
+
+    tracks, summary = track_to_folder(args.video, args.out, tracker=args.tracker, weights=args.weights,
+                                      use_audio=not args.no_audio, max_side=args.max_side,
+                                      score_threshold=args.score, progress=not args.quiet)
+    for note in tracks.notes:
+        print(f"note: {note}")
+    print(f"{len(tracks.tracks)} track(s) over {tracks.n_frames} frames -> {args.out}/ "
+          "(tracks.txt MOTChallenge, tracks.json, tracks.png, summary.json)")
+    if "vs_ground_truth" in summary:
+        g = summary["vs_ground_truth"]
+        print(f"against meta.json: MOTA {g['mota']:.3f}, IDF1 {g['idf1']:.3f}, ID switches "
+              f"{int(g['num_switches'])}, box IoU {g['box_iou']:.3f}")
+    return 0
+
+
+def _add_track(sub) -> None:
+    from mov3d.tracking.trackers import TRACKERS
+
     trk = sub.add_parser("track", help="find and follow the objects of a video -> tracks (MOT text, JSON, PNG)",
                          description="Track every object of VIDEO. Writes OUT/tracks.txt (MOTChallenge), "
                                      "tracks.json, tracks.png (frames with boxes), summary.json (with the impact "
@@ -653,6 +603,29 @@ def build_parser() -> argparse.ArgumentParser:
     trk.add_argument("--quiet", action="store_true")
     trk.set_defaults(func=cmd_track)
 
+
+def cmd_reconstruct(args) -> int:
+    from mov3d.reconstruct import reconstruct
+
+    result = reconstruct(args.video, args.out, model=args.model, tracker=args.tracker, weights=args.weights,
+                         threshold=args.threshold, max_side=args.max_side, progress=not args.quiet)
+    for note in result["notes"]:
+        print(f"note: {note}")
+    for obj in result["objects"]:
+        truth = obj.get("ground_truth")
+        extra = f" (truth: {truth['category']}, {truth['material']}, IoU {truth.get('iou', float('nan')):.3f})" \
+            if truth else ""
+        print(f"  {obj['name']}: track {obj['track']}, {obj['frames']} frames, material "
+              f"{obj.get('material', '?')}, {obj['occupied_voxels']} voxels{extra}")
+    t = result["timings_s"]
+    print(f"{len(result['objects'])} object(s) in {sum(t.values()):.1f} s (video {result['duration_s']:.1f} s, "
+          f"real-time factor {result['real_time_factor']:.2f}) -> {Path(args.out) / 'report.html'}")
+    return 0
+
+
+def _add_reconstruct(sub) -> None:
+    from mov3d.tracking.trackers import TRACKERS
+
     rec = sub.add_parser("reconstruct", help="video -> per-object voxels, mesh, material + report.html",
                          description="Track the objects of VIDEO, reconstruct each with 3D-MOV and write "
                                      "OUT/objK.npz (occupancy probabilities), objK.ply (mesh), result.json and "
@@ -668,6 +641,19 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("--quiet", action="store_true")
     rec.set_defaults(func=cmd_reconstruct)
 
+
+def cmd_train_tracker(args) -> int:
+    from mov3d.tracking.detector_training import DetectorConfig, train_detector
+
+    config = DetectorConfig(data=str(args.data), use_audio=not args.no_audio, width=args.width, epochs=args.epochs,
+                            batch_size=args.batch_size, lr=args.lr, seed=args.seed, frame_step=args.frame_step)
+    metrics = train_detector(config, args.out, progress=not args.quiet)
+    shown = ", ".join(f"{k} {v:.3f}" for k, v in metrics.items())
+    print(f"trained the detector -> {args.out}/detector.pt; validation {shown or '(no validation split)'}")
+    return 0
+
+
+def _add_train_tracker(sub) -> None:
     ttr = sub.add_parser("train-tracker", help="train the AVOT-style detector on a scene dataset",
                          description="Train the detector used by `mov3d track --tracker avot` on a dataset made by "
                                      "`mov3d synth scenes`; writes OUT/detector.pt, config.json, log.csv.")
@@ -683,18 +669,40 @@ def build_parser() -> argparse.ArgumentParser:
     ttr.add_argument("--quiet", action="store_true")
     ttr.set_defaults(func=cmd_train_tracker)
 
-    model = sub.add_parser("model", help="the networks: parameter counts and FLOPs")
-    model_sub = model.add_subparsers(dest="model_command", metavar="SUBCOMMAND", required=True)
-    msum = model_sub.add_parser("summary", help="parameters and FLOPs of every model at a preset")
-    msum.add_argument("preset", metavar="PRESET", help="3d-mov or tiny")
-    msum.add_argument("--json", action="store_true")
-    msum.set_defaults(func=cmd_model_summary)
 
+# -- bench ----------------------------------------------------------------------------------------
+
+def cmd_bench(args) -> int:
+    try:
+        import benchmarks
+    except ImportError:
+        raise MovError("the benchmarks live in the repository's benchmarks/ folder: run `mov3d bench` "
+                       "from the repository root (or `python -m benchmarks`)") from None
+    return benchmarks.main([args.name, *args.bench_args])
+
+
+def _add_bench(sub) -> None:
     bench = sub.add_parser("bench", help="run a benchmark from benchmarks/ (prints JSON)",
                            description="Run benchmarks/NAME.py; `mov3d bench list` names them.")
     bench.add_argument("name", metavar="NAME")
     bench.add_argument("bench_args", nargs=argparse.REMAINDER, help="passed to the benchmark")
     bench.set_defaults(func=cmd_bench)
+
+
+# -- parser ---------------------------------------------------------------------------------------
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="mov3d",
+        description="Reconstruct the 3D shape and material of sounding objects from video frames and "
+                    "impact sounds (3D-MOV), and make the data to train it.",
+        epilog="Run `mov3d COMMAND --help` for a command's options.")
+    parser.add_argument("--version", action="version", version=f"mov3d {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    # each command's arguments stand next to the command (in --help order)
+    for add in (_add_demo, _add_shapes, _add_voxelize, _add_sound, _add_synth, _add_view, _add_train, _add_eval,
+                _add_experiments, _add_track, _add_reconstruct, _add_train_tracker, _add_model, _add_bench):
+        add(sub)
     return parser
 
 

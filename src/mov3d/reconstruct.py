@@ -86,7 +86,7 @@ def _object_audio(video: Path, tracks, meta: dict | None):
 
     if meta is None:
         return {}, {}
-    from mov3d.tracking.evaluate import match_tracks
+    from mov3d.tracking.mot import match_tracks
     from mov3d.tracking.tracks import from_meta
 
     labels = {t.id: t.label for t in tracks.tracks if t.label} if tracks.tracker == "gt" else match_tracks(

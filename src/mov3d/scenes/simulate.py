@@ -57,6 +57,18 @@ class Simulation:
     timings: dict = field(default_factory=dict)
 
 
+def import_mujoco():
+    """The ``mujoco`` module, its GL backend chosen first: MuJoCo picks it when first imported, and
+    without a display EGL renders on the CPU (a user's own ``MUJOCO_GL``, e.g. osmesa, is kept).
+    Set here, where MuJoCo is needed, not when mov3d is imported."""
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import mujoco
+
+    return mujoco
+
+
 def simulate(xml: str, n_objects: int, *, duration_s: float, fps: int, width: int, height: int,
              jump_ratio: float = 3.0, window_s: float = 0.01, cooldown_s: float = 0.03,
              min_impulse_ns: float = 1e-5, render: bool = True,
@@ -68,7 +80,7 @@ def simulate(xml: str, n_objects: int, *, duration_s: float, fps: int, width: in
     """
     import time
 
-    import mujoco  # MUJOCO_GL was set by mov3d.scenes (this package's __init__)
+    mujoco = import_mujoco()
 
     try:
         model = mujoco.MjModel.from_xml_string(xml)

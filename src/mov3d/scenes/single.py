@@ -71,7 +71,9 @@ def _outward_normal(occ: np.ndarray, voxel: np.ndarray) -> np.ndarray:
 
 def generate_single(config: SingleConfig, seed: int) -> dict:
     """Draw and render one single-view sample (nothing is written)."""
-    import mujoco
+    from mov3d.scenes.simulate import import_mujoco
+
+    mujoco = import_mujoco()
 
     config.validate()
     rng = np.random.default_rng(seed)

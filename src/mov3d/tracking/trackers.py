@@ -73,7 +73,7 @@ def track_video(video: str | os.PathLike, tracker: str = "avot", *, weights: str
         notes.append("the video has no audio track: visual-only tracking")
     if tracker == "avot-noaudio":
         use_audio = False
-    from mov3d.tracking.train import load_detector
+    from mov3d.tracking.detector_training import load_detector
 
     detector = load_detector(weights or default_weights(use_audio and tracker != "avot-noaudio"))
     if tracker == "opencv":

@@ -1,8 +1,10 @@
 """Training the AVOT-style detector on a scene dataset (``mov3d train-tracker``).
 
-Adam, a fixed seed, horizontal-flip augmentation; each epoch is validated by the detection F1 at
-IoU 0.5 (score threshold 0.5). The run folder holds ``config.json``, ``log.csv`` and
-``detector.pt`` (constructor arguments + weights, loadable with ``weights_only=True``).
+Adam with a one-cycle schedule, a fixed seed, horizontal-flip augmentation; each epoch is validated
+by the detection F1 at IoU 0.5 (score threshold 0.5). The run folder holds ``config.json``,
+``env.json`` (git commit, versions), ``log.csv``, ``checkpoints/last.pt`` (weights, optimizer and
+schedule after each epoch: rerunning the same command resumes there and ends where an uninterrupted
+run does) and ``detector.pt`` (constructor arguments + weights, loadable with ``weights_only=True``).
 """
 
 from __future__ import annotations
@@ -74,13 +76,13 @@ def _matched_pairs(iou: np.ndarray, threshold: float) -> int:
 
 
 def train_detector(config: DetectorConfig, out: str | os.PathLike, *, progress: bool = True) -> dict:
-    """Train and save ``out/detector.pt``; returns the last validation figures."""
+    """Train (or resume) and save ``out/detector.pt``; returns the last validation figures."""
     import torch
-    from tqdm import tqdm
 
+    from mov3d.config import run_environment
     from mov3d.fileio import atomic_file
     from mov3d.tracking.data import DetectionDataset
-    from mov3d.tracking.detector import AVOTDetector, detection_loss
+    from mov3d.tracking.detector import AVOTDetector
 
     config.validate()
     out = Path(out)
@@ -95,39 +97,71 @@ def train_detector(config: DetectorConfig, out: str | os.PathLike, *, progress: 
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
     steps = config.epochs * -(-len(train) // config.batch_size)
     schedule = torch.optim.lr_scheduler.OneCycleLR(optimizer, config.lr, total_steps=steps, pct_start=0.15)
+    start, metrics = _resume(out / "checkpoints" / "last.pt", config, model, optimizer, schedule)
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(json.dumps(asdict(config), indent=2) + "\n")
-    metrics: dict = {}
-    with open(out / "log.csv", "w", newline="") as fh:
-        log = csv.writer(fh)
-        log.writerow(["epoch", "train_loss", "precision", "recall", "f1"])
-        for epoch in range(config.epochs):
-            train.set_epoch(epoch)
-            loader = torch.utils.data.DataLoader(train, config.batch_size, shuffle=True,
-                                                 generator=torch.Generator().manual_seed(config.seed * 100 + epoch))
-            model.train()
-            total = count = 0.0
-            bar = tqdm(loader, desc=f"detector {epoch + 1}/{config.epochs}", disable=not progress)
-            for batch in bar:
-                parts = detection_loss(model(batch["image"], batch["audio"]), batch["labels"], batch["targets"])
-                loss = parts["objectness"] + parts["box"]
-                if not torch.isfinite(loss):
-                    raise MovError(f"the detector loss became {loss.item()} in epoch {epoch + 1}; lower --lr")
-                optimizer.zero_grad()
-                loss.backward()
-                optimizer.step()
-                schedule.step()
-                total += loss.item() * len(batch["image"])
-                count += len(batch["image"])
-                bar.set_postfix(loss=f"{loss.item():.3f}")
-            metrics = detection_f1(model, val) if val is not None else {}
-            log.writerow([epoch + 1, round(total / max(count, 1), 5), *[round(metrics.get(k, float("nan")), 4)
-                                                                       for k in ("precision", "recall", "f1")]])
-            fh.flush()
+    (out / "env.json").write_text(json.dumps(run_environment(), indent=2) + "\n")
+    log_path = out / "log.csv"
+    if start == 0 or not log_path.is_file():
+        log_path.write_text("epoch,train_loss,precision,recall,f1\n")
+    for epoch in range(start, config.epochs):
+        train_loss = _detector_epoch(model, train, optimizer, schedule, config, epoch, progress)
+        metrics = detection_f1(model, val) if val is not None else {}
+        with open(log_path, "a", newline="") as fh:
+            csv.writer(fh).writerow([epoch + 1, round(train_loss, 5), *[round(metrics.get(k, float("nan")), 4)
+                                                                        for k in ("precision", "recall", "f1")]])
+        with atomic_file(out / "checkpoints" / "last.pt") as tmp:
+            torch.save({"config": asdict(config), "epoch": epoch + 1, "metrics": metrics,
+                        "state_dict": model.state_dict(), "optimizer": optimizer.state_dict(),
+                        "schedule": schedule.state_dict()}, tmp)
     with atomic_file(out / "detector.pt") as tmp:
         torch.save({"kind": "mov3d-detector", "args": model.constructor_args(), "config": asdict(config),
                     "metrics": metrics, "state_dict": model.state_dict()}, tmp)
     return metrics
+
+
+def _resume(path: Path, config: DetectorConfig, model, optimizer, schedule) -> tuple[int, dict]:
+    """The epoch to start from (0, or the last finished one's count) and its metrics, with the
+    weights, optimizer and schedule restored from ``path`` when it exists."""
+    if not path.is_file():
+        return 0, {}
+    from mov3d.fileio import load_torch_file
+
+    ckpt = load_torch_file(path, "detector checkpoint")
+    if ckpt.get("config") != asdict(config):
+        raise MovError(f"{path} belongs to a run with another config ({ckpt.get('config')}); use a new --out")
+    model.load_state_dict(ckpt["state_dict"])
+    optimizer.load_state_dict(ckpt["optimizer"])
+    schedule.load_state_dict(ckpt["schedule"])
+    return int(ckpt["epoch"]), dict(ckpt.get("metrics") or {})
+
+
+def _detector_epoch(model, train, optimizer, schedule, config: DetectorConfig, epoch: int, progress: bool) -> float:
+    """One epoch; returns the mean training loss per image."""
+    import torch
+    from tqdm import tqdm
+
+    from mov3d.tracking.detector import detection_loss
+
+    train.set_epoch(epoch)
+    loader = torch.utils.data.DataLoader(train, config.batch_size, shuffle=True,
+                                         generator=torch.Generator().manual_seed(config.seed * 100 + epoch))
+    model.train()
+    total = count = 0.0
+    bar = tqdm(loader, desc=f"detector {epoch + 1}/{config.epochs}", disable=not progress)
+    for batch in bar:
+        parts = detection_loss(model(batch["image"], batch["audio"]), batch["labels"], batch["targets"])
+        loss = parts["objectness"] + parts["box"]
+        if not torch.isfinite(loss):
+            raise MovError(f"the detector loss became {loss.item()} in epoch {epoch + 1}; lower --lr")
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        schedule.step()
+        total += loss.item() * len(batch["image"])
+        count += len(batch["image"])
+        bar.set_postfix(loss=f"{loss.item():.3f}")
+    return total / max(count, 1)
 
 
 def load_detector(path: str | os.PathLike):
