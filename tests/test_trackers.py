@@ -12,8 +12,8 @@ from mov3d.scenes.sample import SceneConfig
 from mov3d.scenes.video import write_video
 from mov3d.tracking.boxes import corners, iou_matrix
 from mov3d.tracking.detector import AVOTDetector, detection_loss, match_anchors
-from mov3d.tracking.trackers import track_video
 from mov3d.tracking.detector_training import DetectorConfig, load_detector, train_detector
+from mov3d.tracking.trackers import track_video
 
 
 @pytest.fixture(scope="module")

@@ -60,13 +60,23 @@ def cmd_shapes_make(args) -> int:
     return 0
 
 
+def _group(sub, name: str, help: str, description: str | None = None):
+    """A command with subcommands (``mov3d NAME SUBCOMMAND``): the subcommands' parser factory."""
+    group = sub.add_parser(name, help=help, description=description or help)
+    return group.add_subparsers(dest=f"{name}_command", metavar="SUBCOMMAND", required=True)
+
+
+def _listing(group, name: str, help: str, func) -> None:
+    """A subcommand that prints a table, or JSON with ``--json``."""
+    p = group.add_parser(name, help=help)
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=func)
+
+
 def _add_shapes(sub) -> None:
-    shapes = sub.add_parser("shapes", help="procedural shape categories",
-                            description="List the procedural categories or make one shape.")
-    shapes_sub = shapes.add_subparsers(dest="shapes_command", metavar="SUBCOMMAND", required=True)
-    lst = shapes_sub.add_parser("list", help="name the categories")
-    lst.add_argument("--json", action="store_true", help="print JSON")
-    lst.set_defaults(func=cmd_shapes_list)
+    shapes_sub = _group(sub, "shapes", "procedural shape categories", "List the procedural categories or make one "
+                        "shape.")
+    _listing(shapes_sub, "list", "name the categories", cmd_shapes_list)
     make = shapes_sub.add_parser("make", help="make one shape: voxels.npz, mesh.ply, preview.png",
                                  description="Draw a shape of CATEGORY from SEED and write DIR/voxels.npz, "
                                              "DIR/mesh.ply (metres), DIR/preview.png and DIR/shape.json.")
@@ -264,12 +274,9 @@ def cmd_sound_hit(args) -> int:
 
 
 def _add_sound(sub) -> None:
-    sound = sub.add_parser("sound", help="modal analysis and impact sounds",
-                           description="Modes of a voxel object, impact sounds from them, the material table.")
-    sound_sub = sound.add_subparsers(dest="sound_command", metavar="SUBCOMMAND", required=True)
-    mats = sound_sub.add_parser("materials", help="the material table with sources")
-    mats.add_argument("--json", action="store_true", help="print JSON")
-    mats.set_defaults(func=cmd_sound_materials)
+    sound_sub = _group(sub, "sound", "modal analysis and impact sounds", "Modes of a voxel object, impact sounds "
+                       "from them, the material table.")
+    _listing(sound_sub, "materials", "the material table with sources", cmd_sound_materials)
     modes = sound_sub.add_parser("modes", help="modal analysis of a voxel file -> MODES.npz",
                                  description="Hex8 FEM modal analysis (free-free) of VOXELS (.npz or .binvox); "
                                              "keeps the modes in 20 Hz-20 kHz. Solves are cached by content.")
@@ -405,11 +412,10 @@ def cmd_model_summary(args) -> int:
 
 
 def _add_model(sub) -> None:
-    model = sub.add_parser("model", help="the networks: parameter counts and FLOPs")
-    model_sub = model.add_subparsers(dest="model_command", metavar="SUBCOMMAND", required=True)
+    model_sub = _group(sub, "model", "the networks: parameter counts and FLOPs")
     msum = model_sub.add_parser("summary", help="parameters and FLOPs of every model at a preset")
     msum.add_argument("preset", metavar="PRESET", help="3d-mov or tiny")
-    msum.add_argument("--json", action="store_true")
+    msum.add_argument("--json", action="store_true", help="print JSON")
     msum.set_defaults(func=cmd_model_summary)
 
 

@@ -136,6 +136,46 @@ def _banded_top(t: np.ndarray, bandwidth: int, count: int) -> tuple[np.ndarray, 
     return mu[::-1], y[:, ::-1]
 
 
+class _KrylovBasis:
+    """An M-orthonormal basis V (n, cols) with M V beside it, in column-major arrays that grow by half
+    when full (to at most ``limit`` columns), and T = Vᵀ M Op V, filled block by block."""
+
+    def __init__(self, n: int, capacity: int, limit: int, block: int):
+        self.n, self.limit, self.block, self.cols = n, limit, block, 0
+        self.v = np.empty((n, capacity), order="F")
+        self.mv = np.empty_like(self.v)
+        self.t = np.zeros((capacity + block, capacity + block))
+
+    def append(self, q: np.ndarray, mq: np.ndarray) -> slice:
+        """Add the columns q (n, b) and M q; returns their slice."""
+        b = q.shape[1]
+        if self.cols + b > self.v.shape[1]:
+            self._grow(self.cols + b)
+        self.v[:, self.cols:self.cols + b] = q
+        self.mv[:, self.cols:self.cols + b] = mq
+        self.cols += b
+        return slice(self.cols - b, self.cols)
+
+    def _grow(self, need: int) -> None:
+        size = min(self.limit, max(need, int(1.5 * self.v.shape[1])))
+        for name in ("v", "mv"):
+            new = np.empty((self.n, size), order="F")
+            new[:, :self.cols] = getattr(self, name)[:, :self.cols]
+            setattr(self, name, new)
+        t = np.zeros((size + self.block, size + self.block))
+        t[: self.t.shape[0], : self.t.shape[1]] = self.t
+        self.t = t
+
+
+def _rayleigh_ritz(k: sp.spmatrix, m: sp.spmatrix, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rayleigh quotients θ (k,) of the Ritz vectors x (n, k) — their error is of the order of the
+    residual squared — and the relative residuals ``||K x - θ M x|| / (θ ||M x||)`` (k,)."""
+    kx, mx = k @ x, m @ x
+    theta = np.einsum("ij,ij->j", x, kx) / np.einsum("ij,ij->j", x, mx)
+    res = np.linalg.norm(kx - mx * theta, axis=0) / (np.abs(theta) * np.linalg.norm(mx, axis=0))
+    return theta, x, res
+
+
 def lowest_modes(k: sp.spmatrix, m: sp.spmatrix, n_modes: int, *, deflate: np.ndarray | None = None,
                  sigma: float | None = None, block: int = 16, tol: float = 1e-5, max_columns: int | None = None,
                  factorization: str = "auto", seed: int = 0, factor_threads: int | None = None) -> EigenResult:
@@ -195,41 +235,21 @@ def lowest_modes(k: sp.spmatrix, m: sp.spmatrix, n_modes: int, *, deflate: np.nd
     # is M-orthonormal; T = Vᵀ M Op V (block tridiagonal in exact arithmetic) is filled from the
     # orthogonalisation coefficients, so Rayleigh-Ritz costs no products with K. Op's eigenvalues
     # μ = 1 / (λ - σ), so λ = σ + 1 / μ, and the lowest λ are the largest μ.
-    capacity = min(max_columns + block, 6 * n_modes + 2 * block)
-    v = np.empty((n, capacity), order="F")
-    mv = np.empty_like(v)
-    t = np.zeros((capacity + block, capacity + block))
-
-    def grow(need: int) -> None:
-        nonlocal v, mv, t
-        size = min(max_columns + block, max(need, int(1.5 * v.shape[1])))
-        for name in ("v", "mv"):
-            old = v if name == "v" else mv
-            new = np.empty((n, size), order="F")
-            new[:, :cols] = old[:, :cols]
-            if name == "v":
-                v = new
-            else:
-                mv = new
-        t_new = np.zeros((size + block, size + block))
-        t_new[: t.shape[0], : t.shape[1]] = t
-        t = t_new
-
+    basis = _KrylovBasis(n, min(max_columns + block, 6 * n_modes + 2 * block), max_columns + block, block)
     q0 = _m_orthonormalize(project(rng.standard_normal((n, block))), m)
-    cols = q0.shape[1]
-    v[:, :cols] = q0
-    mv[:, :cols] = m @ q0
-    last = slice(0, cols)
+    last = basis.append(q0, m @ q0)
     while True:
         clock = time.perf_counter()
-        w = project(solve(mv[:, last]))
+        w = project(solve(basis.mv[:, last]))
         solves += 1
         seconds["solve"] += time.perf_counter() - clock
         clock = time.perf_counter()
-        coeff = mv[:, :cols].T @ w
-        w -= v[:, :cols] @ coeff
-        again = mv[:, :cols].T @ w  # classical Gram-Schmidt twice ("twice is enough")
-        w -= v[:, :cols] @ again
+        cols = basis.cols
+        v, mv, t = basis.v[:, :cols], basis.mv[:, :cols], basis.t
+        coeff = mv.T @ w
+        w -= v @ coeff
+        again = mv.T @ w  # classical Gram-Schmidt twice ("twice is enough")
+        w -= v @ again
         w = project(w)
         q, s_factor = _m_orthonormalize(w, m, return_factor=True)
         b = q.shape[1]
@@ -237,30 +257,22 @@ def lowest_modes(k: sp.spmatrix, m: sp.spmatrix, n_modes: int, *, deflate: np.nd
         t[cols:cols + b, last] = s_factor
         seconds["orthogonalize"] += time.perf_counter() - clock
         clock = time.perf_counter()
+        exhausted = cols + b > max_columns or b == 0
         if cols >= min(2 * n_modes + block, max_columns - block):  # no pair converges much earlier
             mu, y = _banded_top(t[:cols, :cols], 2 * block, n_modes)
             mu, y = mu[::-1], y[:, ::-1]  # largest μ first = lowest λ
             # ||Op x - μ x||_M for Ritz vector x = V y is ||S y_last|| (the next block's coupling).
             estimate = np.linalg.norm(s_factor @ y[last, :], axis=0) / np.abs(mu)
-            if np.all(estimate < 0.1 * tol) or cols + b > max_columns or b == 0:
-                x = v[:, :cols] @ y
-                kx, mx = k @ x, m @ x
-                # Rayleigh quotients of the Ritz vectors: their error is of the order of res².
-                theta = np.einsum("ij,ij->j", x, kx) / np.einsum("ij,ij->j", x, mx)
-                res = np.linalg.norm(kx - mx * theta, axis=0) / (np.abs(theta) * np.linalg.norm(mx, axis=0))
+            if np.all(estimate < 0.1 * tol) or exhausted:
+                theta, x, res = _rayleigh_ritz(k, m, v @ y)
                 seconds["ritz"] += time.perf_counter() - clock
                 if np.all(res < tol):
                     order = np.argsort(theta)
                     return EigenResult(theta[order], x[:, order], res[order], solves, cols, used, seconds)
-                if cols + b > max_columns or b == 0:
+                if exhausted:
                     raise MovError(f"modal solve did not converge in {cols} basis vectors (worst residual "
                                    f"{res.max():.2e}); the shape may have many near-zero modes (loose parts)")
         seconds["ritz"] += time.perf_counter() - clock
         if b == 0:
             raise MovError("the Krylov space stopped growing before the modes converged")
-        if cols + b > v.shape[1]:
-            grow(cols + b)
-        v[:, cols:cols + b] = q
-        mv[:, cols:cols + b] = m @ q
-        last = slice(cols, cols + b)
-        cols += b
+        last = basis.append(q, m @ q)

@@ -33,34 +33,34 @@ LOUDNESS_REFS = ("clip", "frames")
 
 @dataclass(frozen=True)
 class InputSpec:
-    """What the network's inputs are made of (the paper's settings by default).
-
-    Attributes:
-        crop_size: crops and views are ``crop_size``² pixels (the paper: 84).
-        channels: 1, grayscale (ITU-R 601 luma); the only layout implemented so far.
-        sr: audio is resampled to this rate, Hz (44.1 kHz, as the data is made).
-        n_mels, n_steps: a patch is ``n_mels`` mel bands × ``n_steps`` STFT windows (64 × 25).
-        window_s, overlap: a frame's patch: windows of ``window_s`` seconds stepping by
-            ``(1 - overlap) window_s``, centred on the frame's time (0.03 s, 25%).
-        fmin, fmax: mel band edges, Hz (``fmax`` None: sr / 2).
-        top_db: dynamic range mapped to [0, 1].
-        loudness_ref: the 0 dB of a signal's patches — ``"clip"``: the loudest mel bin of any
-            ``window_s`` window of the whole signal (on a half-window grid), so a frame's patch does not
-            depend on which frames are asked for; ``"frames"``: the loudest bin of the patches at every
-            frame of the video (what models saved before the spec existed were trained with).
-    """
+    """What the network's inputs are made of (the paper's settings by default); each field's
+    docstring says what it sets."""
 
     crop_size: int = 84
+    """Crops and views are ``crop_size``² pixels (the paper: 84)."""
     channels: int = 1
+    """1: grayscale (ITU-R 601 luma), the only layout implemented so far."""
     sr: int = 44100
+    """Audio is resampled to this rate, Hz (44.1 kHz, as the data is made)."""
     n_mels: int = 64
+    """Mel bands of a patch (the paper's 64 × 25 patches)."""
     n_steps: int = 25
+    """STFT windows of a patch."""
     window_s: float = 0.03
+    """A frame's patch: windows of ``window_s`` seconds, centred on the frame's time (the paper: 0.03)."""
     overlap: float = 0.25
+    """The windows step by ``(1 - overlap) window_s`` (the paper: 25% overlap)."""
     fmin: float = 0.0
+    """Lowest mel band edge, Hz."""
     fmax: float | None = None
+    """Highest mel band edge, Hz (None: sr / 2)."""
     top_db: float = 80.0
+    """Dynamic range mapped to [0, 1]."""
     loudness_ref: str = "clip"
+    """The 0 dB of a signal's patches — ``"clip"``: the loudest mel bin of any ``window_s`` window of
+    the whole signal (on a half-window grid), so a frame's patch does not depend on which frames are
+    asked for; ``"frames"``: the loudest bin of the patches at every frame of the video (what models
+    saved before the spec existed were trained with)."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.crop_size, int) or not 16 <= self.crop_size <= 512:
