@@ -210,6 +210,21 @@ def test_npz_bad_input(tmp_path, rng):
         VoxelGrid.load(tmp_path / "missing.npz")
     with pytest.raises(VoxelFormatError, match="unknown voxel format"):
         load_voxels(tmp_path / "g.vox")
+    # a plain .npy under an .npz name, a directory, a damaged member, a complex size: each our error
+    np.save(tmp_path / "plain.npy", np.zeros((8, 8, 8), bool))
+    (tmp_path / "plain.npy").rename(tmp_path / "plain.npz")
+    with pytest.raises(VoxelFormatError, match="single .npy array"):
+        VoxelGrid.load(tmp_path / "plain.npz")
+    (tmp_path / "dir.npz").mkdir()
+    with pytest.raises(VoxelFormatError, match="not found"):
+        VoxelGrid.load(tmp_path / "dir.npz")
+    at = raw.index(b"occupancy.npy") + 200  # inside the compressed member's data
+    (tmp_path / "z.npz").write_bytes(raw[:at] + bytes(b ^ 0xFF for b in raw[at:at + 16]) + raw[at + 16:])
+    with pytest.raises(VoxelFormatError, match="not a readable"):
+        VoxelGrid.load(tmp_path / "z.npz")
+    np.savez(tmp_path / "c.npz", occupancy=np.zeros((8, 8, 8), bool), size_m=np.array(1 + 2j))
+    with pytest.raises(VoxelFormatError):
+        VoxelGrid.load(tmp_path / "c.npz")
 
 
 def test_voxel_grid_frame():

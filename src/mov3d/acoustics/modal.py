@@ -235,20 +235,15 @@ class ModalModel:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> ModalModel:
-        import zipfile
+        from mov3d.shapes.grid import read_npz
 
-        path = Path(path)
-        if not path.is_file():
-            raise MovError(f"modes file not found: {path}")
+        d = read_npz(path, "modes file")
         try:
-            with np.load(path, allow_pickle=False) as d:
-                occ = d["occupancy"]
-                return cls(d["frequencies_hz"], d["omega"], d["damping"], d["mode_shapes"], d["node_positions_m"],
-                           d["nodes"], get_material(str(d["material"])), float(d["size_m"]), occ.shape[0], occ)
+            occ = d["occupancy"]
+            return cls(d["frequencies_hz"], d["omega"], d["damping"], d["mode_shapes"], d["node_positions_m"],
+                       d["nodes"], get_material(str(d["material"])), float(d["size_m"]), occ.shape[0], occ)
         except KeyError as exc:
             raise MovError(f"{path} is not a modes file written by `mov3d sound modes` (missing {exc})") from None
-        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-            raise MovError(f"{path} is not a readable modes file ({exc})") from None
 
 
 def modal_model(grid: VoxelGrid, material: str | Material, *, size_m: float | None = None,

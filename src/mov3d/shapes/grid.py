@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mov3d.errors import ParameterError, VoxelFormatError
+from mov3d.errors import MovError, ParameterError, VoxelFormatError
 from mov3d.fileio import atomic_file
 
 MIN_RES = 4
@@ -121,24 +121,36 @@ class VoxelGrid:
     @classmethod
     def load(cls, path: str | os.PathLike) -> VoxelGrid:
         """Read a grid written by :meth:`save` (or any ``.npz`` with those keys)."""
-        path = Path(path)
-        if not path.is_file():
-            raise VoxelFormatError(f"voxel file not found: {path}")
+        data = read_npz(path, "voxel file", VoxelFormatError)
+        if "occupancy" not in data:
+            raise VoxelFormatError(f"{path} has no 'occupancy' array (keys: {sorted(data)})")
         try:
-            with np.load(path, allow_pickle=False) as data:
-                if "occupancy" not in data.files:
-                    raise VoxelFormatError(f"{path} has no 'occupancy' array (keys: {data.files})")
-                occ = data["occupancy"]
-                size = float(data["size_m"]) if "size_m" in data.files else 1.0
-                mat = data["material"] if "material" in data.files else None
-        except VoxelFormatError:
-            raise
-        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-            raise VoxelFormatError(f"{path} is not a readable .npz voxel file ({exc})") from exc
+            size = float(data["size_m"]) if "size_m" in data else 1.0
+            return cls(data["occupancy"], size, data.get("material"))
+        except (ParameterError, TypeError, ValueError) as exc:
+            raise VoxelFormatError(f"{path}: {exc}") from None
+
+
+def read_npz(path: str | os.PathLike, what: str, error: type[MovError] = MovError) -> dict[str, np.ndarray]:
+    """Every array of an ``.npz`` file, read eagerly; a missing or unreadable file, a plain ``.npy``
+    or a damaged member raises ``error`` naming ``what`` (never numpy's, zipfile's or zlib's own)."""
+    import zlib
+
+    path = Path(path)
+    if not path.is_file():
+        raise error(f"{what} not found: {path}")
+    damaged = (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error, NotImplementedError)
+    try:
+        data = np.load(path, allow_pickle=False)
+    except damaged as exc:
+        raise error(f"{path} is not a readable .npz {what} ({exc})") from None
+    if not isinstance(data, np.lib.npyio.NpzFile):
+        raise error(f"{path} is a single .npy array, not an .npz {what}")
+    with data:
         try:
-            return cls(occ, size, mat)
-        except ParameterError as exc:
-            raise VoxelFormatError(f"{path}: {exc}") from exc
+            return {name: data[name] for name in data.files}
+        except damaged as exc:
+            raise error(f"{path} is not a readable .npz {what} ({exc})") from None
 
 
 def write_npz(path: str | os.PathLike, arrays: dict[str, np.ndarray]) -> None:
