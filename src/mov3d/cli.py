@@ -589,24 +589,30 @@ def cmd_track(args) -> int:
     return 0
 
 
-def _add_track(sub) -> None:
+def _video_arguments(parser, video_help: str) -> None:
+    """What every command that tracks a video takes: the video, --out, the tracker and its weights,
+    the frame size, --quiet."""
     from mov3d.tracking.trackers import TRACKERS
 
+    parser.add_argument("video", metavar="VIDEO", help=video_help)
+    parser.add_argument("--out", required=True, help="output folder")
+    parser.add_argument("--tracker", default="avot", choices=TRACKERS,
+                        help="avot (audio-visual detector + association, default), avot-noaudio, opencv (CSRT), "
+                             "gt (a generated sample's own boxes)")
+    parser.add_argument("--weights", default=None, help="detector weights (default: the shipped ones)")
+    parser.add_argument("--max-side", type=int, default=1024, help="downscale frames to at most this many pixels")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _add_track(sub) -> None:
     trk = sub.add_parser("track", help="find and follow the objects of a video -> tracks (MOT text, JSON, PNG)",
                          description="Track every object of VIDEO. Writes OUT/tracks.txt (MOTChallenge), "
                                      "tracks.json, tracks.png (frames with boxes), summary.json (with the impact "
                                      "onsets assigned to tracks, and CLEAR-MOT figures when VIDEO is a generated "
                                      "sample with meta.json).")
-    trk.add_argument("video", metavar="VIDEO", help="any video PyAV reads (mp4, mkv, webm, mov, ...)")
-    trk.add_argument("--tracker", default="avot", choices=TRACKERS,
-                     help="avot (audio-visual detector + association, default), avot-noaudio, opencv (CSRT), "
-                          "gt (a generated sample's own boxes)")
-    trk.add_argument("--out", required=True, help="output folder")
-    trk.add_argument("--weights", default=None, help="detector weights (default: the shipped ones)")
+    _video_arguments(trk, "any video PyAV reads (mp4, mkv, webm, mov, ...)")
     trk.add_argument("--no-audio", action="store_true", help="ignore the soundtrack")
     trk.add_argument("--score", type=float, default=0.5, help="detection score threshold (default 0.5)")
-    trk.add_argument("--max-side", type=int, default=1024, help="downscale frames to at most this many pixels")
-    trk.add_argument("--quiet", action="store_true")
     trk.set_defaults(func=cmd_track)
 
 
@@ -630,21 +636,14 @@ def cmd_reconstruct(args) -> int:
 
 
 def _add_reconstruct(sub) -> None:
-    from mov3d.tracking.trackers import TRACKERS
-
     rec = sub.add_parser("reconstruct", help="video -> per-object voxels, mesh, material + report.html",
                          description="Track the objects of VIDEO, reconstruct each with 3D-MOV and write "
                                      "OUT/objK.npz (occupancy probabilities), objK.ply (mesh), result.json and "
                                      "report.html (opens offline in a browser).")
-    rec.add_argument("video", metavar="VIDEO", help="any video PyAV reads; its soundtrack is used when present")
-    rec.add_argument("--out", required=True, help="output folder")
+    _video_arguments(rec, "any video PyAV reads; its soundtrack is used when present")
     rec.add_argument("--model", default=None, help="a 3D-MOV checkpoint (default: the shipped AV model)")
-    rec.add_argument("--tracker", default="avot", choices=TRACKERS)
-    rec.add_argument("--weights", default=None, help="detector weights (default: the shipped ones)")
     rec.add_argument("--threshold", type=float, default=None,
                      help="occupancy threshold for the mesh (default: the model's, chosen on validation data)")
-    rec.add_argument("--max-side", type=int, default=1024, help="downscale frames to at most this many pixels")
-    rec.add_argument("--quiet", action="store_true")
     rec.set_defaults(func=cmd_reconstruct)
 
 
