@@ -27,6 +27,8 @@ def test_eval_report(data_root, tmp_path):
                     progress=False)
     assert main(["eval", "--run", str(tmp_path / "run"), "--out", str(tmp_path / "rep")]) == 0
     results = json.loads((tmp_path / "rep" / "results.json").read_text())
+    assert results["protocol"] == "unseen-shape"  # made without a bank: split by shape
+    assert "protocol unseen-shape" in (tmp_path / "rep" / "results.md").read_text().splitlines()[0]
     rows = results["results"]
     assert rows["all"]["n"] == sum(v["n"] for k, v in rows.items() if k.startswith("category/"))
     n_case = sum(rows.get(f"case/{c}", {"n": 0})["n"] for c in ("transparent", "opaque"))

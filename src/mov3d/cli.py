@@ -345,24 +345,39 @@ def cmd_synth(args) -> int:
     if args.materials:
         data["materials"] = args.materials.split(",")
     if args.meshes:
-        data["meshes"] = [str(Path(p).resolve()) for p in args.meshes.split(",")]
+        from mov3d.datasets.bank import mesh_files
+
+        data["meshes"] = mesh_files(args.meshes.split(","))  # files, and the mesh files of folders
+    if args.res is not None:
+        data["res"] = args.res
+    if args.kind != "bank":
+        if args.bank:
+            data["bank"] = str(Path(args.bank).resolve())
+        if args.protocol:
+            data["protocol"] = args.protocol
+    elif args.bank or args.protocol:
+        raise ParameterError("--bank and --protocol are for `synth scenes` and `synth single`")
     config = cls.from_dict(data) if data else cls().validate()
     shard = parse_shard(args.shard)
     summary = synth(args.kind, args.out, n=args.n, seed=args.seed, config=config, workers=args.workers,
                     shard=shard, progress=not args.quiet)
     stages = ", ".join(f"{k[:-2]} {v:.1f} s" for k, v in summary["stage_seconds"].items() if k != "total_s")
     print(f"{summary['made']} samples made, {summary['already_there']} already there, in "
-          f"{summary['seconds']:.1f} s -> {args.out}/")
+          f"{summary['seconds']:.1f} s -> {args.out}/ ({summary['modal_solves']} modal solves)")
+    for path, reason in summary["skipped"].items():
+        print(f"skipped {path}: {reason}")
     if stages:
         print(f"per stage (summed over samples): {stages}")
     return 0
 
 
 def _add_synth(sub) -> None:
-    synth = sub.add_parser("synth", help="generate a dataset: scenes (video) or single (views + sounds)",
+    synth = sub.add_parser("synth", help="generate a dataset: scenes (video), single (views + sounds) or a shape bank",
                            description="Generate, extend or resume a dataset folder (one folder per sample, "
                                        "manifest.json with the config and the split of every sample).")
-    synth.add_argument("kind", choices=["scenes", "single"])
+    synth.add_argument("kind", choices=["scenes", "single", "bank"],
+                       help="scenes (video), single (views + sounds), or bank (shapes made and modally solved "
+                            "once, for scenes and single-view data to draw from)")
     synth.add_argument("--n", type=int, required=True, help="number of samples in the dataset")
     synth.add_argument("--out", required=True, help="dataset folder (new, empty, or this dataset's own)")
     synth.add_argument("--seed", type=int, default=0, help="base seed (default: %(default)s)")
@@ -373,7 +388,15 @@ def _add_synth(sub) -> None:
                        help="scenes: WIDTHxHEIGHT (default 256x256)")
     synth.add_argument("--categories", default=None, help="comma-separated categories (default: all)")
     synth.add_argument("--materials", default=None, help="comma-separated materials")
-    synth.add_argument("--meshes", default=None, help="scenes: comma-separated mesh files drawn beside the categories")
+    synth.add_argument("--meshes", default=None,
+                       help="scenes, bank: comma-separated mesh files or folders of them (OFF/OBJ/PLY/STL) drawn "
+                            "beside the categories; a bank skips (and lists) the files it cannot use")
+    synth.add_argument("--res", type=_res, default=None, help="voxels per side (default 32)")
+    synth.add_argument("--bank", default=None, help="scenes, single: draw the shapes from this bank (no modal "
+                                                    "solve when it is warm)")
+    synth.add_argument("--protocol", choices=["unseen-shape", "seen-shape"], default=None,
+                       help="with --bank: unseen-shape (default; no shape in two splits) or seen-shape "
+                            "(Sound20K's: every split draws from all the bank's shapes; split by scene)")
     synth.add_argument("--config", default=None, help="a JSON file of config fields (flags override it)")
     synth.add_argument("--workers", type=int, default=1, help="processes (default: %(default)s)")
     synth.add_argument("--shard", default="0/1", help="make only samples with index %% N == i (default 0/1)")

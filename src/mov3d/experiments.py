@@ -115,7 +115,8 @@ def run_experiments(out: str | os.PathLike, *, single: str | None = None, scenes
             write_eval_report(out / "eval" / setting / method, evaluation)  # per-run tables, bars, gallery
             summary = evaluation["results"]["all"]
             t = evaluation["threshold"]
-            row = {"setting": setting, "method": method, "views": views, "threshold": t,
+            row = {"setting": setting, "method": method, "protocol": evaluation["protocol"], "views": views,
+                   "threshold": t,
                    "iou": summary[f"iou@{t:g}"], "iou@0.3": summary["iou@0.3"], "iou@0.4": summary["iou@0.4"],
                    "bce": summary["bce"], "material_accuracy": summary.get("material_accuracy"),
                    "paper_iou": PAPER.get((setting, method)), "test_items": summary["n"],
@@ -154,18 +155,19 @@ def _write(out: Path, rows: list[dict], notes: list[str]) -> None:
     (out).mkdir(parents=True, exist_ok=True)
     with atomic_file(out / "results.json") as tmp:
         tmp.write_text(json.dumps({"rows": rows, "notes": notes}, indent=1) + "\n")
-    keys = ["setting", "method", "views", "threshold", "iou", "iou@0.3", "iou@0.4", "bce", "material_accuracy",
-            "paper_iou", "test_items"]
+    keys = ["setting", "method", "protocol", "views", "threshold", "iou", "iou@0.3", "iou@0.4", "bce",
+            "material_accuracy", "paper_iou", "test_items"]
     with atomic_file(out / "results.csv") as tmp, open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(keys)
         for r in rows:
-            w.writerow([r[k] if r[k] is not None else "" for k in keys])
-    lines = ["| setting | method | IoU (val-chosen t) | t | IoU@0.3 | IoU@0.4 | BCE | material acc. | paper IoU |",
-             "|---|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        lines.append(f"| {r['setting']} | {r['method']} | {f(r['iou'])} | {f(r['threshold'])} | {f(r['iou@0.3'])} | "
-                     f"{f(r['iou@0.4'])} | {f(r['bce'])} | {f(r['material_accuracy'])} | {f(r['paper_iou'])} |")
+            w.writerow([r.get(k) if r.get(k) is not None else "" for k in keys])
+    lines = ["| setting | method | protocol | IoU (val-chosen t) | t | IoU@0.3 | IoU@0.4 | BCE | material acc. | "
+             "paper IoU |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:  # rows of runs before protocols were recorded are unseen-shape (split by shape)
+        lines.append(f"| {r['setting']} | {r['method']} | {r.get('protocol', 'unseen-shape')} | {f(r['iou'])} | "
+                     f"{f(r['threshold'])} | {f(r['iou@0.3'])} | {f(r['iou@0.4'])} | {f(r['bce'])} | "
+                     f"{f(r['material_accuracy'])} | {f(r['paper_iou'])} |")
     case_keys = sorted({k for r in rows for k in r["cases"]})
     lines += ["", "IoU by case (the paper says sound helps for hollow/concave, transparent and occluded objects):",
               "", "| setting | method | " + " | ".join(case_keys) + " |", "|---|---|" + "---|" * len(case_keys)]

@@ -211,6 +211,7 @@ class ModalModel:
     size_m: float
     res: int
     occupancy: np.ndarray
+    stats: dict = field(default_factory=dict)  # the shape solve's statistics ("cached" when read from the cache)
 
     @property
     def n_modes(self) -> int:
@@ -272,4 +273,4 @@ def modal_model(grid: VoxelGrid, material: str | Material, *, size_m: float | No
     keep = under & (f_d >= lo) & (f_d <= hi)
     shapes = base.shapes[:, :, keep].astype(np.float64) / np.sqrt(mat.density_kg_m3 * h**3)
     return ModalModel(f_d[keep], omega[keep], d[keep], shapes, (base.nodes / grid.res - 0.5) * size,
-                      base.nodes, mat, size, grid.res, grid.occupancy)
+                      base.nodes, mat, size, grid.res, grid.occupancy, dict(base.stats))

@@ -1,4 +1,5 @@
-"""``mov3d synth``: generate, extend and resume scene and single-view datasets.
+"""``mov3d synth``: generate, extend and resume scene and single-view datasets and shape banks
+(:mod:`mov3d.datasets.bank`).
 
 A dataset folder holds ``manifest.json`` (kind, generator version, config, base seed, and the split
 of every sample) and one folder per sample, ``scene_000123`` or ``shape_000123``. Sample ``i`` is
@@ -20,17 +21,36 @@ from mov3d.errors import MovError, ParameterError
 from mov3d.fileio import atomic_file
 from mov3d.scenes.sample import GENERATOR_VERSION, SceneConfig, _scene_split, sample_seed
 
-KINDS = ("scenes", "single")
+KINDS = ("scenes", "single", "bank")
 
 
 def _config_class(kind: str):
+    from mov3d.datasets.bank import BankConfig
     from mov3d.scenes.single import SingleConfig
 
-    return SceneConfig if kind == "scenes" else SingleConfig
+    return {"scenes": SceneConfig, "single": SingleConfig, "bank": BankConfig}[kind]
 
 
-def sample_name(kind: str, index: int) -> str:
+def sample_name(kind: str, index: int, n: int = 0) -> str:
+    """A sample's folder name (a bank's entries ``n`` and after are its mesh files)."""
+    if kind == "bank":
+        from mov3d.datasets.bank import entry_name
+
+        return entry_name(index, n)
     return f"{'scene' if kind == 'scenes' else 'shape'}_{index:06d}"
+
+
+def _count(kind: str, n: int, config) -> int:
+    """How many samples a dataset of ``n`` lists (a bank: its ``n`` shapes and every mesh file)."""
+    return n + len(config.meshes) if kind == "bank" else n
+
+
+def _split(kind: str, config, seed: int, index: int, n: int) -> str:
+    if kind == "bank":
+        from mov3d.datasets.bank import draw_entry
+
+        return draw_entry(config, seed, index, n)["split"]
+    return _scene_split(np.random.default_rng(sample_seed(seed, index)), config.split_fractions)
 
 
 def parse_shard(text: str) -> tuple[int, int]:
@@ -49,8 +69,7 @@ def prepare(out: Path, kind: str, n: int, seed: int, config) -> dict:
         raise ParameterError(f"kind must be one of {KINDS}, got {kind!r}")
     if n < 1:
         raise ParameterError(f"--n must be at least 1, got {n}")
-    splits = {sample_name(kind, i): _scene_split(np.random.default_rng(sample_seed(seed, i)),
-                                                 config.split_fractions) for i in range(n)}
+    splits = {sample_name(kind, i, n): _split(kind, config, seed, i, n) for i in range(_count(kind, n, config))}
     manifest = {"kind": kind, "generator_version": GENERATOR_VERSION, "seed": int(seed), "n": int(n),
                 "config": config.to_dict(), "splits": splits}
     path = out / "manifest.json"
@@ -83,13 +102,22 @@ def prepare(out: Path, kind: str, n: int, seed: int, config) -> dict:
     return manifest
 
 
-def _make_one(job: tuple[str, str, dict, int, int]) -> dict:
-    kind, out, config_dict, seed, index = job
+def _make_one(job: tuple[str, str, dict, int, int, int]) -> dict:
+    kind, out, config_dict, seed, index, n = job
     config = _config_class(kind).from_dict(config_dict)
-    target = Path(out) / sample_name(kind, index)
+    target = Path(out) / sample_name(kind, index, n)
     clock = time.perf_counter()
     s = sample_seed(seed, index)
-    if kind == "scenes":
+    if kind == "bank":
+        from mov3d.datasets.bank import make_entry
+
+        try:
+            timings = make_entry(Path(out), config, seed, index, n)
+        except MovError as exc:  # a mesh file that cannot be used is skipped, with the reason
+            if index < n:
+                raise
+            return {"skipped": (config.meshes[index - n], str(exc))}
+    elif kind == "scenes":
         from mov3d.scenes.sample import generate_scene, write_scene
 
         result = generate_scene(config, s)
@@ -113,10 +141,16 @@ def synth(kind: str, out: str | Path, *, n: int, seed: int = 0, config=None, wor
     config = (config or _config_class(kind)()).validate()
     prepare(out, kind, n, seed, config)
     i, count = shard
-    todo = [j for j in range(n) if j % count == i and not (out / sample_name(kind, j)).is_dir()]
-    done_before = len([j for j in range(n) if j % count == i]) - len(todo)
-    jobs = [(kind, str(out), config.to_dict(), seed, j) for j in todo]
+    listed = range(_count(kind, n, config))
+    todo = [j for j in listed if j % count == i and not (out / sample_name(kind, j, n)).is_dir()]
+    done_before = len([j for j in listed if j % count == i]) - len(todo)
+    jobs = [(kind, str(out), config.to_dict(), seed, j, n) for j in todo]
     totals: dict[str, float] = {}
+    skipped: dict[str, str] = {}
+    if kind == "bank" and i == 0:
+        from mov3d.datasets.bank import solve_floor
+
+        totals["modal_solves"] = float(solve_floor(out, config))
     start = time.perf_counter()
     bar = tqdm(total=len(jobs), desc=f"synth {kind}", unit="sample", disable=not progress)
     try:
@@ -125,18 +159,35 @@ def synth(kind: str, out: str | Path, *, n: int, seed: int = 0, config=None, wor
 
             with mp.get_context("spawn").Pool(workers) as pool:
                 for timings in pool.imap_unordered(_make_one, jobs):
-                    _add(totals, timings)
+                    _add(totals, timings, skipped)
                     bar.update()
         else:
             for job in jobs:
-                _add(totals, _make_one(job))
+                _add(totals, _make_one(job), skipped)
                 bar.update()
     finally:
         bar.close()
-    return {"made": len(jobs), "already_there": done_before, "seconds": time.perf_counter() - start,
+        if skipped:
+            _record_skipped(out, skipped)
+    solves = int(totals.pop("modal_solves", 0))
+    return {"made": len(jobs) - len(skipped), "already_there": done_before, "skipped": skipped,
+            "modal_solves": solves, "seconds": time.perf_counter() - start,
             "stage_seconds": {k: round(v, 3) for k, v in sorted(totals.items())}}
 
 
-def _add(totals: dict, timings: dict) -> None:
+def _add(totals: dict, timings: dict, skipped: dict) -> None:
+    if "skipped" in timings:
+        path, reason = timings["skipped"]
+        skipped[path] = reason
+        return
     for k, v in timings.items():
         totals[k] = totals.get(k, 0.0) + v
+
+
+def _record_skipped(out: Path, skipped: dict[str, str]) -> None:
+    """List the mesh files a bank could not use (with the reason) in its manifest."""
+    path = out / "manifest.json"
+    manifest = json.loads(path.read_text())
+    manifest["skipped"] = {**manifest.get("skipped", {}), **skipped}
+    with atomic_file(path) as tmp:
+        tmp.write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n")

@@ -36,8 +36,17 @@ def evaluate_checkpoint(checkpoint: str | os.PathLike, data: str | os.PathLike |
         threshold = evaluate_model(model, val, device=device)[0].best_threshold()
     acc, shown = evaluate_model(model, test, gallery=gallery, device=device)
     return {"checkpoint": str(checkpoint), "model": ckpt["model_name"], "model_args": ckpt["model_args"],
-            "data": root, "views": views, "threshold": threshold, "notes": ckpt["notes"],
+            "data": root, "protocol": protocol_of(root), "views": views, "threshold": threshold,
+            "notes": ckpt["notes"],
             "results": acc.summary(threshold), "gallery": shown}
+
+
+def protocol_of(root: str | os.PathLike) -> str:
+    """How a dataset's splits were made: ``unseen-shape`` (split by shape; every dataset made without a
+    bank) or ``seen-shape`` (drawn from a bank's fixed shapes, split by scene), from its manifest."""
+    from mov3d.datasets.torch_data import read_manifest
+
+    return str(read_manifest(root).get("config", {}).get("protocol", "unseen-shape"))
 
 
 def write_eval_report(out: str | os.PathLike, evaluation: dict) -> Path:
@@ -58,7 +67,8 @@ def write_eval_report(out: str | os.PathLike, evaluation: dict) -> Path:
             w.writerow(["group", *keys])
             for g, r in rows.items():
                 w.writerow([g, *[r.get(k, "") for k in keys]])
-        lines = [f"# {evaluation['model']} on {evaluation['data']} (test split, {evaluation['views']} view(s))", "",
+        lines = [f"# {evaluation['model']} on {evaluation['data']} (test split, protocol "
+                 f"{evaluation.get('protocol', 'unseen-shape')}, {evaluation['views']} view(s))", "",
                  f"Threshold chosen on validation: {t:g}.", "", "| group | " + " | ".join(keys) + " |",
                  "|---" * (len(keys) + 1) + "|"]
         for g, r in rows.items():
@@ -117,4 +127,4 @@ def checkpoint_of(run: str | os.PathLike) -> Path:
     return path
 
 
-__all__ = ["evaluate_checkpoint", "write_eval_report", "checkpoint_of"]
+__all__ = ["protocol_of", "evaluate_checkpoint", "write_eval_report", "checkpoint_of"]

@@ -55,12 +55,15 @@ class SceneConfig:
     mesh_res: int = 40
     split_fractions: tuple[float, float, float] = (0.8, 0.1, 0.1)
     meshes: list[str] = field(default_factory=list)  # mesh files drawn alongside the categories
+    bank: str = ""  # a shape bank to draw the objects from (mov3d.datasets.bank); "": make new shapes
+    protocol: str = "unseen-shape"  # with a bank: "unseen-shape" (split by shape) or "seen-shape" (by scene)
 
     def validate(self) -> SceneConfig:
         lo, hi = self.objects
         if not (isinstance(lo, int) and isinstance(hi, int)) or lo < 1 or hi < lo or hi > MAX_OBJECTS:
             raise ParameterError(f"objects must be a range within 1-{MAX_OBJECTS}, got {lo}-{hi}")
         validate_draws(self)
+        validate_bank(self)
         get_material(self.floor_material)
         if self.duration_s <= 0 or self.fps <= 0:
             raise ParameterError("duration_s and fps must be positive")
@@ -95,6 +98,38 @@ def validate_draws(config) -> None:
         raise ParameterError(f"res must be even, 8-128, got {config.res}")
     if config.sr <= 0:
         raise ParameterError(f"sr must be positive, got {config.sr}")
+
+
+def validate_bank(config) -> None:
+    """The bank and protocol of a scene or single-view config: a known protocol, ``seen-shape`` only
+    with a bank, and a bank at the config's resolution."""
+    from mov3d.datasets.bank import PROTOCOLS, open_bank
+
+    if config.protocol not in PROTOCOLS:
+        raise ParameterError(f"protocol must be one of {', '.join(PROTOCOLS)}, got {config.protocol!r}")
+    if not config.bank:
+        if config.protocol != "unseen-shape":
+            raise ParameterError("the seen-shape protocol draws from a fixed set of shapes: give a --bank")
+        return
+    bank = open_bank(config.bank)
+    if bank.config.res != config.res:
+        raise ParameterError(f"{config.bank} holds {bank.config.res}³ shapes, the config asks for {config.res}³")
+    if getattr(config, "meshes", None):
+        raise ParameterError("with a bank, mesh files belong in the bank (mov3d synth bank --meshes)")
+    for split, fraction in zip(SPLITS, config.split_fractions, strict=True):  # before anything is written
+        if fraction > 0:
+            bank.candidates(split=split, protocol=config.protocol, categories=config.categories)
+
+
+def bank_object(config, rng: np.random.Generator, split: str):
+    """Draw a shape from the config's bank for a sample of ``split``: (entry, occupancy, mesh)."""
+    from mov3d.datasets.bank import open_bank
+
+    bank = open_bank(config.bank)
+    pool = bank.candidates(split=split, protocol=config.protocol, categories=config.categories)
+    entry = pool[int(rng.integers(len(pool)))]
+    occupancy, mesh = bank.shape(entry["name"])
+    return entry, occupancy, mesh
 
 
 def _mesh_object(path: str, res: int):
@@ -169,7 +204,12 @@ def generate_scene(config: SceneConfig, seed: int) -> SceneResult:
         category = str(pool[int(rng.integers(len(pool)))])
         material = get_material(str(rng.choice(config.materials)))
         size = float(rng.uniform(*config.size_range_m))
-        if category.startswith("mesh:"):  # a user's mesh: its identity is the file
+        if config.bank:
+            entry, occ, mesh = bank_object(config, rng, split)
+            category, shape_seed = entry["category"], entry["shape_seed"]
+            params = {**entry.get("shape_params", {"path": entry["source"]}), "bank_entry": entry["name"]}
+            grid = VoxelGrid(occ, size).with_material(material.id)
+        elif category.startswith("mesh:"):  # a user's mesh: its identity is the file
             shape_seed, params = -1, {"path": category[5:]}
             occ, mesh = _mesh_object(category[5:], config.res)
             grid = VoxelGrid(occ, size).with_material(material.id)
@@ -215,9 +255,11 @@ def generate_scene(config: SceneConfig, seed: int) -> SceneResult:
 
     # Sound: each object's modes excited by its impacts; the floor by its own.
     clock = time.perf_counter()
-    models = [modal_model(g, b.material) for g, b in zip(grids, bodies, strict=True)]
-    floor_model = modal_model(floor_plate(config.res), floor)
+    cache = config.bank or None  # a bank holds its shapes' solves (and the floor's)
+    models = [modal_model(g, b.material, cache_dir=cache) for g, b in zip(grids, bodies, strict=True)]
+    floor_model = modal_model(floor_plate(config.res), floor, cache_dir=cache)
     timings["modal_s"] = time.perf_counter() - clock
+    timings["modal_solves"] = sum("cached" not in m.stats for m in [*models, floor_model])
     clock = time.perf_counter()
     sources: dict[str, np.ndarray] = {}
     n_samples = int(round(config.duration_s * config.sr))

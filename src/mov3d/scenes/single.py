@@ -21,8 +21,17 @@ from mov3d.acoustics.synthesis import Hit, surface_voxels, synthesize
 from mov3d.config import config_from_dict
 from mov3d.errors import ParameterError
 from mov3d.scenes.build import CameraSpec, object_body, scene_xml
-from mov3d.scenes.sample import GENERATOR_VERSION, OBJECT_MATERIALS, _draw_shape_seed, _scene_split, validate_draws
+from mov3d.scenes.sample import (
+    GENERATOR_VERSION,
+    OBJECT_MATERIALS,
+    _draw_shape_seed,
+    _scene_split,
+    bank_object,
+    validate_bank,
+    validate_draws,
+)
 from mov3d.shapes.categories import category_names, make_shape
+from mov3d.shapes.grid import VoxelGrid
 
 
 @dataclass
@@ -39,6 +48,8 @@ class SingleConfig:
     size_range_m: tuple[float, float] = (0.12, 0.3)
     mesh_res: int = 48
     split_fractions: tuple[float, float, float] = (0.8, 0.1, 0.1)
+    bank: str = ""  # a shape bank to draw the shape from (mov3d.datasets.bank); "": make a new shape
+    protocol: str = "unseen-shape"  # with a bank: "unseen-shape" (split by shape) or "seen-shape" (by sample)
 
     def validate(self) -> SingleConfig:
         if self.views < 1 or self.hits < 1:
@@ -46,6 +57,7 @@ class SingleConfig:
         if self.image_size % 2 or self.image_size < 16:
             raise ParameterError(f"image_size must be even and at least 16, got {self.image_size}")
         validate_draws(self)
+        validate_bank(self)
         return self
 
     def to_dict(self) -> dict:
@@ -78,13 +90,22 @@ def generate_single(config: SingleConfig, seed: int) -> dict:
     config.validate()
     rng = np.random.default_rng(seed)
     split = _scene_split(rng, config.split_fractions)
-    category = str(rng.choice(config.categories))
-    shape_seed = _draw_shape_seed(rng, category, split, config.split_fractions)
+    if config.bank:
+        entry, occupancy, mesh = bank_object(config, rng, split)
+        category, shape_seed = entry["category"], entry["shape_seed"]
+        params = {**entry.get("shape_params", {"path": entry["source"]}), "bank_entry": entry["name"]}
+    else:
+        category = str(rng.choice(config.categories))
+        shape_seed = _draw_shape_seed(rng, category, split, config.split_fractions)
+        shape = make_shape(category, shape_seed)
+        params = shape.params
     material = get_material(str(rng.choice(config.materials)))
     size = float(rng.uniform(*config.size_range_m))
-    shape = make_shape(category, shape_seed)
-    grid = shape.voxelize(config.res, size_m=size).with_material(material.id)
-    mesh = shape.mesh(config.mesh_res)
+    if config.bank:
+        grid = VoxelGrid(occupancy, size).with_material(material.id)
+    else:
+        grid = shape.voxelize(config.res, size_m=size).with_material(material.id)
+        mesh = shape.mesh(config.mesh_res)
     body = object_body("obj0", grid, mesh, material, np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(3), np.zeros(3))
     radius = 0.5 * np.sqrt(3) * size
     views, images = [], []
@@ -113,7 +134,7 @@ def generate_single(config: SingleConfig, seed: int) -> dict:
         views.append({"azimuth_deg": float(np.rad2deg(azimuth)), "elevation_deg": float(np.rad2deg(elevation)),
                       "distance_m": float(distance), "camera_position_m": eye.tolist(), "fovy_deg": 45.0,
                       "hit": v % config.hits})
-    model_modes = modal_model(grid, material)
+    model_modes = modal_model(grid, material, cache_dir=config.bank or None)
     surf = surface_voxels(grid.occupancy)
     hits, sounds = [], []
     for _ in range(config.hits):
@@ -127,7 +148,7 @@ def generate_single(config: SingleConfig, seed: int) -> dict:
                      "impulse_ns": config.impulse_ns})
     meta = {"generator": "mov3d.scenes.single", "generator_version": GENERATOR_VERSION,
             "mov3d_version": __version__, "seed": int(seed), "split": split, "config": config.to_dict(),
-            "object": {"category": category, "shape_seed": shape_seed, "shape_params": shape.params,
+            "object": {"category": category, "shape_seed": shape_seed, "shape_params": params,
                        "material": material.name, "material_id": material.id, "size_m": size, "mass_kg": body.mass,
                        "voxels": grid.count, "modes": int(model_modes.n_modes)},
             "views": views, "hits": hits, "sr": config.sr, "material_names": MATERIAL_NAMES}

@@ -1,0 +1,131 @@
+"""The shape bank: made once, drawn from by scenes and single-view samples with no modal solve, the
+two protocols, determinism, resume, and bad input."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from mov3d.datasets.bank import BankConfig, open_bank
+from mov3d.datasets.synth import synth
+from mov3d.errors import MovError, ParameterError
+from mov3d.scenes.sample import SceneConfig, split_of_shape
+from mov3d.scenes.single import SingleConfig
+
+BANK = dict(res=16, mesh_res=24, categories=["mug", "table", "bowl"], materials=["wood", "steel"],
+            split_fractions=(0.5, 0.25, 0.25))
+SCENE = dict(objects=(1, 2), width=64, height=64, duration_s=0.6, fps=15, res=16, materials=["wood", "steel"],
+             split_fractions=(0.5, 0.25, 0.25))
+
+
+@pytest.fixture(scope="module")
+def bank(tmp_path_factory):
+    root = tmp_path_factory.mktemp("bank") / "bank"
+    summary = synth("bank", root, n=8, seed=0, config=BankConfig(**BANK), progress=False)
+    # 8 shapes x 2 Poisson ratios, and the floor plate at wood's
+    assert summary["made"] == 8 and summary["modal_solves"] == 8 * 2 + 1
+    return root
+
+
+def test_bank_entries_are_split_by_shape_and_resume_for_free(bank):
+    manifest = json.loads((bank / "manifest.json").read_text())
+    assert manifest["kind"] == "bank" and len(manifest["splits"]) == 8
+    assert set(manifest["splits"].values()) == {"train", "val", "test"}
+    for name, split in manifest["splits"].items():
+        info = json.loads((bank / name / "shape.json").read_text())
+        assert info["split"] == split == split_of_shape(info["category"], info["shape_seed"], BANK["split_fractions"])
+    again = synth("bank", bank, n=8, seed=0, config=BankConfig(**BANK), progress=False)
+    assert again["made"] == 0 and again["already_there"] == 8 and again["modal_solves"] == 0
+
+
+def test_a_bank_is_deterministic(bank, tmp_path):
+    other = tmp_path / "again"
+    synth("bank", other, n=3, seed=0, config=BankConfig(**BANK), progress=False)
+    for name in ("shape_000000", "shape_000001", "shape_000002"):
+        for file in ("voxels.npz", "shape.json"):
+            assert (other / name / file).read_bytes() == (bank / name / file).read_bytes(), (name, file)
+    assert {p.name for p in (other / "modes").iterdir()} <= {p.name for p in (bank / "modes").iterdir()}
+
+
+def test_scenes_from_a_warm_bank_solve_nothing_and_keep_shapes_in_their_split(bank, tmp_path):
+    out = tmp_path / "scenes"
+    summary = synth("scenes", out, n=4, seed=2, config=SceneConfig(**SCENE, bank=str(bank)), progress=False)
+    assert summary["made"] == 4 and summary["modal_solves"] == 0  # counted per object and floor
+    splits = json.loads((bank / "manifest.json").read_text())["splits"]
+    for scene in sorted(out.glob("scene_*")):
+        meta = json.loads((scene / "meta.json").read_text())
+        assert meta["config"]["protocol"] == "unseen-shape"
+        for obj in meta["objects"]:
+            entry = obj["shape_params"]["bank_entry"]
+            assert splits[entry] == meta["split"]  # unseen-shape: no shape in two splits
+            truth = np.load(scene / "voxels" / f"{obj['name']}.npz")["occupancy"]
+            assert np.array_equal(truth, np.load(bank / entry / "voxels.npz")["occupancy"])
+
+
+def test_seen_shape_draws_every_split_from_the_whole_bank(bank, tmp_path):
+    b = open_bank(bank)
+    everything = {e["name"] for e in b.entries}
+    for split in ("train", "val", "test"):
+        assert {e["name"] for e in b.candidates(split=split, protocol="seen-shape")} == everything
+        assert {e["split"] for e in b.candidates(split=split, protocol="unseen-shape")} == {split}
+    out = tmp_path / "seen"
+    synth("scenes", out, n=3, seed=5, config=SceneConfig(**SCENE, bank=str(bank), protocol="seen-shape"),
+          progress=False)
+    assert json.loads((out / "manifest.json").read_text())["config"]["protocol"] == "seen-shape"
+
+
+def test_single_view_from_a_bank(bank, tmp_path):
+    config = SingleConfig(views=2, hits=1, image_size=48, res=16, mesh_res=24, materials=["wood"], bank=str(bank),
+                          split_fractions=(0.5, 0.25, 0.25), hit_duration_s=0.5)
+    summary = synth("single", tmp_path / "sv", n=2, seed=1, config=config, progress=False)
+    assert summary["made"] == 2 and summary["modal_solves"] == 0
+
+
+def test_bad_input(bank, tmp_path):
+    with pytest.raises(MovError, match="another dataset"):  # a bank made with another config
+        synth("bank", bank, n=8, seed=0, config=BankConfig(**{**BANK, "materials": ["glass"]}), progress=False)
+    with pytest.raises(ParameterError, match="give a --bank"):
+        SceneConfig(**SCENE, protocol="seen-shape").validate()
+    with pytest.raises(ParameterError, match="protocol must be one of"):
+        SceneConfig(**SCENE, bank=str(bank), protocol="seen").validate()
+    with pytest.raises(ParameterError, match="16³ shapes"):
+        SceneConfig(**{**SCENE, "res": 32}, bank=str(bank)).validate()
+    not_a_bank = tmp_path / "scenes"
+    synth("scenes", not_a_bank, n=1, seed=0, config=SceneConfig(**SCENE), progress=False)
+    with pytest.raises(MovError, match="not a shape bank"):
+        SceneConfig(**SCENE, bank=str(not_a_bank)).validate()
+    # the bank's tables are all in val (its draws): test scenes of tables cannot be made, which is
+    # found when the config is checked, before anything is written
+    assert {e["split"] for e in open_bank(bank).entries if e["category"] == "table"} == {"val"}
+    with pytest.raises(MovError, match="no train shape"):
+        synth("scenes", tmp_path / "tables", n=2, seed=0, config=SceneConfig(**{**SCENE, "categories": ["table"]},
+                                                                            bank=str(bank)), progress=False)
+    assert not (tmp_path / "tables").exists()
+
+
+def test_a_mesh_folder_with_broken_files(tmp_path):
+    from mov3d.datasets.bank import mesh_files
+    from mov3d.shapes.categories import make_shape
+
+    folder = tmp_path / "meshes"
+    folder.mkdir()
+    make_shape("mug", 1).mesh(24).export(folder / "mug.ply")
+    (folder / "broken.off").write_text("OFF\n3 1 0\n0 0 0\n")  # truncated
+    (folder / "notes.txt").write_text("not a mesh")
+    files = mesh_files([folder])
+    assert [p.split("/")[-1] for p in files] == ["broken.off", "mug.ply"]
+    summary = synth("bank", tmp_path / "bank", n=1, seed=0, config=BankConfig(**{**BANK, "meshes": files}),
+                    progress=False)
+    assert list(summary["skipped"]) == [files[0]] and "broken.off" in files[0]
+    manifest = json.loads((tmp_path / "bank" / "manifest.json").read_text())
+    assert list(manifest["skipped"]) == [files[0]] and manifest["skipped"][files[0]]
+    assert (tmp_path / "bank" / "mesh_000001" / "voxels.npz").is_file()  # the good mesh is in
+    assert not (tmp_path / "bank" / "mesh_000000").exists()
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(MovError, match="holds no mesh file"):
+        mesh_files([empty])
+    shutil.rmtree(empty)
+    with pytest.raises(MovError, match="not found"):
+        mesh_files([empty])
