@@ -139,20 +139,42 @@ def camera_xyaxes(position, target) -> np.ndarray:
     return np.concatenate([right, up])
 
 
+def _floor_texture(look) -> str:
+    builtin = {"checker": 'builtin="checker"', "gradient": 'builtin="gradient"', "flat": 'builtin="flat"',
+               "noise": 'builtin="flat" mark="random" random="0.35"'}[look.floor_texture]
+    second = look.floor_rgb2 if look.floor_texture != "noise" else look.floor_rgb1
+    mark = f' markrgb="{_fmt(look.floor_rgb2)}"' if look.floor_texture == "noise" else ""
+    return (f'<texture name="grid" type="2d" {builtin} rgb1="{_fmt(look.floor_rgb1)}" rgb2="{_fmt(second)}"{mark} '
+            'width="256" height="256"/>')
+
+
 def scene_xml(bodies: list[BodySpec], *, floor: Material, camera: CameraSpec = CameraSpec(),
               timestep: float = 0.002, width: int = 256, height: int = 256, shadows: bool = False,
-              with_floor: bool = True) -> str:
-    """The MJCF of a floor, lights, a camera named ``cam`` and the objects."""
+              with_floor: bool = True, look=None) -> str:
+    """The MJCF of a floor, lights, a camera named ``cam`` and the objects. ``look``
+    (:class:`~mov3d.scenes.look.SceneLook`) sets floor, backdrop, lights, camera and the objects'
+    appearance; without it, the fixed look (``camera`` and ``shadows`` then apply)."""
+    from dataclasses import replace
+
+    from mov3d.scenes.look import Light, fixed_look
+
     if len(bodies) > MAX_OBJECTS:
         raise ParameterError(f"at most {MAX_OBJECTS} objects per scene, got {len(bodies)}")
-    assets = ['<texture name="grid" type="2d" builtin="checker" rgb1=".55 .55 .52" rgb2=".42 .42 .4" '
-              'width="256" height="256"/>',
-              '<material name="floor" texture="grid" texrepeat="6 6" specular="0.1" shininess="0.1"/>']
+    if look is None:
+        look = replace(fixed_look([b.material.name for b in bodies]),
+                       lights=(Light((-0.4, 0.5, -1.0), 0.6, shadows=shadows),),
+                       camera_position_m=tuple(camera.position), camera_target_m=tuple(camera.target),
+                       fovy_deg=camera.fovy_deg)
+    assets = [_floor_texture(look),
+              f'<material name="floor" texture="grid" texrepeat="{look.floor_repeat:g} {look.floor_repeat:g}" '
+              'specular="0.1" shininess="0.1"/>']
+    if look.sky_rgb1 != (0.0, 0.0, 0.0) or look.sky_rgb2 != (0.0, 0.0, 0.0):
+        assets.append(f'<texture type="skybox" builtin="gradient" rgb1="{_fmt(look.sky_rgb1)}" '
+                      f'rgb2="{_fmt(look.sky_rgb2)}" width="64" height="64"/>')
     world = []
-    for b in bodies:
-        rgba, spec, shine, refl = APPEARANCE.get(b.material.name, ((0.7, 0.7, 0.7, 1.0), 0.3, 0.3, 0.0))
-        assets.append(f'<material name="m_{b.name}" rgba="{_fmt(rgba)}" specular="{spec}" shininess="{shine}" '
-                      f'reflectance="{refl}"/>')
+    for b, a in zip(bodies, look.objects, strict=True):
+        assets.append(f'<material name="m_{b.name}" rgba="{_fmt(a.rgba)}" specular="{a.specular}" '
+                      f'shininess="{a.shininess}" reflectance="{a.reflectance}"/>')
         assets.append(f'<mesh name="mesh_{b.name}" vertex="{_fmt(b.mesh_vertices)}" face="{_fmt(b.mesh_faces)}"/>')
     for k, b in enumerate(bodies):
         geoms = []
@@ -171,20 +193,25 @@ def scene_xml(bodies: list[BodySpec], *, floor: Material, camera: CameraSpec = C
             f'contype="0" conaffinity="0" group="{1 + k}"/>' + "".join(geoms) + "</body>")
     floor_geom = ('<geom name="floor" type="plane" size="3 3 0.1" material="floor" group="0" '
                   'friction="0.6 0.005 0.0001"/>') if with_floor else ""
-    shadow = "true" if shadows else "false"
+    lights = "".join(
+        f'<light directional="true" pos="0 0 3" dir="{_fmt(li.direction)}" '
+        f'diffuse="{_fmt(np.asarray(li.color) * li.diffuse)}" castshadow="{"true" if li.shadows else "false"}"/>'
+        for li in look.lights)
+    cam_pos, cam_target = look.camera_position_m, look.camera_target_m
+    a, h = look.ambient, look.headlight
     return f"""<mujoco model="mov3d_scene">
   <compiler angle="radian"/>
   <option timestep="{timestep}" gravity="0 0 -9.81"/>
   <visual>
     <global offwidth="{width}" offheight="{height}"/>
     <quality shadowsize="1024"/>
-    <headlight ambient="0.35 0.35 0.35" diffuse="0.5 0.5 0.5" specular="0.2 0.2 0.2"/>
+    <headlight ambient="{a} {a} {a}" diffuse="{h} {h} {h}" specular="0.2 0.2 0.2"/>
   </visual>
   <asset>{''.join(assets)}</asset>
   <worldbody>
-    <light name="key" directional="true" pos="1 -1 3" dir="-0.4 0.5 -1" diffuse="0.6 0.6 0.6" castshadow="{shadow}"/>
-    <camera name="cam" pos="{_fmt(camera.position)}" xyaxes="{_fmt(camera_xyaxes(camera.position, camera.target))}"
-            fovy="{camera.fovy_deg}"/>
+    {lights}
+    <camera name="cam" pos="{_fmt(cam_pos)}" xyaxes="{_fmt(camera_xyaxes(cam_pos, cam_target))}"
+            fovy="{look.fovy_deg}"/>
     {floor_geom}
     {''.join(world)}
   </worldbody>

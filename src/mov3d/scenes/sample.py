@@ -25,12 +25,13 @@ from mov3d.acoustics.modal import modal_model
 from mov3d.acoustics.synthesis import Hit, synthesize
 from mov3d.config import config_from_dict
 from mov3d.errors import ParameterError
-from mov3d.scenes.build import MAX_OBJECTS, CameraSpec, object_body, scene_xml
+from mov3d.scenes.build import MAX_OBJECTS, object_body, scene_xml
+from mov3d.scenes.look import draw_look, fixed_look
 from mov3d.scenes.simulate import Impact, boxes_from_masks, simulate
 from mov3d.shapes.categories import category_names, get_category, make_shape
 from mov3d.shapes.grid import VoxelGrid
 
-GENERATOR_VERSION = 2  # 2: a category's seed stream keyed by its whole name
+GENERATOR_VERSION = 2  # 2: a category's seed stream keyed by its whole name; random looks
 OBJECT_MATERIALS = ["ceramic", "glass", "wood", "plastic", "iron", "polycarbonate", "steel"]  # Sound20K-like
 SPLITS = ("train", "val", "test")
 
@@ -55,6 +56,7 @@ class SceneConfig:
     mesh_res: int = 40
     split_fractions: tuple[float, float, float] = (0.8, 0.1, 0.1)
     meshes: list[str] = field(default_factory=list)  # mesh files drawn alongside the categories
+    randomize: bool = True  # a random look per scene (floor, backdrop, lights, camera, object colours)
     bank: str = ""  # a shape bank to draw the objects from (mov3d.datasets.bank); "": make new shapes
     protocol: str = "unseen-shape"  # with a bank: "unseen-shape" (split by shape) or "seen-shape" (by scene)
 
@@ -246,8 +248,11 @@ def generate_scene(config: SceneConfig, seed: int) -> SceneResult:
                                     "velocity_m_s": v.tolist(), "angular_velocity_rad_s": w.tolist()}})
     timings["shapes_s"] = time.perf_counter() - clock
     floor = get_material(config.floor_material)
-    xml = scene_xml(bodies, floor=floor, camera=CameraSpec(), timestep=config.timestep_s, width=config.width,
-                    height=config.height)
+    materials = [b.material.name for b in bodies]
+    # the look from its own stream, so that shapes and trajectories are the same with or without it
+    look = draw_look(np.random.default_rng([seed, 1]), materials) if config.randomize else fixed_look(materials)
+    xml = scene_xml(bodies, floor=floor, timestep=config.timestep_s, width=config.width, height=config.height,
+                    look=look)
     sim = simulate(xml, len(bodies), duration_s=config.duration_s, fps=config.fps, width=config.width,
                    height=config.height, velocities=[(b.linear_velocity, b.angular_velocity) for b in bodies])
     timings["simulate_s"] = sim.timings["simulate_s"]
@@ -291,7 +296,8 @@ def generate_scene(config: SceneConfig, seed: int) -> SceneResult:
         "generator": "mov3d.scenes", "generator_version": GENERATOR_VERSION, "mov3d_version": __version__,
         "seed": int(seed), "split": split, "config": config.to_dict(), "fps": config.fps,
         "duration_s": config.duration_s, "sr": config.sr, "n_frames": int(len(sim.frames)),
-        "camera": sim.camera, "floor": {"material": floor.name, "impacts": [_impact_dict(i) for i in sim.impacts
+        "camera": sim.camera, "look": look.to_dict(),
+        "floor": {"material": floor.name, "impacts": [_impact_dict(i) for i in sim.impacts
                                                                            if i.body == -1]},
         "objects": objects, "material_names": MATERIAL_NAMES,
     }

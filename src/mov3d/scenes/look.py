@@ -1,0 +1,125 @@
+"""How a scene looks: floor and backdrop, lights, camera, and each object's appearance — drawn at
+random (seeded) so that a learned model meets many worlds, not one.
+
+:class:`SceneLook` holds every choice and goes into ``meta.json`` whole; :func:`draw_look` draws one
+from a generator; :func:`fixed_look` is the single world of datasets made before randomization
+(one checkered floor, one light, one camera, each material in its own colour).
+
+Object colour is decoupled from material: an albedo is drawn per object from the whole colour wheel
+(hue uniform, saturation and value in wide ranges), whatever the material. What stays tied to the
+material is what a material physically does to light: glass and polycarbonate stay see-through
+(their alpha), polished metals stay specular and reflective, stone and wood stay matte — so sight
+alone still cannot always name the material, and colour never does.
+"""
+
+from __future__ import annotations
+
+import colorsys
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+FLOOR_TEXTURES = ("checker", "gradient", "flat", "noise")
+# see-through materials keep their alpha (mov3d's fixed look: 0.3 glass, 0.55 polycarbonate)
+ALPHA = {"glass": (0.25, 0.4), "polycarbonate": (0.45, 0.65)}
+# (specular, shininess, reflectance) ranges by how a material treats light
+FINISH = {
+    "metal": ((0.7, 1.0), (0.6, 1.0), (0.15, 0.5)),
+    "glossy": ((0.4, 0.8), (0.4, 0.9), (0.0, 0.2)),
+    "matte": ((0.0, 0.3), (0.0, 0.3), (0.0, 0.02)),
+}
+MATERIAL_FINISH = {"steel": "metal", "iron": "metal", "aluminium": "metal", "glass": "glossy",
+                   "polycarbonate": "glossy", "ceramic": "glossy", "plastic": "glossy", "marble": "glossy",
+                   "wood": "matte", "oak": "matte", "granite": "matte", "slate": "matte"}
+
+
+@dataclass(frozen=True)
+class Light:
+    direction: tuple[float, float, float]  # where the light points (world), not normalised
+    diffuse: float  # intensity, 0..1 per channel
+    color: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    shadows: bool = False
+
+
+@dataclass(frozen=True)
+class Appearance:
+    rgba: tuple[float, float, float, float]
+    specular: float
+    shininess: float
+    reflectance: float
+
+
+@dataclass(frozen=True)
+class SceneLook:
+    """Everything about a scene's look (all of it written to ``meta.json``)."""
+
+    floor_texture: str = "checker"  # one of FLOOR_TEXTURES
+    floor_rgb1: tuple[float, float, float] = (0.55, 0.55, 0.52)
+    floor_rgb2: tuple[float, float, float] = (0.42, 0.42, 0.4)
+    floor_repeat: float = 6.0  # texture repeats across the 6 m floor
+    sky_rgb1: tuple[float, float, float] = (0.0, 0.0, 0.0)  # backdrop gradient, top
+    sky_rgb2: tuple[float, float, float] = (0.0, 0.0, 0.0)  # and bottom (black: MuJoCo's default)
+    ambient: float = 0.35
+    headlight: float = 0.5
+    lights: tuple[Light, ...] = (Light((-0.4, 0.5, -1.0), 0.6),)
+    camera_position_m: tuple[float, float, float] = (0.0, -0.85, 0.5)
+    camera_target_m: tuple[float, float, float] = (0.0, 0.0, 0.1)
+    fovy_deg: float = 45.0
+    objects: tuple[Appearance, ...] = field(default_factory=tuple)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _fixed_appearance(material: str) -> Appearance:
+    from mov3d.scenes.build import APPEARANCE
+
+    rgba, spec, shine, refl = APPEARANCE.get(material, ((0.7, 0.7, 0.7, 1.0), 0.3, 0.3, 0.0))
+    return Appearance(tuple(rgba), spec, shine, refl)
+
+
+def fixed_look(materials: list[str]) -> SceneLook:
+    """The one world of datasets made without randomization (each material in its own colour)."""
+    return SceneLook(objects=tuple(_fixed_appearance(m) for m in materials))
+
+
+def _rgb(rng: np.random.Generator, saturation=(0.0, 0.9), value=(0.15, 0.95)) -> tuple[float, float, float]:
+    r, g, b = colorsys.hsv_to_rgb(rng.uniform(0, 1), rng.uniform(*saturation), rng.uniform(*value))
+    return (round(r, 4), round(g, 4), round(b, 4))
+
+
+def draw_appearance(rng: np.random.Generator, material: str) -> Appearance:
+    """An object's look: a colour from the whole wheel, whatever the material; transparency and finish
+    from what the material does to light."""
+    rgb = _rgb(rng)
+    lo, hi = ALPHA.get(material, (1.0, 1.0))
+    spec, shine, refl = (round(float(rng.uniform(*r)), 4) for r in FINISH[MATERIAL_FINISH.get(material, "glossy")])
+    return Appearance((*rgb, round(float(rng.uniform(lo, hi)), 4)), spec, shine, refl)
+
+
+def draw_look(rng: np.random.Generator, materials: list[str]) -> SceneLook:
+    """A random look for a scene whose objects are of ``materials`` (in order)."""
+    n_lights = int(rng.integers(1, 4))
+    lights = []
+    for _ in range(n_lights):
+        az, el = rng.uniform(0, 2 * np.pi), rng.uniform(np.deg2rad(25), np.deg2rad(85))
+        direction = (-np.cos(el) * np.cos(az), -np.cos(el) * np.sin(az), -np.sin(el))
+        warmth = rng.uniform(-0.15, 0.15)
+        lights.append(Light(tuple(round(float(v), 4) for v in direction), round(float(rng.uniform(0.25, 0.8)), 4),
+                            (round(1.0 + min(warmth, 0), 4), 1.0, round(1.0 - max(warmth, 0), 4)),
+                            bool(rng.random() < 0.5)))
+    texture = str(FLOOR_TEXTURES[int(rng.integers(len(FLOOR_TEXTURES)))])
+    # the camera on a sphere around a target near the drop zone (the fixed look: 0.94 m, 25°, from -y)
+    distance, azimuth = rng.uniform(0.8, 1.25), rng.uniform(-np.pi, np.pi)
+    elevation = np.deg2rad(rng.uniform(15.0, 45.0))
+    target = np.round([rng.uniform(-0.05, 0.05), rng.uniform(-0.05, 0.05), rng.uniform(0.05, 0.15)], 4)
+    offset = distance * np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth),
+                                  np.sin(elevation)])
+    return SceneLook(
+        floor_texture=texture, floor_rgb1=_rgb(rng), floor_rgb2=_rgb(rng),
+        floor_repeat=round(float(rng.uniform(2.0, 14.0)), 3), sky_rgb1=_rgb(rng, value=(0.0, 0.9)),
+        sky_rgb2=_rgb(rng, value=(0.0, 0.9)), ambient=round(float(rng.uniform(0.15, 0.45)), 4),
+        headlight=round(float(rng.uniform(0.2, 0.6)), 4), lights=tuple(lights),
+        camera_position_m=tuple(round(float(v), 4) for v in target + offset), camera_target_m=tuple(target),
+        fovy_deg=round(float(rng.uniform(38.0, 55.0)), 3),
+        objects=tuple(draw_appearance(rng, m) for m in materials))

@@ -1,0 +1,71 @@
+"""Random scene looks: seeded, recorded, and object colour decoupled from material."""
+
+import json
+
+import numpy as np
+import pytest
+
+from mov3d.scenes.look import ALPHA, draw_appearance, draw_look, fixed_look
+from mov3d.scenes.sample import OBJECT_MATERIALS
+
+
+def _nearest_centroid_accuracy(x: np.ndarray, y: np.ndarray, folds: int = 5) -> float:
+    """Cross-validated accuracy of a nearest-centroid classifier (an independent, plain numpy one)."""
+    order = np.random.default_rng(0).permutation(len(y))
+    hits = 0
+    for k in range(folds):
+        test = order[k::folds]
+        train = np.setdiff1d(order, test)
+        labels = np.unique(y[train])
+        centroids = np.stack([x[train][y[train] == c].mean(0) for c in labels])
+        guess = labels[np.argmin(((x[test][:, None] - centroids[None]) ** 2).sum(-1), axis=1)]
+        hits += int((guess == y[test]).sum())
+    return hits / len(y)
+
+
+def test_colour_does_not_name_the_material():
+    rng = np.random.default_rng(3)
+    materials = np.array([OBJECT_MATERIALS[i] for i in rng.integers(len(OBJECT_MATERIALS), size=350)])
+    rgb = np.array([draw_appearance(rng, m).rgba[:3] for m in materials])
+    chance = 1 / len(OBJECT_MATERIALS)
+    assert _nearest_centroid_accuracy(rgb, materials) < chance + 0.08
+    # the fixed look of older datasets: colour names the material exactly (the classifier can succeed)
+    fixed = np.array([fixed_look([m]).objects[0].rgba[:3] for m in materials])
+    assert _nearest_centroid_accuracy(fixed, materials) > 0.95
+
+
+def test_material_physics_of_light_is_kept(rng):
+    for material in OBJECT_MATERIALS:
+        for _ in range(20):
+            a = draw_appearance(rng, material)
+            lo, hi = ALPHA.get(material, (1.0, 1.0))
+            assert lo <= a.rgba[3] <= hi  # see-through stays see-through, opaque stays opaque
+            assert all(0 <= c <= 1 for c in a.rgba)
+            if material in ("steel", "iron"):
+                assert a.specular >= 0.7 and a.reflectance >= 0.15
+
+
+def test_looks_are_seeded_and_recorded(tmp_path):
+    a = draw_look(np.random.default_rng([5, 1]), ["wood", "glass"])
+    b = draw_look(np.random.default_rng([5, 1]), ["wood", "glass"])
+    c = draw_look(np.random.default_rng([6, 1]), ["wood", "glass"])
+    assert a == b and a != c and len(a.objects) == 2
+    assert json.loads(json.dumps(a.to_dict())) == json.loads(json.dumps(b.to_dict()))
+    target = np.asarray(a.camera_target_m)
+    assert 0.8 - 1e-3 <= np.linalg.norm(np.asarray(a.camera_position_m) - target) <= 1.25 + 1e-3
+    assert 1 <= len(a.lights) <= 3
+
+
+@pytest.mark.parametrize("randomize", [True, False])
+def test_a_scene_records_its_look(randomize):
+    from mov3d.scenes.sample import SceneConfig, generate_scene
+
+    config = SceneConfig(objects=(1, 1), width=48, height=48, duration_s=0.4, fps=10, res=16, mesh_res=24,
+                         categories=["mug"], materials=["wood"], randomize=randomize)
+    meta = generate_scene(config, 4).meta
+    look = json.loads(json.dumps(meta["look"]))  # as meta.json holds it
+    assert len(look["objects"]) == 1
+    if randomize:
+        assert look == json.loads(json.dumps(draw_look(np.random.default_rng([4, 1]), ["wood"]).to_dict()))
+    else:
+        assert look == json.loads(json.dumps(fixed_look(["wood"]).to_dict()))
