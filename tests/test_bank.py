@@ -23,8 +23,8 @@ SCENE = dict(objects=(1, 2), width=64, height=64, duration_s=0.6, fps=15, res=16
 def bank(tmp_path_factory):
     root = tmp_path_factory.mktemp("bank") / "bank"
     summary = synth("bank", root, n=8, seed=0, config=BankConfig(**BANK), progress=False)
-    # 8 shapes x 2 Poisson ratios, and the floor plate at wood's
-    assert summary["made"] == 8 and summary["modal_solves"] == 8 * 2 + 1
+    # 8 shapes at one reference Poisson ratio, and the floor plate at wood's
+    assert summary["made"] == 8 and summary["modal_solves"] == 8 + 1
     return root
 
 
@@ -129,3 +129,24 @@ def test_a_mesh_folder_with_broken_files(tmp_path):
     shutil.rmtree(empty)
     with pytest.raises(MovError, match="not found"):
         mesh_files([empty])
+
+
+def test_each_ratio_banks_solve_every_material_exactly(tmp_path):
+    from mov3d.acoustics.modal import modal_model
+    from mov3d.shapes.grid import VoxelGrid
+
+    config = BankConfig(**{**BANK, "ratios": "each"})
+    summary = synth("bank", tmp_path / "bank", n=2, seed=0, config=config, progress=False)
+    assert summary["modal_solves"] == 2 * 2 + 1  # wood's and steel's ratios, and the floor
+    scenes = SceneConfig(**{**SCENE, "split_fractions": (1.0, 0.0, 0.0)}, bank=str(tmp_path / "bank"),
+                         protocol="seen-shape")
+    assert synth("scenes", tmp_path / "s", n=2, seed=0, config=scenes, progress=False)["modal_solves"] == 0
+    glass = SceneConfig(**{**SCENE, "split_fractions": (1.0, 0.0, 0.0), "materials": ["glass"]},
+                        bank=str(tmp_path / "bank"), protocol="seen-shape")
+    assert synth("scenes", tmp_path / "g", n=1, seed=0, config=glass, progress=False)["modal_solves"] >= 1
+    # a one-ratio bank's sounds come from its reference solve, whatever the material
+    occ = np.load(tmp_path / "bank" / "shape_000000" / "voxels.npz")["occupancy"]
+    one = modal_model(VoxelGrid(occ, 0.2), "steel", poisson_ratio=0.28, use_cache=False)
+    exact = modal_model(VoxelGrid(occ, 0.2), "steel", use_cache=False)  # steel's own ν = 0.29
+    k = min(one.n_modes, exact.n_modes)
+    assert 0 < np.median(np.abs(one.frequencies_hz[:k] / exact.frequencies_hz[:k] - 1)) < 0.01

@@ -350,6 +350,10 @@ def cmd_synth(args) -> int:
         data["meshes"] = mesh_files(args.meshes.split(","))  # files, and the mesh files of folders
     if args.res is not None:
         data["res"] = args.res
+    if args.each_ratio:
+        if args.kind != "bank":
+            raise ParameterError("--each-ratio is for `synth bank`")
+        data["ratios"] = "each"
     if args.kind != "bank":
         if args.bank:
             data["bank"] = str(Path(args.bank).resolve())
@@ -392,6 +396,9 @@ def _add_synth(sub) -> None:
                        help="scenes, bank: comma-separated mesh files or folders of them (OFF/OBJ/PLY/STL) drawn "
                             "beside the categories; a bank skips (and lists) the files it cannot use")
     synth.add_argument("--res", type=_res, default=None, help="voxels per side (default 32)")
+    synth.add_argument("--each-ratio", action="store_true",
+                       help="bank: solve each shape at every material's own Poisson ratio (exact) instead of once "
+                            "at one reference ratio for all (default; frequencies within 0.5%% median, 5%% worst)")
     synth.add_argument("--bank", default=None, help="scenes, single: draw the shapes from this bank (no modal "
                                                     "solve when it is warm)")
     synth.add_argument("--protocol", choices=["unseen-shape", "seen-shape"], default=None,

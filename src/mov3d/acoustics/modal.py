@@ -250,10 +250,12 @@ class ModalModel:
 def modal_model(grid: VoxelGrid, material: str | Material, *, size_m: float | None = None,
                 band_hz: tuple[float, float] = AUDIBLE_HZ, max_modes: int = DEFAULT_MAX_MODES,
                 cache_dir: str | os.PathLike | None = None, use_cache: bool = True,
-                factorization: str = "auto") -> ModalModel:
+                factorization: str = "auto", poisson_ratio: float | None = None) -> ModalModel:
     """Modes of ``grid`` made of ``material`` with grid edge ``size_m`` (default ``grid.size_m``).
 
     Modes with damped frequency outside ``band_hz`` and overdamped modes are dropped.
+    ``poisson_ratio``: solve at this ν instead of the material's (a shape bank solved at one ratio
+    for every material; ``benchmarks/bank.py`` measures what that costs in accuracy).
     """
     mat = get_material(material)
     size = float(grid.size_m if size_m is None else size_m)
@@ -262,7 +264,8 @@ def modal_model(grid: VoxelGrid, material: str | Material, *, size_m: float | No
     lo, hi = band_hz
     if not 0 <= lo < hi:
         raise ParameterError(f"band_hz must be (low, high) with 0 <= low < high, got {band_hz!r}")
-    base = shape_modes(grid.occupancy, mat.poisson_ratio, max_modes=max_modes, cache_dir=cache_dir,
+    nu = mat.poisson_ratio if poisson_ratio is None else float(poisson_ratio)
+    base = shape_modes(grid.occupancy, nu, max_modes=max_modes, cache_dir=cache_dir,
                        use_cache=use_cache, factorization=factorization)
     h = size / grid.res
     omega = np.sqrt(np.maximum(base.eigenvalues, 0.0) * mat.youngs_modulus_pa / mat.density_kg_m3) / h

@@ -5,9 +5,12 @@ A bank folder holds ``manifest.json`` (kind ``"bank"``, generator version, confi
 entry's split), one folder per shape — ``shape_000123/`` (procedural: ``voxels.npz`` at the bank's
 resolution, ``mesh.ply`` in grid units, ``shape.json``) or ``mesh_000004/`` (a mesh file of the
 config's ``meshes``) — and ``modes/``: the modal cache (:mod:`mov3d.acoustics.modal`, keyed by
-content) holding every shape's solve at the Poisson ratio of every material in the config, and the
-floor plate's. One solve per (shape, Poisson ratio) serves every material and size, so a scene drawn
-from a warm bank does no modal solve at all (``timings["modal_solves"]`` counts them).
+content) holding every shape's solve and the floor plate's. One solve per (shape, Poisson ratio)
+serves every material and size; by default a bank solves each shape once, at one reference ratio,
+for every material (``ratios="one"``: frequencies within 0.5% median and 5% at worst of each
+material's own solve, measured by ``benchmarks/bank.py``), or once per distinct ratio of its
+materials (``ratios="each"``, exact). A scene drawn from a warm bank does no modal solve at all
+(``timings["modal_solves"]`` counts them).
 
 Entry ``i`` is drawn from ``sample_seed(seed, i)`` alone (category, then shape seed), and its split
 is the shape's own (a hash of its category and seed, as for datasets without a bank), so a bank is
@@ -63,6 +66,11 @@ class BankConfig:
     floor_materials: list[str] = field(default_factory=lambda: ["wood"])
     split_fractions: tuple[float, float, float] = (0.8, 0.1, 0.1)
     max_modes: int = 60
+    # "one": each shape solved once, at reference_ratio, and that solve serves every material (the
+    # frequencies move by 0.5% median, 5% at worst, over the object materials: benchmarks/bank.py);
+    # "each": one solve per distinct Poisson ratio of ``materials``, exact
+    ratios: str = "one"
+    reference_ratio: float = 0.28  # the median ν of the seven object materials
 
     def validate(self) -> BankConfig:
         from mov3d.acoustics.materials import get_material
@@ -83,13 +91,24 @@ class BankConfig:
             raise ParameterError("split_fractions must be three non-negative numbers summing to 1")
         if not isinstance(self.max_modes, int) or self.max_modes < 1:
             raise ParameterError(f"max_modes must be a positive integer, got {self.max_modes!r}")
+        if self.ratios not in ("one", "each"):
+            raise ParameterError(f"ratios must be 'one' or 'each', got {self.ratios!r}")
+        from mov3d.acoustics.fem import lame
+
+        lame(self.reference_ratio)  # a valid Poisson ratio
         return self
 
     def poisson_ratios(self) -> list[float]:
-        """The distinct Poisson ratios solved for objects, ascending."""
+        """The Poisson ratios solved for objects, ascending."""
         from mov3d.acoustics.materials import get_material
 
+        if self.ratios == "one":
+            return [float(self.reference_ratio)]
         return sorted({get_material(m).poisson_ratio for m in self.materials})
+
+    def solve_ratio(self) -> float | None:
+        """The ratio every object's modes come from (None: each material's own)."""
+        return float(self.reference_ratio) if self.ratios == "one" else None
 
     def to_dict(self) -> dict:
         return asdict(self)

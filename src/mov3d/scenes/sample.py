@@ -123,6 +123,15 @@ def validate_bank(config) -> None:
             bank.candidates(split=split, protocol=config.protocol, categories=config.categories)
 
 
+def bank_ratio(config) -> float | None:
+    """The Poisson ratio a config's bank solved its shapes at (None: each material's own, or no bank)."""
+    if not config.bank:
+        return None
+    from mov3d.datasets.bank import open_bank
+
+    return open_bank(config.bank).config.solve_ratio()
+
+
 def bank_object(config, rng: np.random.Generator, split: str):
     """Draw a shape from the config's bank for a sample of ``split``: (entry, occupancy, mesh)."""
     from mov3d.datasets.bank import open_bank
@@ -261,7 +270,9 @@ def generate_scene(config: SceneConfig, seed: int) -> SceneResult:
     # Sound: each object's modes excited by its impacts; the floor by its own.
     clock = time.perf_counter()
     cache = config.bank or None  # a bank holds its shapes' solves (and the floor's)
-    models = [modal_model(g, b.material, cache_dir=cache) for g, b in zip(grids, bodies, strict=True)]
+    ratio = bank_ratio(config)
+    models = [modal_model(g, b.material, cache_dir=cache, poisson_ratio=ratio) for g, b in zip(grids, bodies,
+                                                                                               strict=True)]
     floor_model = modal_model(floor_plate(config.res), floor, cache_dir=cache)
     timings["modal_s"] = time.perf_counter() - clock
     timings["modal_solves"] = sum("cached" not in m.stats for m in [*models, floor_model])

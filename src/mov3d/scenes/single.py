@@ -27,6 +27,7 @@ from mov3d.scenes.sample import (
     _draw_shape_seed,
     _scene_split,
     bank_object,
+    bank_ratio,
     validate_bank,
     validate_draws,
 )
@@ -134,7 +135,7 @@ def generate_single(config: SingleConfig, seed: int) -> dict:
         views.append({"azimuth_deg": float(np.rad2deg(azimuth)), "elevation_deg": float(np.rad2deg(elevation)),
                       "distance_m": float(distance), "camera_position_m": eye.tolist(), "fovy_deg": 45.0,
                       "hit": v % config.hits})
-    model_modes = modal_model(grid, material, cache_dir=config.bank or None)
+    model_modes = modal_model(grid, material, cache_dir=config.bank or None, poisson_ratio=bank_ratio(config))
     surf = surface_voxels(grid.occupancy)
     hits, sounds = [], []
     for _ in range(config.hits):
