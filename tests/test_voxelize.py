@@ -94,15 +94,46 @@ def test_mesh_and_sdf_voxelize_alike():
     assert iou > 0.97
 
 
-def test_open_mesh_needs_flood_fill():
+def test_open_meshes_and_the_fill_rules():
     mesh = trimesh.creation.box((0.8, 0.8, 0.8))
-    holed = trimesh.Trimesh(mesh.vertices, mesh.faces[2:], process=True)  # one face of the cube open
+    side = np.isclose(mesh.face_normals[:, 0], -1.0)  # both triangles of the cube's -x side
+    holed = trimesh.Trimesh(mesh.vertices, mesh.faces[~side], process=True)  # that side open
+    assert side.sum() == 2 and not holed.is_watertight
     with pytest.raises(MeshError, match="not closed"):
-        voxelize_mesh(holed, 16)
-    closed = voxelize_mesh(mesh, 16)
-    flooded = voxelize_mesh(mesh, 16, fill="flood")
+        voxelize_mesh(holed, 16, fill="parity")
+    closed = voxelize_mesh(mesh, 16, fill="parity")
     assert np.array_equal(closed, voxelize_sdf(Box((0.4, 0.4, 0.4)), 16))
+    # auto: a closed bulky mesh gets exactly its parity occupancy; the open one too (the rays along
+    # the open face's normal are outvoted by the other two axes)
+    assert np.array_equal(voxelize_mesh(mesh, 16), closed)
+    assert np.array_equal(voxelize_mesh(holed, 16), closed)
+    flooded = voxelize_mesh(mesh, 16, fill="flood")
     assert (closed & flooded).sum() / (closed | flooded).sum() > 0.85
+
+
+def test_parts_thinner_than_a_voxel_are_kept():
+    """A frame of rods 1/5 voxel thick (a chair's legs at 32³): the sub-sample rule sees nothing, the
+    auto rule keeps every rod as a line of surface voxels, connected, along its whole length."""
+    rods = []
+    for x in (-0.3, 0.3):
+        for y in (-0.3, 0.3):
+            rod = trimesh.creation.cylinder(radius=0.003, height=0.8, sections=8)
+            rod.apply_translation((x, y, 0.0))
+            rods.append(rod)
+    top = trimesh.creation.box((0.7, 0.7, 0.004))
+    top.apply_translation((0, 0, 0.4))
+    mesh = trimesh.util.concatenate([*rods, top])
+    assert not voxelize_mesh(mesh, 32, fill="parity").any()  # every part thinner than the sub-sample rule
+    occ = voxelize_mesh(mesh, 32)
+    from scipy import ndimage
+
+    assert ndimage.label(occ, structure=np.ones((3, 3, 3)))[1] == 1  # legs and top hold together
+    for x in (-0.3, 0.3):
+        for y in (-0.3, 0.3):
+            i, j = (int(np.floor((v + 0.5) * 32)) for v in (x, y))
+            column = occ[max(i - 1, 0):i + 2, max(j - 1, 0):j + 2].any(axis=(0, 1))
+            assert column.sum() >= 24, f"rod at {x, y}: {column.sum()} of ~26 voxels"  # 0.8 of 32
+    assert occ[:, :, int((0.4 + 0.5) * 32) - 1:int((0.4 + 0.5) * 32) + 1].sum() >= 20 * 20  # the thin top
 
 
 def test_occupancy_mesh_round_trip(rng):

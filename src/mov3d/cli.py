@@ -121,9 +121,10 @@ def _add_voxelize(sub) -> None:
                                                   "ShapeNetVox32)")
     vox.add_argument("--up", choices=["z", "y"], default="z",
                      help="the mesh's up axis: z (ModelNet, default) or y (ShapeNet); converted to z-up")
-    vox.add_argument("--fill", choices=["parity", "flood"], default="parity",
-                     help="parity: exact interior of a closed mesh (default); flood: surface voxels and what "
-                          "they enclose, for meshes with holes smaller than a voxel")
+    vox.add_argument("--fill", choices=["auto", "parity", "flood"], default="auto",
+                     help="auto (default): closed or open meshes — the interior by ray-parity votes along three "
+                          "axes, plus the surface voxels of parts thinner than a voxel; parity: the interior of a "
+                          "closed mesh only; flood: surface voxels and what they enclose (binvox's rule)")
     vox.add_argument("--size-m", type=_positive_float, default=None,
                      help="grid edge to record (default: the mesh's longest side, in its own units)")
     vox.set_defaults(func=cmd_voxelize)

@@ -144,14 +144,14 @@ def bank_object(config, rng: np.random.Generator, split: str):
 
 
 def _mesh_object(path: str, res: int):
-    """A mesh file as a scene object: (occupancy (res³), grid-unit mesh). Closed meshes are filled by
-    ray parity, open ones by flood fill."""
+    """A mesh file as a scene object: (occupancy (res³), grid-unit mesh), voxelized by the ``"auto"``
+    rule (closed or open meshes; thin parts kept)."""
     from mov3d.errors import MeshError
     from mov3d.shapes.io import load_mesh
     from mov3d.shapes.voxelize import normalize_mesh, voxelize_mesh
 
     mesh = normalize_mesh(load_mesh(path))
-    occ = voxelize_mesh(mesh, res, fill="parity" if mesh.is_watertight else "flood")
+    occ = voxelize_mesh(mesh, res)
     if not occ.any():
         raise MeshError(f"{path}: no voxel is occupied at {res}³")
     return occ, mesh

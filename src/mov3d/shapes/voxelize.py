@@ -285,17 +285,41 @@ def _surface_lattice(vertices: np.ndarray, faces: np.ndarray, r: int) -> np.ndar
     return surface
 
 
+FILLS = ("auto", "parity", "flood")
+
+
+def _thin_parts(occupancy: np.ndarray, surface: np.ndarray) -> np.ndarray:
+    """The surface voxels of parts too thin for the sub-sample rule (legs, handles, sheets): the
+    components (26-connected) of ``surface`` outside ``occupancy`` that reach beyond its one-voxel rim.
+    The rim of a bulky part is not added, so closed bulky meshes keep their exact interior."""
+    from scipy.ndimage import binary_dilation, label
+
+    extra = surface & ~occupancy
+    if not extra.any():
+        return extra
+    labels, count = label(extra, structure=np.ones((3, 3, 3), bool))
+    far = extra & ~binary_dilation(occupancy, structure=np.ones((3, 3, 3), bool))
+    keep = np.zeros(count + 1, bool)
+    keep[np.unique(labels[far])] = True
+    keep[0] = False
+    return keep[labels]
+
+
 def voxelize_mesh(mesh, res: int = 32, *, supersample: int = DEFAULT_SUPERSAMPLE,
-                  min_fraction: float = DEFAULT_MIN_FRACTION, fill: str = "parity") -> np.ndarray:
+                  min_fraction: float = DEFAULT_MIN_FRACTION, fill: str = "auto") -> np.ndarray:
     """Solid occupancy of a mesh already in grid units (see :func:`normalize_mesh`).
 
     Args:
         mesh: a ``trimesh.Trimesh``.
         res: voxels per side.
-        fill: ``"parity"`` (default) fills the interior by ray parity and needs a closed mesh;
-            ``"flood"`` marks every voxel the surface touches and fills whatever they enclose, which
-            closes holes smaller than a voxel (what binvox and ``trimesh``'s ``fill`` do); the
-            surface voxels make it slightly fuller than the parity rule.
+        fill: ``"auto"`` (default; closed or open meshes, as ShapeNet's are): the interior by the
+            majority vote of ray parity along x, y and z — a hole misleads only the rays through it,
+            so a box with a face missing is still a full box — with the sub-sample rule, plus the
+            surface voxels of parts too thin for that rule (chair legs, handles, single sheets), as
+            binvox keeps them; a closed bulky mesh gets exactly its ``"parity"`` occupancy.
+            ``"parity"``: the interior alone, and the mesh must be closed. ``"flood"``: every voxel
+            the surface touches and whatever they enclose (binvox's and ``trimesh``'s ``fill``: a
+            little fuller, closes holes smaller than a voxel, fills closed cavities too).
 
     Returns:
         bool array of shape (res, res, res).
@@ -309,6 +333,9 @@ def voxelize_mesh(mesh, res: int = 32, *, supersample: int = DEFAULT_SUPERSAMPLE
     if len(faces) == 0:
         raise MeshError("the mesh has no faces")
     r = res * supersample
+    if fill == "auto":
+        inside = fraction_to_occupancy(mesh_inside_lattice(vertices, faces, r), res, supersample, min_fraction)
+        return inside | _thin_parts(inside, _surface_lattice(vertices, faces, res))
     if fill == "parity":
         if not mesh.is_watertight:
             raise MeshError(
@@ -321,7 +348,7 @@ def voxelize_mesh(mesh, res: int = 32, *, supersample: int = DEFAULT_SUPERSAMPLE
         # sub-sample rule, but it closes any hole smaller than a voxel.
         return binary_fill_holes(_surface_lattice(vertices, faces, res))
     else:
-        raise ParameterError(f"fill must be 'parity' or 'flood', got {fill!r}")
+        raise ParameterError(f"fill must be one of {', '.join(FILLS)}, got {fill!r}")
     return fraction_to_occupancy(inside, res, supersample, min_fraction)
 
 
