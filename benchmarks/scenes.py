@@ -44,7 +44,11 @@ def run(argv: list[str]) -> dict:
     parser = argparse.ArgumentParser(prog="python -m benchmarks scenes", description=__doc__)
     parser.add_argument("--scenes", type=int, default=3)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--bank", default=None, help="a shape bank (mov3d synth bank): time scenes drawn from it "
+                        "(warm: no modal solve, no shape making) against the bare loop")
     args = parser.parse_args(argv)
+    if args.bank:
+        return _from_bank(args, scene_sample)
 
     config = scene_sample.SceneConfig(objects=(3, 3))
     rows = []
@@ -78,3 +82,30 @@ def run(argv: list[str]) -> dict:
             "scenes_per_hour_one_process": round(3600 / mean_cold),
             "sound20k_20000_scenes_hours_one_process": round(20000 * mean_cold / 3600, 1),
             "sound20k_20000_scenes_hours_if_shapes_repeat": round(20000 * mean_cached / 3600, 1)}
+
+
+def _from_bank(args, scene_sample) -> dict:
+    """Scenes from a warm bank, each against MuJoCo's bare step+render loop on the same MJCF."""
+    from mov3d.datasets.bank import open_bank
+
+    bank = open_bank(args.bank)
+    config = scene_sample.SceneConfig(objects=(3, 3), bank=str(bank.root), res=bank.config.res,
+                                      protocol="seen-shape")
+    rows = []
+    with tempfile.TemporaryDirectory() as out:
+        for i in range(args.scenes):
+            start = time.perf_counter()
+            result = scene_sample.generate_scene(config, scene_sample.sample_seed(args.seed, i))
+            write = scene_sample.write_scene(os.path.join(out, f"s{i}"), result)
+            total = time.perf_counter() - start
+            bare = _bare_loop(result.xml, config.duration_s, config.fps, config.width, config.height)
+            row = {k: round(v, 3) for k, v in result.timings.items()}
+            row.update(encode_s=round(write["encode_s"], 3), total_s=round(total, 3),
+                       bare_mujoco_step_render_s=round(bare, 3), overhead_ratio=round(total / bare, 2))
+            rows.append(row)
+    mean = float(np.mean([r["total_s"] for r in rows]))
+    return {"benchmark": "scenes from a warm bank", "bank": str(bank.root), "scenes": rows,
+            "mean_s": round(mean, 2), "mean_overhead_ratio": round(float(np.mean([r["overhead_ratio"] for r in rows])),
+                                                                    2),
+            "modal_solves": int(sum(r["modal_solves"] for r in rows)),
+            "scenes_per_hour_one_process": round(3600 / mean), "scenes_per_hour_two_processes": round(7200 / mean)}
