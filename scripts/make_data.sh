@@ -8,11 +8,11 @@ bash scripts/setup.sh
 work=${1:-data/engine}
 workers=${2:-2}
 mov3d=.venv/bin/mov3d
-# 400 procedural shapes of every category, each solved once (split by shape: ~320 train, 40 val, 40 test)
-$mov3d synth bank --n 400 --out "$work/bank" --seed 0 --workers "$workers" --quiet
 # Sound20K's seen-shape protocol: a fixed set of 40 shapes shared by every split, scenes split by scene
 $mov3d synth bank --n 40 --out "$work/bank40" --seed 1 --workers "$workers" --quiet
 $mov3d synth scenes --n 2000 --out "$work/seen" --bank "$work/bank40" --protocol seen-shape --seed 2 \
   --workers "$workers"
+# 400 procedural shapes of every category, each solved once (split by shape: ~320 train, 40 val, 40 test)
+$mov3d synth bank --n 400 --out "$work/bank" --seed 0 --workers "$workers" --quiet
 # unseen-shape: test scenes hold only shapes no training scene has
 $mov3d synth scenes --n 5000 --out "$work/unseen" --bank "$work/bank" --seed 3 --workers "$workers"
