@@ -147,7 +147,9 @@ def cmd_demo(args) -> int:
     scene = out / "scene"
     if not (scene / "video.mp4").is_file():
         print("1/2 generating a 2 s scene with 3 objects (physics, rendering, modal sounds) ...", flush=True)
-        config = SceneConfig(objects=(3, 3), duration_s=2.0, categories=list(DEMO_CATEGORIES))
+        # the fixed look: the shipped detector and model were trained on it (a random-look scene, the
+        # data engine's default, is footage they have not seen: see MODEL_CARD.md)
+        config = SceneConfig(objects=(3, 3), duration_s=2.0, categories=list(DEMO_CATEGORIES), randomize=False)
         write_scene(scene, generate_scene(config, args.seed))
     print(f"2/2 reconstructing {scene / 'video.mp4'} with the shipped model ...", flush=True)
     result = reconstruct(scene / "video.mp4", out / "reconstruction", progress=args.progress)
