@@ -78,7 +78,7 @@ def _assert_clean_error(code, err, match):
     (["voxelize", "{tmp}/missing.off", "--out", "{tmp}/o.npz"], "not found"),
     (["voxelize", "{tmp}/trunc.off", "--out", "{tmp}/o.npz"], "truncated"),
     (["voxelize", "{tmp}/empty.off", "--out", "{tmp}/o.npz"], "empty"),
-    (["voxelize", "{tmp}/holes.off", "--out", "{tmp}/o.npz"], "not closed"),
+    (["voxelize", "{tmp}/holes.off", "--fill", "parity", "--out", "{tmp}/o.npz"], "not closed"),
     (["voxelize", "{tmp}/cube.off", "--out", "{tmp}/o.vox"], ".npz or .binvox"),
 ])
 def test_bad_input_is_one_line_and_writes_nothing(capsys, tmp_path, args, match):
@@ -98,17 +98,23 @@ def test_bad_input_is_one_line_and_writes_nothing(capsys, tmp_path, args, match)
 def test_flood_fill_accepts_a_mesh_with_a_small_hole(capsys, tmp_path):
     ball = trimesh.creation.icosphere(3)
     save_mesh(tmp_path / "holed.off", trimesh.Trimesh(ball.vertices, ball.faces[1:]))  # one small face gone
-    code, _, err = run(capsys, "voxelize", str(tmp_path / "holed.off"), "--res", "16", "--out", str(tmp_path / "p.npz"))
+    code, _, err = run(capsys, "voxelize", str(tmp_path / "holed.off"), "--res", "16", "--fill", "parity",
+                       "--out", str(tmp_path / "p.npz"))
     _assert_clean_error(code, err, "not closed")
     code, _, err = run(capsys, "voxelize", str(tmp_path / "holed.off"), "--res", "16", "--fill", "flood",
                        "--out", str(tmp_path / "h.npz"))
     assert code == 0, err
+    assert run(capsys, "voxelize", str(tmp_path / "holed.off"), "--res", "16", "--out", str(tmp_path / "a.npz"))[0] == 0
     save_mesh(tmp_path / "ball.off", ball)
-    assert run(capsys, "voxelize", str(tmp_path / "ball.off"), "--res", "16", "--out", str(tmp_path / "b.npz"))[0] == 0
+    assert run(capsys, "voxelize", str(tmp_path / "ball.off"), "--res", "16", "--fill", "parity",
+               "--out", str(tmp_path / "b.npz"))[0] == 0
     flooded, exact = VoxelGrid.load(tmp_path / "h.npz").occupancy, VoxelGrid.load(tmp_path / "b.npz").occupancy
     # flood keeps every voxel the exact interior has, plus the voxels the surface touches
     assert not (exact & ~flooded).any()
     assert (flooded & exact).sum() / (flooded | exact).sum() > 0.8
+    # auto (the default) outvotes the few rays through the hole: the closed ball's own voxels
+    auto = VoxelGrid.load(tmp_path / "a.npz").occupancy
+    assert (auto & exact).sum() / (auto | exact).sum() > 0.98
 
 
 def test_existing_output_survives_a_failed_run(capsys, tmp_path):
