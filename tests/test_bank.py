@@ -61,6 +61,14 @@ def test_scenes_from_a_warm_bank_solve_nothing_and_keep_shapes_in_their_split(ba
             assert splits[entry] == meta["split"]  # unseen-shape: no shape in two splits
             truth = np.load(scene / "voxels" / f"{obj['name']}.npz")["occupancy"]
             assert np.array_equal(truth, np.load(bank / entry / "voxels.npz")["occupancy"])
+    # `mov3d view DATASET`: a grid of the scenes' middle frames, 4 to a row
+    from PIL import Image
+
+    from mov3d.cli import main
+
+    assert main(["view", str(out), "--n", "3", "--out", str(tmp_path / "grid.png")]) == 0
+    assert Image.open(tmp_path / "grid.png").size == (4 * 64, 64)
+    assert main(["view", str(bank)]) == 2  # a bank is no scene dataset: one clear error
 
 
 def test_seen_shape_draws_every_split_from_the_whole_bank(bank, tmp_path):

@@ -415,17 +415,22 @@ def _add_synth(sub) -> None:
 
 
 def cmd_view(args) -> int:
-    from mov3d.scenes.view import contact_sheet
+    from mov3d.scenes.view import contact_sheet, dataset_sheet
 
-    path = contact_sheet(args.sample, args.out)
+    if (Path(args.sample) / "manifest.json").is_file():  # a dataset: a grid of random scenes
+        path = dataset_sheet(args.sample, args.out, n=args.n)
+    else:
+        path = contact_sheet(args.sample, args.out)
     print(f"wrote {path}")
     return 0
 
 
 def _add_view(sub) -> None:
-    view = sub.add_parser("view", help="contact sheet PNG of a sample (frames, boxes, spectrogram, voxels)")
-    view.add_argument("sample", metavar="SAMPLE", help="a sample folder")
-    view.add_argument("--out", default=None, help="PNG path (default: SAMPLE/contact_sheet.png)")
+    view = sub.add_parser("view", help="contact sheet PNG of a sample (frames, boxes, spectrogram, voxels), or "
+                                       "of a scene dataset (a grid of random scenes)")
+    view.add_argument("sample", metavar="SAMPLE", help="a sample folder, or a scene dataset folder")
+    view.add_argument("--out", default=None, help="PNG path (default: SAMPLE/contact_sheet.png, DATASET/scenes.png)")
+    view.add_argument("--n", type=int, default=16, help="a dataset: how many random scenes (default: %(default)s)")
     view.set_defaults(func=cmd_view)
 
 

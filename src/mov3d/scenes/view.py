@@ -90,3 +90,46 @@ def contact_sheet(sample: str | Path, out: str | Path | None = None, n_frames: i
             ax.set_title(label, fontsize=7)
         fig.suptitle(f"{sample.name}  seed {meta['seed']}  split {meta.get('split')}", fontsize=9)
     return out
+
+
+def dataset_sheet(dataset: str | Path, out: str | Path | None = None, *, n: int = 16, seed: int = 0,
+                  columns: int = 4) -> Path:
+    """``mov3d view DATASET``: the middle frame of ``n`` scenes drawn at random (seeded) from a scene
+    dataset, with their boxes, in a grid PNG — the variety of looks and objects at a glance."""
+    from PIL import Image, ImageDraw
+
+    from mov3d.datasets.torch_data import read_manifest
+    from mov3d.fileio import atomic_file
+    from mov3d.scenes.video import VideoReader
+
+    dataset = Path(dataset)
+    manifest = read_manifest(dataset)
+    if manifest.get("kind") != "scenes":
+        raise MovError(f"{dataset} holds a '{manifest.get('kind')}' dataset; a grid of scenes needs a scene dataset")
+    names = sorted(name for name in manifest.get("splits", {}) if (dataset / name / "meta.json").is_file())
+    if not names:
+        raise MovError(f"{dataset} has no finished scene yet")
+    picks = sorted(np.random.default_rng(seed).choice(len(names), size=min(n, len(names)), replace=False))
+    tiles = []
+    for i in picks:
+        sample = dataset / names[i]
+        meta = json.loads((sample / "meta.json").read_text())
+        middle = meta["n_frames"] // 2
+        frame = next(rgb for f, (_, rgb) in enumerate(VideoReader(sample / "video.mp4").frames()) if f == middle)
+        tile = Image.fromarray(frame)
+        draw = ImageDraw.Draw(tile)
+        for k, obj in enumerate(meta["objects"]):
+            box = obj["boxes"][middle]
+            if box[2] > box[0] and box[3] > box[1]:
+                draw.rectangle(box, outline=BOX_COLOURS[k % len(BOX_COLOURS)], width=2)
+        draw.text((4, 4), f"{names[i]} ({meta['split']})", fill=(255, 255, 255))
+        tiles.append(tile)
+    w, h = tiles[0].size
+    rows = -(-len(tiles) // columns)
+    sheet = Image.new("RGB", (columns * w, rows * h), "white")
+    for k, tile in enumerate(tiles):
+        sheet.paste(tile, ((k % columns) * w, (k // columns) * h))
+    out = Path(out) if out else dataset / "scenes.png"
+    with atomic_file(out) as tmp:
+        sheet.save(tmp, format="PNG")
+    return out
