@@ -69,3 +69,41 @@ def test_a_scene_records_its_look(randomize):
         assert look == json.loads(json.dumps(draw_look(np.random.default_rng([4, 1]), ["wood"]).to_dict()))
     else:
         assert look == json.loads(json.dumps(fixed_look(["wood"]).to_dict()))
+
+
+def test_sensor_effects(rng):
+    from dataclasses import replace
+
+    from mov3d.scenes.look import SceneLook, apply_sensor
+
+    frames = rng.integers(40, 200, size=(3, 32, 32, 3)).astype(np.uint8)
+    neutral = SceneLook()
+    assert apply_sensor(frames, neutral, rng) is frames  # the fixed look changes nothing
+    brighter = apply_sensor(frames, replace(neutral, exposure=1.2), rng)
+    assert abs(brighter.mean() / frames.mean() - 1.2) < 0.01  # a gain, nothing clips at these levels
+    blurred = apply_sensor(frames, replace(neutral, blur_px=1.0), rng)
+    assert blurred.std() < 0.8 * frames.std() and abs(blurred.mean() - frames.mean()) < 1.0
+    noisy = replace(neutral, noise=0.02)
+    a = apply_sensor(frames, noisy, np.random.default_rng(1))
+    assert np.array_equal(a, apply_sensor(frames, noisy, np.random.default_rng(1)))  # seeded
+    assert abs((a.astype(float) - frames).std() - 0.02 * 255) < 1.0  # sigma as asked, in 8-bit levels
+
+
+def test_floor_images_and_held_out_pictures(tmp_path, monkeypatch):
+    from PIL import Image
+
+    from mov3d.errors import ParameterError
+    from mov3d.scenes.look import HELD_OUT_IMAGES, TRAIN_IMAGES, floor_image_file
+    from mov3d.scenes.sample import SceneConfig, generate_scene
+
+    assert not set(TRAIN_IMAGES) & set(HELD_OUT_IMAGES)  # a test set can use pictures training never saw
+    monkeypatch.setenv("MOV3D_CACHE", str(tmp_path))
+    path = floor_image_file("coffee")
+    assert Image.open(path).mode == "RGB" and path.startswith(str(tmp_path))
+    with pytest.raises(ParameterError, match="unknown floor image"):
+        floor_image_file("my_holiday")
+    config = SceneConfig(objects=(1, 1), width=48, height=48, duration_s=0.3, fps=10, res=16, mesh_res=24,
+                         categories=["mug"], materials=["wood"], floor_images=list(HELD_OUT_IMAGES))
+    looks = [generate_scene(config, s).meta["look"] for s in range(12)]
+    images = {look["floor_image"] for look in looks if look["floor_texture"] == "image"}
+    assert images and images <= set(HELD_OUT_IMAGES)

@@ -353,6 +353,13 @@ def cmd_synth(args) -> int:
         data["meshes"] = mesh_files(args.meshes.split(","))  # files, and the mesh files of folders
     if args.res is not None:
         data["res"] = args.res
+    if args.floor_images is not None:
+        if args.kind != "scenes":
+            raise ParameterError("--floor-images is for `synth scenes`")
+        from mov3d.scenes.look import HELD_OUT_IMAGES, TRAIN_IMAGES
+
+        named = {"train": list(TRAIN_IMAGES), "held-out": list(HELD_OUT_IMAGES), "none": []}
+        data["floor_images"] = named.get(args.floor_images, args.floor_images.split(","))
     if args.each_ratio:
         if args.kind != "bank":
             raise ParameterError("--each-ratio is for `synth bank`")
@@ -399,6 +406,10 @@ def _add_synth(sub) -> None:
                        help="scenes, bank: comma-separated mesh files or folders of them (OFF/OBJ/PLY/STL) drawn "
                             "beside the categories; a bank skips (and lists) the files it cannot use")
     synth.add_argument("--res", type=_res, default=None, help="voxels per side (default 32)")
+    synth.add_argument("--floor-images", default=None, metavar="SET",
+                       help="scenes: the pictures (skimage.data) a random floor may show: train (default: brick, "
+                            "grass, gravel, moon, camera), held-out (coffee, chelsea, rocket, astronaut, coins: "
+                            "for a test set unlike the training data), none, or comma-separated names")
     synth.add_argument("--each-ratio", action="store_true",
                        help="bank: solve each shape at every material's own Poisson ratio (exact) instead of once "
                             "at one reference ratio for all (default; frequencies within 0.5%% median, 5%% worst)")

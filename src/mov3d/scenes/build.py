@@ -140,6 +140,10 @@ def camera_xyaxes(position, target) -> np.ndarray:
 
 
 def _floor_texture(look) -> str:
+    if look.floor_texture == "image":
+        from mov3d.scenes.look import floor_image_file
+
+        return f'<texture name="grid" type="2d" file="{floor_image_file(look.floor_image)}"/>'
     builtin = {"checker": 'builtin="checker"', "gradient": 'builtin="gradient"', "flat": 'builtin="flat"',
                "noise": 'builtin="flat" mark="random" random="0.35"'}[look.floor_texture]
     second = look.floor_rgb2 if look.floor_texture != "noise" else look.floor_rgb1

@@ -19,7 +19,11 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-FLOOR_TEXTURES = ("checker", "gradient", "flat", "noise")
+FLOOR_TEXTURES = ("checker", "gradient", "flat", "noise", "image")
+# photographs and textures that scikit-image ships (skimage.data), used as floor images: one set for
+# training data, another kept out of it for test sets unlike the training data
+TRAIN_IMAGES = ("brick", "grass", "gravel", "moon", "camera")
+HELD_OUT_IMAGES = ("coffee", "chelsea", "rocket", "astronaut", "coins")
 # see-through materials keep their alpha (mov3d's fixed look: 0.3 glass, 0.55 polycarbonate)
 ALPHA = {"glass": (0.25, 0.4), "polycarbonate": (0.45, 0.65)}
 # (specular, shininess, reflectance) ranges by how a material treats light
@@ -66,6 +70,11 @@ class SceneLook:
     camera_target_m: tuple[float, float, float] = (0.0, 0.0, 0.1)
     fovy_deg: float = 45.0
     objects: tuple[Appearance, ...] = field(default_factory=tuple)
+    floor_image: str = ""  # with floor_texture "image": a skimage.data name
+    exposure: float = 1.0  # sensor: gain on the rendered frames
+    blur_px: float = 0.0  # sensor: Gaussian blur sigma, pixels
+    noise: float = 0.0  # sensor: Gaussian noise sigma, in [0, 1] units of the 8-bit range
+    crf: int = 20  # H.264 quality of video.mp4 (higher: more compression)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -97,8 +106,9 @@ def draw_appearance(rng: np.random.Generator, material: str) -> Appearance:
     return Appearance((*rgb, round(float(rng.uniform(lo, hi)), 4)), spec, shine, refl)
 
 
-def draw_look(rng: np.random.Generator, materials: list[str]) -> SceneLook:
-    """A random look for a scene whose objects are of ``materials`` (in order)."""
+def draw_look(rng: np.random.Generator, materials: list[str], images: tuple[str, ...] = TRAIN_IMAGES) -> SceneLook:
+    """A random look for a scene whose objects are of ``materials`` (in order); ``images``: the
+    skimage.data pictures a floor may show (none: no image floors)."""
     n_lights = int(rng.integers(1, 4))
     lights = []
     for _ in range(n_lights):
@@ -108,7 +118,9 @@ def draw_look(rng: np.random.Generator, materials: list[str]) -> SceneLook:
         lights.append(Light(tuple(round(float(v), 4) for v in direction), round(float(rng.uniform(0.25, 0.8)), 4),
                             (round(1.0 + min(warmth, 0), 4), 1.0, round(1.0 - max(warmth, 0), 4)),
                             bool(rng.random() < 0.5)))
-    texture = str(FLOOR_TEXTURES[int(rng.integers(len(FLOOR_TEXTURES)))])
+    textures = FLOOR_TEXTURES if images else FLOOR_TEXTURES[:-1]
+    texture = str(textures[int(rng.integers(len(textures)))])
+    image = str(images[int(rng.integers(len(images)))]) if texture == "image" else ""
     # the camera on a sphere around a target near the drop zone (the fixed look: 0.94 m, 25°, from -y)
     distance, azimuth = rng.uniform(0.8, 1.25), rng.uniform(-np.pi, np.pi)
     elevation = np.deg2rad(rng.uniform(15.0, 45.0))
@@ -122,4 +134,47 @@ def draw_look(rng: np.random.Generator, materials: list[str]) -> SceneLook:
         headlight=round(float(rng.uniform(0.2, 0.6)), 4), lights=tuple(lights),
         camera_position_m=tuple(round(float(v), 4) for v in target + offset), camera_target_m=tuple(target),
         fovy_deg=round(float(rng.uniform(38.0, 55.0)), 3),
-        objects=tuple(draw_appearance(rng, m) for m in materials))
+        objects=tuple(draw_appearance(rng, m) for m in materials), floor_image=image,
+        exposure=round(float(rng.uniform(0.7, 1.3)), 4),
+        blur_px=round(float(rng.uniform(0.3, 1.2)), 4) if rng.random() < 0.5 else 0.0,
+        noise=round(float(rng.uniform(0.005, 0.03)), 4) if rng.random() < 0.5 else 0.0,
+        crf=int(rng.integers(18, 31)))
+
+
+def apply_sensor(frames: np.ndarray, look: SceneLook, rng: np.random.Generator) -> np.ndarray:
+    """The camera's own effects on rendered frames (F, H, W, 3) uint8: blur, exposure, noise
+    (the ground truth — boxes, masks — is the renderer's, unaffected)."""
+    if look.blur_px == 0 and look.exposure == 1 and look.noise == 0:
+        return frames
+    from scipy.ndimage import gaussian_filter
+
+    out = frames.astype(np.float32) / 255.0
+    if look.blur_px > 0:
+        out = gaussian_filter(out, sigma=(0, look.blur_px, look.blur_px, 0))
+    out *= look.exposure
+    if look.noise > 0:
+        out += rng.normal(0.0, look.noise, out.shape).astype(np.float32)
+    return np.round(np.clip(out, 0.0, 1.0) * 255).astype(np.uint8)
+
+
+def floor_image_file(name: str) -> str:
+    """A skimage.data picture as an RGB PNG that MuJoCo can load (written once into the mov3d cache)."""
+    from pathlib import Path
+
+    import skimage.data
+    from PIL import Image
+
+    from mov3d.acoustics.modal import default_cache_dir
+    from mov3d.errors import ParameterError
+    from mov3d.fileio import atomic_file
+
+    if name not in (*TRAIN_IMAGES, *HELD_OUT_IMAGES):
+        raise ParameterError(f"unknown floor image {name!r}; known: {', '.join((*TRAIN_IMAGES, *HELD_OUT_IMAGES))}")
+    path = Path(default_cache_dir()) / "textures" / f"{name}.png"
+    if not path.is_file():
+        picture = np.asarray(getattr(skimage.data, name)())
+        if picture.ndim == 2:
+            picture = np.stack([picture] * 3, axis=-1)
+        with atomic_file(path) as tmp:
+            Image.fromarray(picture[..., :3].astype(np.uint8)).save(tmp, format="PNG")
+    return str(path)

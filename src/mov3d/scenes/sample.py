@@ -26,12 +26,12 @@ from mov3d.acoustics.synthesis import Hit, synthesize
 from mov3d.config import config_from_dict
 from mov3d.errors import ParameterError
 from mov3d.scenes.build import MAX_OBJECTS, object_body, scene_xml
-from mov3d.scenes.look import draw_look, fixed_look
+from mov3d.scenes.look import TRAIN_IMAGES, apply_sensor, draw_look, fixed_look
 from mov3d.scenes.simulate import Impact, boxes_from_masks, simulate
 from mov3d.shapes.categories import category_names, get_category, make_shape
 from mov3d.shapes.grid import VoxelGrid
 
-GENERATOR_VERSION = 2  # 2: a category's seed stream keyed by its whole name; random looks
+GENERATOR_VERSION = 3  # 2: a category's seed stream keyed by its whole name, random looks; 3: image floors, sensor
 OBJECT_MATERIALS = ["ceramic", "glass", "wood", "plastic", "iron", "polycarbonate", "steel"]  # Sound20K-like
 SPLITS = ("train", "val", "test")
 
@@ -56,7 +56,8 @@ class SceneConfig:
     mesh_res: int = 40
     split_fractions: tuple[float, float, float] = (0.8, 0.1, 0.1)
     meshes: list[str] = field(default_factory=list)  # mesh files drawn alongside the categories
-    randomize: bool = True  # a random look per scene (floor, backdrop, lights, camera, object colours)
+    randomize: bool = True  # a random look per scene (floor, backdrop, lights, camera, object colours, sensor)
+    floor_images: list[str] = field(default_factory=lambda: list(TRAIN_IMAGES))  # skimage.data floor pictures
     bank: str = ""  # a shape bank to draw the objects from (mov3d.datasets.bank); "": make new shapes
     protocol: str = "unseen-shape"  # with a bank: "unseen-shape" (split by shape) or "seen-shape" (by scene)
 
@@ -66,6 +67,12 @@ class SceneConfig:
             raise ParameterError(f"objects must be a range within 1-{MAX_OBJECTS}, got {lo}-{hi}")
         validate_draws(self)
         validate_bank(self)
+        from mov3d.scenes.look import HELD_OUT_IMAGES
+
+        for name in self.floor_images:
+            if name not in (*TRAIN_IMAGES, *HELD_OUT_IMAGES):
+                known = ", ".join(TRAIN_IMAGES + HELD_OUT_IMAGES)
+                raise ParameterError(f"unknown floor image {name!r}; known: {known}")
         get_material(self.floor_material)
         if self.duration_s <= 0 or self.fps <= 0:
             raise ParameterError("duration_s and fps must be positive")
@@ -259,13 +266,15 @@ def generate_scene(config: SceneConfig, seed: int) -> SceneResult:
     floor = get_material(config.floor_material)
     materials = [b.material.name for b in bodies]
     # the look from its own stream, so that shapes and trajectories are the same with or without it
-    look = draw_look(np.random.default_rng([seed, 1]), materials) if config.randomize else fixed_look(materials)
+    look_rng = np.random.default_rng([seed, 1])
+    look = draw_look(look_rng, materials, tuple(config.floor_images)) if config.randomize else fixed_look(materials)
     xml = scene_xml(bodies, floor=floor, timestep=config.timestep_s, width=config.width, height=config.height,
                     look=look)
     sim = simulate(xml, len(bodies), duration_s=config.duration_s, fps=config.fps, width=config.width,
                    height=config.height, velocities=[(b.linear_velocity, b.angular_velocity) for b in bodies])
     timings["simulate_s"] = sim.timings["simulate_s"]
     timings["render_s"] = sim.timings["render_s"]
+    sim.frames = apply_sensor(sim.frames, look, look_rng)
 
     # Sound: each object's modes excited by its impacts; the floor by its own.
     clock = time.perf_counter()
@@ -366,7 +375,8 @@ def write_scene(out_dir: str | Path, result: SceneResult) -> dict:
         for k, grid in enumerate(result.grids):
             grid.save(tmp / "voxels" / f"obj{k}.npz")
         clock = time.perf_counter()
-        write_video(tmp / "video.mp4", result.frames, result.meta["fps"], result.mix, sr)
+        write_video(tmp / "video.mp4", result.frames, result.meta["fps"], result.mix, sr,
+                    crf=int(result.meta.get("look", {}).get("crf", 20)))
         timings["encode_s"] = time.perf_counter() - clock
         (tmp / "meta.json").write_text(json.dumps(result.meta, indent=1, sort_keys=True, default=_json_default) + "\n")
     return timings
