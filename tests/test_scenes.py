@@ -107,6 +107,18 @@ def test_boxes_lie_in_the_frame_and_match_the_segmentation(scene):
         assert np.all((vis >= 0) & (vis <= 1))
 
 
+def test_every_object_is_drawn(scene):
+    """Each of the three objects (geom groups 1-3) is in the rendered frames and the segmentation
+    wherever it is in view alone — MuJoCo shows only groups 0-2 unless told, which once hid the third."""
+    _, result, _ = scene
+    assert len(result.meta["objects"]) == 3
+    for k, obj in enumerate(result.meta["objects"]):
+        in_view = np.asarray(obj["in_view"], bool)
+        assert in_view.any(), f"obj{k} never in view: the scene cannot check it"
+        assert (result.segmentation[in_view] == k).any(), f"obj{k} is in view but never drawn"
+        assert max(obj["visible_fraction"]) > 0.2
+
+
 def test_every_impact_is_audible_in_its_source(scene):
     from mov3d.acoustics.modal import modal_model
 

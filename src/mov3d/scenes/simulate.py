@@ -190,7 +190,13 @@ def _emit(impacts: list[Impact], ev: dict) -> None:
 
 
 def _render_frame(mujoco, renderer, data, cam_id, geom_obj, n_objects, frames, seg, solo, f) -> None:
+    from mov3d.scenes.build import COLLISION_GROUP
+
     option = mujoco.MjvOption()
+    # every group but the collision boxes: the floor (0), the objects (1-3) and distractors (4). MuJoCo
+    # shows only groups 0-2 by default, which hid every scene's third object.
+    option.geomgroup[:] = 0
+    option.geomgroup[:COLLISION_GROUP] = 1
     renderer.update_scene(data, camera=cam_id, scene_option=option)
     frames[f] = renderer.render()
     renderer.enable_segmentation_rendering()
