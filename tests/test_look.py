@@ -107,3 +107,27 @@ def test_floor_images_and_held_out_pictures(tmp_path, monkeypatch):
     looks = [generate_scene(config, s).meta["look"] for s in range(12)]
     images = {look["floor_image"] for look in looks if look["floor_texture"] == "image"}
     assert images and images <= set(HELD_OUT_IMAGES)
+
+
+def test_distractors_are_drawn_but_never_tracked_or_heard():
+    from dataclasses import replace
+
+    from mov3d.acoustics.materials import get_material
+    from mov3d.scenes.build import object_body, scene_xml
+    from mov3d.scenes.look import Distractor, fixed_look
+    from mov3d.scenes.simulate import simulate
+    from mov3d.shapes.categories import make_shape
+
+    shape = make_shape("mug", 0)
+    grid = shape.voxelize(16, size_m=0.15)
+    body = object_body("obj0", grid, shape.mesh(24), get_material("wood"), (0.25, 0.0, 0.2), (1, 0, 0, 0),
+                       (0, 0, 0), (0, 0, 0))
+    red = Distractor("box", (0.08, 0.08, 0.08), (0.0, 0.0), 0.0, (1.0, 0.0, 0.0, 1.0))  # at the camera's target
+    look = replace(fixed_look(["wood"]), distractors=(red,))
+    sim = simulate(scene_xml([body], floor=get_material("wood"), width=64, height=64, look=look), 1,
+                   duration_s=0.4, fps=10, width=64, height=64)
+    redness = sim.frames[..., 0].astype(int) - sim.frames[..., 1:].max(-1)
+    drawn = redness > 100
+    assert drawn[0].sum() > 50, "the distractor is not drawn"
+    assert not (sim.segmentation[drawn] == 0).any()  # never part of the object's mask
+    assert all(i.other == -1 and i.body == 0 for i in sim.impacts if i.body >= 0)  # it is never hit

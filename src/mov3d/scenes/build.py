@@ -9,7 +9,7 @@ has no difference or shell, and a bowl's parts are a sphere minus a sphere.) It 
 marching-cubes mesh, which never collides.
 
 Geom groups: 0 the floor, 1 + k the visual mesh of object k (so that each can be rendered alone),
-5 the collision boxes (hidden).
+4 the distractors (static primitives that never collide or sound), 5 the collision boxes (hidden).
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ from mov3d.acoustics.materials import Material
 from mov3d.errors import ParameterError
 
 COLLISION_GROUP = 5
+DISTRACTOR_GROUP = 4  # static objects that never sound
 MAX_OBJECTS = 3  # object visual groups 1..3 of MuJoCo's six
 
 # Appearance per material: rgba, specular, shininess, reflectance. Glass is see-through and polished
@@ -197,6 +198,12 @@ def scene_xml(bodies: list[BodySpec], *, floor: Material, camera: CameraSpec = C
             f'contype="0" conaffinity="0" group="{1 + k}"/>' + "".join(geoms) + "</body>")
     floor_geom = ('<geom name="floor" type="plane" size="3 3 0.1" material="floor" group="0" '
                   'friction="0.6 0.005 0.0001"/>') if with_floor else ""
+    for k, d in enumerate(look.distractors):  # drawn (group 4), never colliding, never sounding
+        yaw = np.deg2rad(d.yaw_deg)
+        world.append(f'<body name="distractor{k}" pos="{_fmt((*d.position, d.height_m()))}" '
+                     f'quat="{_fmt((np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)))}">'
+                     f'<geom type="{d.kind}" size="{_fmt([v for v in d.size if v > 0])}" rgba="{_fmt(d.rgba)}" '
+                     f'contype="0" conaffinity="0" group="{DISTRACTOR_GROUP}"/></body>')
     lights = "".join(
         f'<light directional="true" pos="0 0 3" dir="{_fmt(li.direction)}" '
         f'diffuse="{_fmt(np.asarray(li.color) * li.diffuse)}" castshadow="{"true" if li.shadows else "false"}"/>'

@@ -54,6 +54,38 @@ class Appearance:
 
 
 @dataclass(frozen=True)
+class Distractor:
+    """A static object that never moves and never sounds (drawn, occluding, never tracked or
+    reconstructed): a MuJoCo primitive standing on the floor."""
+
+    kind: str  # box, cylinder, sphere, capsule or ellipsoid
+    size: tuple[float, float, float]  # MuJoCo's size parameters, metres (unused entries 0)
+    position: tuple[float, float]  # x, y on the floor, metres
+    yaw_deg: float
+    rgba: tuple[float, float, float, float]
+
+    def height_m(self) -> float:
+        """How high its centre stands, so that it rests on the floor."""
+        return {"box": self.size[2], "cylinder": self.size[1], "sphere": self.size[0],
+                "capsule": self.size[0] + self.size[1], "ellipsoid": self.size[2]}[self.kind]
+
+
+DISTRACTOR_KINDS = ("box", "cylinder", "sphere", "capsule", "ellipsoid")
+
+
+def draw_distractor(rng: np.random.Generator) -> Distractor:
+    """One distractor 0.3-0.8 m from the drop zone's centre (objects land within ~0.35 m), 4-15 cm."""
+    kind = str(DISTRACTOR_KINDS[int(rng.integers(len(DISTRACTOR_KINDS)))])
+    a, b, c = (float(v) for v in rng.uniform(0.02, 0.075, 3))
+    size = {"box": (a, b, c), "cylinder": (a, b, 0.0), "sphere": (a, 0.0, 0.0), "capsule": (a, b, 0.0),
+            "ellipsoid": (a, b, c)}[kind]
+    radius, angle = rng.uniform(0.3, 0.8), rng.uniform(0, 2 * np.pi)
+    return Distractor(kind, tuple(round(v, 4) for v in size),
+                      (round(float(radius * np.cos(angle)), 4), round(float(radius * np.sin(angle)), 4)),
+                      round(float(rng.uniform(0, 360)), 2), (*_rgb(rng), 1.0))
+
+
+@dataclass(frozen=True)
 class SceneLook:
     """Everything about a scene's look (all of it written to ``meta.json``)."""
 
@@ -75,6 +107,7 @@ class SceneLook:
     blur_px: float = 0.0  # sensor: Gaussian blur sigma, pixels
     noise: float = 0.0  # sensor: Gaussian noise sigma, in [0, 1] units of the 8-bit range
     crf: int = 20  # H.264 quality of video.mp4 (higher: more compression)
+    distractors: tuple[Distractor, ...] = ()
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -138,7 +171,8 @@ def draw_look(rng: np.random.Generator, materials: list[str], images: tuple[str,
         exposure=round(float(rng.uniform(0.7, 1.3)), 4),
         blur_px=round(float(rng.uniform(0.3, 1.2)), 4) if rng.random() < 0.5 else 0.0,
         noise=round(float(rng.uniform(0.005, 0.03)), 4) if rng.random() < 0.5 else 0.0,
-        crf=int(rng.integers(18, 31)))
+        crf=int(rng.integers(18, 31)),
+        distractors=tuple(draw_distractor(rng) for _ in range(int(rng.choice([0, 0, 1, 2, 3])))))
 
 
 def apply_sensor(frames: np.ndarray, look: SceneLook, rng: np.random.Generator) -> np.ndarray:

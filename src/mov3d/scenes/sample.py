@@ -31,7 +31,8 @@ from mov3d.scenes.simulate import Impact, boxes_from_masks, simulate
 from mov3d.shapes.categories import category_names, get_category, make_shape
 from mov3d.shapes.grid import VoxelGrid
 
-GENERATOR_VERSION = 3  # 2: a category's seed stream keyed by its whole name, random looks; 3: image floors, sensor
+GENERATOR_VERSION = 4  # 2: category seed streams keyed by the whole name, random looks; 3: image floors,
+# sensor effects, the third object drawn; 4: distractors
 OBJECT_MATERIALS = ["ceramic", "glass", "wood", "plastic", "iron", "polycarbonate", "steel"]  # Sound20K-like
 SPLITS = ("train", "val", "test")
 
