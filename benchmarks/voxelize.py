@@ -41,7 +41,12 @@ def run(argv: list[str]) -> dict:
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--category", default="mug")
     parser.add_argument("--target-faces", type=int, default=30000)
+    parser.add_argument("--meshes", default=None,
+                        help="a folder of mesh files made elsewhere: each voxelized at 32³ by mov3d's auto rule "
+                             "and by trimesh's voxelized().fill(), with their IoU (instead of the timing run)")
     args = parser.parse_args(argv)
+    if args.meshes:
+        return foreign_meshes(args.meshes)
 
     shape = make_shape(args.category, 0)
     mesh_res = 48
@@ -65,3 +70,38 @@ def run(argv: list[str]) -> dict:
             "iou_trimesh_vs_sdf_truth": round(float(voxel_iou(theirs, truth)[0, 0]), 4),
         })
     return out
+
+
+def foreign_meshes(folder: str, res: int = 32) -> dict:
+    """mov3d's ``auto`` voxelizer against trimesh's on meshes nobody here made (closed or not)."""
+    import time
+
+    from mov3d.datasets.bank import mesh_files
+    from mov3d.errors import MovError
+    from mov3d.metrics.voxel import voxel_iou
+    from mov3d.shapes.io import load_mesh
+    from mov3d.shapes.voxelize import normalize_mesh, voxelize_mesh
+
+    rows = []
+    for path in mesh_files([folder]):
+        row = {"mesh": path.rsplit("/", 1)[-1]}
+        try:
+            mesh = normalize_mesh(load_mesh(path))
+        except MovError as exc:
+            rows.append({**row, "refused": str(exc)[:120]})
+            continue
+        start = time.perf_counter()
+        ours = voxelize_mesh(mesh, res)
+        seconds = time.perf_counter() - start
+        theirs = trimesh_grid(mesh, res)
+        row.update(faces=int(len(mesh.faces)), watertight=bool(mesh.is_watertight), mov3d_voxels=int(ours.sum()),
+                   trimesh_voxels=int(theirs.sum()), iou=round(float(voxel_iou(ours, theirs)[0, 0]), 4),
+                   mov3d_s=round(seconds, 3))
+        rows.append(row)
+    done = [r for r in rows if "iou" in r]
+    ious = np.array([r["iou"] for r in done])
+    return {"benchmark": "voxelize foreign meshes", "folder": folder, "res": res, "meshes": len(rows),
+            "refused": len(rows) - len(done), "open_meshes": sum(not r["watertight"] for r in done),
+            "empty_mov3d": sum(r["mov3d_voxels"] == 0 for r in done),
+            "iou_median": round(float(np.median(ious)), 4) if len(ious) else None,
+            "iou_p10": round(float(np.percentile(ious, 10)), 4) if len(ious) else None, "rows": rows}
