@@ -38,6 +38,9 @@ import numpy as np
 from mov3d.errors import MovError, ParameterError
 
 PROTOCOLS = ("unseen-shape", "seen-shape")
+# A bank's own version (its entries depend on the shapes and the solver, not on how scenes look):
+# 2 = the shape draws of scene generator version 2 (seed streams keyed by the whole category name).
+BANK_VERSION = 2
 MESH_SUFFIXES = (".off", ".obj", ".ply", ".stl")
 
 

@@ -70,7 +70,10 @@ def prepare(out: Path, kind: str, n: int, seed: int, config) -> dict:
     if n < 1:
         raise ParameterError(f"--n must be at least 1, got {n}")
     splits = {sample_name(kind, i, n): _split(kind, config, seed, i, n) for i in range(_count(kind, n, config))}
-    manifest = {"kind": kind, "generator_version": GENERATOR_VERSION, "seed": int(seed), "n": int(n),
+    from mov3d.datasets.bank import BANK_VERSION
+
+    version = BANK_VERSION if kind == "bank" else GENERATOR_VERSION
+    manifest = {"kind": kind, "generator_version": version, "seed": int(seed), "n": int(n),
                 "config": config.to_dict(), "splits": splits}
     path = out / "manifest.json"
     if out.exists() and not out.is_dir():
