@@ -1,5 +1,5 @@
 """Tracking quality and speed on held-out generated scenes: CLEAR-MOT (MOTA, IDF1, ID switches, via
-``motmetrics``) and matched-box IoU for ``gt`` (the ceiling), ``avot``, ``avot-noaudio`` and
+``motmetrics``) and matched-box IoU for ``gt`` (the ceiling), ``avot``, ``avot-noaudio``, ``motion`` and
 ``opencv``; by number of objects (1, 2, 3) and by whether the objects' boxes overlap in some frame
 (collisions and occlusions, where the paper says audio helps); onset-to-track association
 accuracy on scenes with 2-3 objects; frames per second of each tracker against the video's own
@@ -56,7 +56,7 @@ def run(argv: list[str]) -> dict:
     if args.max_scenes:
         names = names[: args.max_scenes]
     weights = {"avot": args.weights or default_weights(True), "avot-noaudio": args.weights_noaudio or
-               default_weights(False), "opencv": args.weights or default_weights(True), "gt": None}
+               default_weights(False), "opencv": args.weights or default_weights(True), "gt": None, "motion": None}
     trackers = args.trackers.split(",")
     groups: dict[str, dict[str, object]] = {t: {} for t in trackers}
     seconds = {t: 0.0 for t in trackers}

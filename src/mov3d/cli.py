@@ -647,7 +647,8 @@ def _video_arguments(parser, video_help: str) -> None:
     parser.add_argument("--out", required=True, help="output folder")
     parser.add_argument("--tracker", default="avot", choices=TRACKERS,
                         help="avot (audio-visual detector + association, default), avot-noaudio, opencv (CSRT), "
-                             "gt (a generated sample's own boxes)")
+                             "gt (a generated sample's own boxes), motion (background subtraction alone: no "
+                             "learned part; still cameras)")
     parser.add_argument("--weights", default=None, help="detector weights (default: the shipped ones)")
     parser.add_argument("--max-side", type=int, default=1024, help="downscale frames to at most this many pixels")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -6,6 +6,8 @@
   ``avot-noaudio``: the same with a detector trained without audio.
 - ``opencv``: OpenCV's CSRT correlation-filter tracker, one per object, started from the first
   frame with detections (the paper's comparison point); a lost object is not re-acquired.
+- ``motion``: background subtraction alone (:mod:`mov3d.tracking.motion`), no learned part: the
+  baseline a learned tracker must beat on footage it was not trained on (still cameras only).
 
 Frames are streamed (a long or 4K video costs a few frames of memory; frames are downscaled to at
 most ``max_side`` pixels and boxes refer to the downscaled frames).
@@ -23,7 +25,7 @@ import numpy as np
 from mov3d.errors import MovError, UnknownNameError
 from mov3d.tracking.tracks import TrackSet, from_meta
 
-TRACKERS = ("avot", "avot-noaudio", "opencv", "gt")
+TRACKERS = ("avot", "avot-noaudio", "opencv", "gt", "motion")
 CHUNK = 16
 
 
@@ -65,6 +67,8 @@ def track_video(video: str | os.PathLike, tracker: str = "avot", *, weights: str
         return from_meta(meta)
     reader = VideoReader(video, max_side=max_side)
     notes = []
+    if tracker == "motion":
+        return _motion(reader, progress, notes, associator_options or {})
     if not use_audio or tracker == "avot-noaudio":
         audio = None
     elif audio is None:
@@ -124,6 +128,26 @@ def _avot(reader, detector, audio, score_threshold, progress, notes, options) ->
             assoc.update(frame, boxes, scores, [appearance(rgb, b) for b in boxes])
     name = "avot" if detector.use_audio else "avot-noaudio"
     return TrackSet(assoc.finish(), all_times, size, name, notes)
+
+
+def _motion(reader, progress, notes, options) -> TrackSet:
+    from tqdm import tqdm
+
+    from mov3d.tracking.associate import Associator, appearance
+    from mov3d.tracking.motion import MotionProposer, camera_moves
+
+    propose = MotionProposer()
+    # motion blobs have no score: every proposal may start a track
+    assoc = Associator(**{"birth_score": 0.0, "min_hits": 3, **options})
+    times: list[float] = []
+    for t, rgb in tqdm(reader.frames(), desc="tracking", unit="frame", disable=not progress):
+        boxes = propose(rgb)
+        assoc.update(len(times), boxes, np.ones(len(boxes)), [appearance(rgb, b) for b in boxes])
+        times.append(t)
+    if camera_moves(propose.foreground_fraction):
+        notes.append("most of the picture moves (a moving camera?): background subtraction cannot tell "
+                     "objects from background; use --tracker avot")
+    return TrackSet(assoc.finish(), times, tuple(reader.out_size), "motion", notes)
 
 
 def _opencv(reader, detector, audio, score_threshold, progress, notes) -> TrackSet:
