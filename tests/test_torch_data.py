@@ -76,3 +76,41 @@ def test_single_view_dataset(tmp_path):
 def test_not_a_dataset(tmp_path):
     with pytest.raises(MovError, match="not a mov3d dataset"):
         SceneDataset(tmp_path)
+
+
+@pytest.mark.parametrize("content, match", [
+    (b"\xff\xfe not utf-8", "not UTF-8"),
+    (b"[" * 100000 + b"]" * 100000, "damaged"),  # nesting deeper than the parser allows
+    (b'["scene_000000"]', "JSON object"),
+    (b'{"kind": "scenes", "n": null, "splits": {}}', "'n' must be"),
+    (b'{"kind": "scenes", "splits": {"../other/scene_000000": "train"}}', "not a plain name"),
+    (b'{"kind": "scenes", "splits": {"scene_000000": "holdout"}}', "not train/val/test"),
+    (b'{"kind": 3}', "'kind' must be"),
+])
+def test_a_bad_manifest_is_one_clear_error(tmp_path, content, match):
+    from mov3d.datasets.torch_data import read_manifest
+
+    (tmp_path / "manifest.json").write_bytes(content)
+    with pytest.raises(MovError, match=match):
+        read_manifest(tmp_path)
+
+
+def test_a_bad_meta_is_one_clear_error(scene_root, tmp_path):
+    import json
+    import shutil
+
+    from mov3d.datasets.torch_data import read_meta
+
+    sample = sorted(p for p in scene_root.iterdir() if p.name.startswith("scene_"))[0]
+    copy = tmp_path / sample.name
+    shutil.copytree(sample, copy)
+    meta = json.loads((copy / "meta.json").read_text())
+    for change, match in (({"objects": [{**meta["objects"][0], "name": "../../../x/obj0"}]}, "plain name"),
+                          ({"n_frames": 10**12}, "n_frames"), ({"objects": "obj0"}, "list of objects")):
+        (copy / "meta.json").write_text(json.dumps({**meta, **change}))
+        with pytest.raises(MovError, match=match):
+            read_meta(copy)
+    (copy / "meta.json").unlink()
+    (copy / "meta.json").mkdir()  # a folder where the file should be
+    with pytest.raises(MovError, match="not found"):
+        read_meta(copy)

@@ -8,7 +8,9 @@ temporary is removed and whatever was at the target before is left as it was.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
+import re
 import shutil
 import tempfile
 from collections.abc import Iterator
@@ -97,8 +99,41 @@ def load_torch_file(path: str | os.PathLike, what: str) -> dict:
         raise MovError(f"{what} not found: {path}")
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
-    except (RuntimeError, pickle.UnpicklingError, zipfile.BadZipFile, EOFError, ValueError) as exc:
+    except (RuntimeError, pickle.UnpicklingError, zipfile.BadZipFile, EOFError, ValueError, OSError) as exc:
         raise MovError(f"{path} is not a readable {what} ({type(exc).__name__}: {exc})") from None
     if not isinstance(data, dict):
         raise MovError(f"{path} is not a {what} (no dictionary inside)")
     return data
+
+
+MAX_JSON_BYTES = 64 * 2**20  # a manifest of a million samples is ~40 MB
+_SAFE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+
+
+def read_json(path: str | os.PathLike, what: str, *, max_bytes: int = MAX_JSON_BYTES):
+    """The JSON value of a regular file, with one clear :class:`MovError` for a missing or irregular
+    file (a folder, a FIFO), one too large, non-UTF-8 text, bad or too deeply nested JSON."""
+    path = Path(path)
+    if not path.is_file():
+        raise MovError(f"{what} not found: {path}")
+    size = path.stat().st_size
+    if size > max_bytes:
+        raise MovError(f"{path} is {size} bytes: larger than any {what} ({max_bytes} at most)")
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError:
+        raise MovError(f"{path} is not UTF-8 text, so not a {what}") from None
+    except OSError as exc:
+        raise MovError(f"{path}: cannot read the {what} ({exc})") from None
+    try:
+        return json.loads(text)
+    except (json.JSONDecodeError, RecursionError) as exc:
+        raise MovError(f"{path} is damaged (not JSON: {str(exc)[:80]})") from None
+
+
+def check_name(name, what: str) -> str:
+    """A plain file or folder name (letters, digits, ``_ . -``; no path separator, no ``..``): names
+    read from a dataset's own files must not reach outside it."""
+    if not isinstance(name, str) or not _SAFE_NAME.match(name) or ".." in name:
+        raise MovError(f"{what} {name!r} is not a plain name (letters, digits, _ . -)")
+    return name

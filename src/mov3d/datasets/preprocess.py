@@ -54,9 +54,11 @@ def cached_arrays(sample: Path, settings: dict, cache_root: Path | None, build) 
                 return {k: d[k] for k in d.files}
         except (OSError, ValueError, EOFError):  # a damaged cache file is rebuilt, never trusted
             pass
-    if not (sample / "meta.json").is_file():
+    if not (sample / "meta.json").exists():
         raise MovError(f"{sample} is not a mov3d sample (no meta.json)")
-    arrays = build(json.loads((sample / "meta.json").read_text()))
+    from mov3d.datasets.torch_data import read_meta
+
+    arrays = build(read_meta(sample))
     with atomic_file(cache) as tmp:
         write_npz(tmp, arrays)
     return arrays

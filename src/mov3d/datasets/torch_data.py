@@ -19,7 +19,6 @@ Random augmentation is a function of ``(seed, epoch key, item index)``: the trai
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -29,14 +28,52 @@ from mov3d.errors import MovError
 
 
 def read_manifest(root: str | Path) -> dict:
-    """A dataset folder's manifest, or a clear error when the folder is not a mov3d dataset."""
+    """A dataset folder's manifest, checked: a JSON object whose ``kind`` is a string, ``n`` a count,
+    ``config`` an object and ``splits`` maps plain sample names (never a path out of the folder) to
+    train/val/test. A folder without one is not a mov3d dataset; anything else is a clear error."""
+    from mov3d.fileio import check_name, read_json
+
     path = Path(root) / "manifest.json"
-    if not path.is_file():
+    if not path.exists():
         raise MovError(f"{root} is not a mov3d dataset (no manifest.json); make one with `mov3d synth`")
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError:
-        raise MovError(f"{path} is damaged (not JSON)") from None
+    manifest = read_json(path, "dataset manifest")
+    if not isinstance(manifest, dict):
+        raise MovError(f"{path} is not a dataset manifest (a JSON object is expected)")
+    if not isinstance(manifest.get("kind"), str):
+        raise MovError(f"{path}: 'kind' must be a string (scenes, single or bank)")
+    n = manifest.get("n", 0)
+    if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+        raise MovError(f"{path}: 'n' must be a non-negative integer, got {n!r}")
+    if not isinstance(manifest.get("config", {}), dict):
+        raise MovError(f"{path}: 'config' must be an object")
+    splits = manifest.get("splits", {})
+    if not isinstance(splits, dict):
+        raise MovError(f"{path}: 'splits' must map sample names to train/val/test")
+    for name, split in splits.items():
+        check_name(name, f"{path}: sample")
+        if split not in ("train", "val", "test"):
+            raise MovError(f"{path}: sample {name} has split {split!r}, not train/val/test")
+    return manifest
+
+
+def read_meta(sample: str | Path) -> dict:
+    """A sample's ``meta.json``, checked where the datasets rely on it: an object, ``n_frames`` a
+    plausible count, every object named plainly (its files are ``sources/NAME.wav``, ``voxels/NAME.npz``)."""
+    from mov3d.fileio import check_name, read_json
+
+    path = Path(sample) / "meta.json"
+    meta = read_json(path, "sample meta.json")
+    if not isinstance(meta, dict):
+        raise MovError(f"{path} is not a sample's meta.json (a JSON object is expected)")
+    n_frames = meta.get("n_frames", 0)
+    if isinstance(n_frames, bool) or not isinstance(n_frames, int) or not 0 <= n_frames <= 10**6:
+        raise MovError(f"{path}: n_frames must be an integer in [0, 10^6], got {n_frames!r}")
+    objects = meta.get("objects", [])
+    if not isinstance(objects, list) or not all(isinstance(o, dict) for o in objects):
+        raise MovError(f"{path}: 'objects' must be a list of objects")
+    for obj in objects:
+        check_name(obj.get("name"), f"{path}: object")
+    return meta
 
 
 def _manifest(root: Path, kind: str) -> dict:
@@ -83,7 +120,7 @@ class SceneDataset:
         self.categories: dict[tuple[str, int], str] = {}
         self.visible: dict[tuple[str, int], np.ndarray] = {}
         for name in _samples(self.root, self.manifest, split):
-            meta = json.loads((self.root / name / "meta.json").read_text())
+            meta = read_meta(self.root / name)
             n_frames = meta["n_frames"]
             for k, obj in enumerate(meta["objects"]):
                 self.categories[name, k] = obj.get("category", "")
@@ -147,7 +184,7 @@ class SingleViewDataset:
         self.names = _samples(self.root, self.manifest, split)
         self.categories = {}
         for name in self.names:
-            meta = json.loads((self.root / name / "meta.json").read_text())
+            meta = read_meta(self.root / name)
             self.categories[name] = meta.get("object", {}).get("category", "")
         available = int(self.manifest.get("config", {}).get("views", views))
         if not 1 <= views <= available:
