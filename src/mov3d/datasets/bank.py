@@ -26,7 +26,6 @@ Protocols (how scenes use a bank; recorded in the scene dataset's config):
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import time
@@ -148,17 +147,14 @@ def entry_name(index: int, n: int) -> str:
 
 def draw_entry(config: BankConfig, seed: int, index: int, n: int) -> dict:
     """What entry ``index`` is — category, shape seed (or mesh file) and split — from the seeds alone."""
-    from mov3d.scenes.sample import sample_seed, split_of_shape
+    from mov3d.scenes.sample import sample_seed, split_of_key, split_of_shape
 
     if index >= n:
         path = config.meshes[index - n]
         try:
-            digest = hashlib.sha256(Path(path).read_bytes()).digest()
+            split = split_of_key(Path(path).read_bytes(), config.split_fractions)
         except OSError as exc:
             raise MovError(f"{path}: cannot read ({exc})") from None
-        u = int.from_bytes(digest[:8], "little") / 2**64
-        edges = np.cumsum(config.split_fractions)
-        split = ("train", "val", "test")[min(int(np.searchsorted(edges, u, side="right")), 2)]
         return {"category": f"mesh:{Path(path).name}", "shape_seed": -1, "source": path, "split": split}
     rng = np.random.default_rng(sample_seed(seed, index))
     category = str(config.categories[int(rng.integers(len(config.categories)))])

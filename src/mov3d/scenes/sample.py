@@ -167,9 +167,15 @@ def _mesh_object(path: str, res: int):
 
 def split_of_shape(category: str, shape_seed: int, fractions=(0.8, 0.1, 0.1)) -> str:
     """The split a shape belongs to, from a hash of its identity: no shape is in two splits."""
+    return split_of_key(f"{category}:{shape_seed}".encode(), fractions)
+
+
+def split_of_key(identity: bytes, fractions=(0.8, 0.1, 0.1)) -> str:
+    """The split of anything identified by ``identity`` (a shape's name and seed, a mesh file's
+    bytes), from its SHA-256: the same identity is always in the same split."""
     import hashlib
 
-    digest = hashlib.sha256(f"{category}:{shape_seed}".encode()).digest()
+    digest = hashlib.sha256(identity).digest()
     u = int.from_bytes(digest[:8], "little") / 2**64
     edges = np.cumsum(fractions)
     return SPLITS[int(np.searchsorted(edges, u, side="right"))] if u < edges[-1] else SPLITS[-1]
