@@ -93,6 +93,12 @@ def test_damping_convention():
     assert np.all((model.frequencies_hz >= 20) & (model.frequencies_hz <= 20000))
 
 
+def first_key(occ):
+    from mov3d.acoustics.modal import occupancy_key
+
+    return occupancy_key(occ, 0.25, 10)
+
+
 def test_cache_makes_the_second_request_free(tmp_path):
     occ = np.zeros((10, 10, 10), bool)
     occ[1:9, 1:9, 3:6] = True
@@ -102,7 +108,19 @@ def test_cache_makes_the_second_request_free(tmp_path):
     assert second.stats.get("cached") and np.array_equal(first.eigenvalues, second.eigenvalues)
     other = shape_modes(occ, 0.3, max_modes=10, cache_dir=tmp_path)  # another ν is another solve
     assert "cached" not in other.stats
-    (next((tmp_path / "modes").iterdir())).write_bytes(b"garbage")  # a damaged entry is recomputed
+    entry = next(p for p in (tmp_path / "modes").iterdir() if p.name.startswith(first_key(occ)))
+    good = entry.read_bytes()
+    entry.write_bytes(b"garbage")  # a damaged entry is recomputed
+    again = shape_modes(occ, 0.25, max_modes=10, cache_dir=tmp_path)
+    assert "cached" not in again.stats and np.array_equal(again.eigenvalues, first.eigenvalues)
+    assert entry.read_bytes() == good  # and replaced
+    entry.write_bytes(good[: len(good) // 2])  # truncated
+    assert "cached" not in shape_modes(occ, 0.25, max_modes=10, cache_dir=tmp_path).stats
+    from mov3d.shapes.grid import write_npz
+
+    write_npz(entry, {"eigenvalues": np.array([np.nan, 1.0]), "shapes": np.zeros((1, 3, 2)),  # wrong structure
+                      "nodes": np.zeros((1, 3)), "res": np.int64(10), "poisson_ratio": np.float64(0.25),
+                      "piece": np.zeros(2), "dropped_voxels": np.int64(0)})
     assert len(shape_modes(occ, 0.25, max_modes=10, cache_dir=tmp_path).eigenvalues) == 10
 
 

@@ -5,7 +5,7 @@ from scipy.signal import find_peaks
 from mov3d.acoustics.materials import get_material
 from mov3d.acoustics.modal import ModalModel, modal_model
 from mov3d.acoustics.synthesis import Hit, mode_gains, surface_voxels, synthesize
-from mov3d.errors import ParameterError
+from mov3d.errors import MovError, ParameterError
 from mov3d.shapes.grid import VoxelGrid
 
 
@@ -137,3 +137,34 @@ def test_wav_files_are_reproducible_and_lossless(tmp_path, rng):
     back, sr = sf.read(tmp_path / "a.wav", dtype="float32")  # another reader (libsndfile)
     assert sr == 44100 and np.array_equal(back, y)
     assert np.array_equal(read_wav(tmp_path / "a.wav")[0], y)
+
+
+def test_bad_wav_files_are_one_clear_error(tmp_path, rng):
+    import os
+
+    from mov3d.acoustics.wav import read_wav, wav_bytes
+
+    y = rng.standard_normal(100).astype(np.float32)
+    cases = {"nan.wav": wav_bytes(np.where(np.arange(100) == 7, np.nan, y).astype(np.float32), 44100),
+             "slow.wav": wav_bytes(y, 10), "short.wav": wav_bytes(y, 44100)[:30], "text.wav": b"not audio at all"}
+    for name, blob in cases.items():
+        (tmp_path / name).write_bytes(blob)
+    with pytest.raises(MovError, match="NaN"):
+        read_wav(tmp_path / "nan.wav")
+    with pytest.raises(MovError, match="sample rate"):
+        read_wav(tmp_path / "slow.wav")
+    for name in ("short.wav", "text.wav"):
+        with pytest.raises(MovError, match="not a readable"):
+            read_wav(tmp_path / name)
+    os.mkfifo(tmp_path / "pipe.wav")  # reading it would block forever
+    (tmp_path / "folder.wav").mkdir()
+    for name in ("pipe.wav", "folder.wav", "missing.wav"):
+        with pytest.raises(MovError, match="not a regular file"):
+            read_wav(tmp_path / name)
+    empty, sr = read_wav(_write(tmp_path / "empty.wav", wav_bytes(np.zeros(0, np.float32), 44100)))
+    assert len(empty) == 0 and sr == 44100  # an empty clip is a valid, silent one
+
+
+def _write(path, blob):
+    path.write_bytes(blob)
+    return path

@@ -75,9 +75,24 @@ class ShapeModes:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> ShapeModes:
-        with np.load(path, allow_pickle=False) as d:
-            return cls(d["eigenvalues"], d["shapes"], d["nodes"], int(d["res"]), float(d["poisson_ratio"]),
-                       d["piece"], int(d["dropped_voxels"]), {"cached": True})
+        """Read a solve written by :meth:`save`; any file that does not hold one, consistently shaped
+        and finite, raises :class:`~mov3d.errors.MovError` (the cache then solves again)."""
+        from mov3d.shapes.grid import read_npz
+
+        d = read_npz(path, "modal cache entry")
+        try:
+            values, shapes, nodes, piece = d["eigenvalues"], d["shapes"], d["nodes"], d["piece"]
+            n = len(values)
+            ok = (values.ndim == 1 and shapes.ndim == 3 and shapes.shape[1:] == (3, n) and nodes.ndim == 2
+                  and nodes.shape == (shapes.shape[0], 3) and piece.shape == (n,)
+                  and np.issubdtype(values.dtype, np.floating) and np.all(np.isfinite(values)) and np.all(values > 0)
+                  and np.issubdtype(shapes.dtype, np.floating) and np.all(np.isfinite(shapes)))
+            if not ok:
+                raise MovError(f"{path}: the arrays of a modal solve do not fit together")
+            return cls(values, shapes, nodes, int(d["res"]), float(d["poisson_ratio"]), piece,
+                       int(d["dropped_voxels"]), {"cached": True})
+        except (KeyError, TypeError, ValueError) as exc:
+            raise MovError(f"{path} is not a modal cache entry ({exc})") from None
 
 
 def occupancy_key(occupancy: np.ndarray, poisson_ratio: float, max_modes: int, min_piece_voxels: int = 8) -> str:
@@ -138,8 +153,8 @@ def shape_modes(occupancy: np.ndarray, poisson_ratio: float, *, max_modes: int =
     if use_cache and cache_path.is_file():
         try:
             return ShapeModes.load(cache_path)
-        except (OSError, ValueError, KeyError):
-            pass  # a damaged cache entry is recomputed and rewritten
+        except MovError:
+            pass  # a damaged or foreign cache entry is a miss: recomputed and replaced atomically
 
     labels, count = pieces(occ)
     sizes = np.bincount(labels.ravel())[1:]

@@ -39,12 +39,32 @@ def write_wav(path: str | os.PathLike, y: np.ndarray, sr: int) -> None:
         tmp.write_bytes(wav_bytes(y, sr))
 
 
+MAX_SECONDS = 3600.0  # an hour of audio: larger files are refused before they are read
+SAMPLE_RATES_HZ = (1000, 768000)
+
+
 def read_wav(path: str | os.PathLike) -> tuple[np.ndarray, int]:
-    """Read any WAV soundfile reads, as float32 mono (channels averaged) and its sample rate."""
+    """Read any WAV soundfile reads, as float32 mono (channels averaged) and its sample rate.
+
+    Refused with :class:`~mov3d.errors.MovError`: a path that is not a regular file (a folder, a FIFO
+    that would block), an unreadable file, a sample rate outside 1 kHz - 768 kHz, more than an hour
+    of audio, NaN or infinite samples."""
+    from pathlib import Path
+
     import soundfile as sf
 
+    if not Path(path).is_file():
+        raise MovError(f"audio file not found (or not a regular file): {path}")
     try:
-        y, sr = sf.read(path, dtype="float32", always_2d=True)
-    except (RuntimeError, sf.LibsndfileError) as exc:
+        info = sf.info(str(path))
+        if not SAMPLE_RATES_HZ[0] <= info.samplerate <= SAMPLE_RATES_HZ[1]:
+            raise MovError(f"{path}: sample rate {info.samplerate} Hz is not a sound's "
+                           f"({SAMPLE_RATES_HZ[0]}-{SAMPLE_RATES_HZ[1]} Hz)")
+        if info.frames > MAX_SECONDS * info.samplerate:
+            raise MovError(f"{path}: {info.frames / info.samplerate:.0f} s of audio, more than {MAX_SECONDS:.0f} s")
+        y, sr = sf.read(str(path), dtype="float32", always_2d=True)
+    except (RuntimeError, sf.LibsndfileError, TypeError, ValueError) as exc:
         raise MovError(f"{path}: not a readable audio file ({exc})") from None
+    if not np.all(np.isfinite(y)):
+        raise MovError(f"{path} holds NaN or infinite samples")
     return y.mean(axis=1), int(sr)
