@@ -214,6 +214,31 @@ class SceneResult:
     xml: str = ""  # the MJCF that was simulated (not written)
 
 
+def _draw_object(config: SceneConfig, rng: np.random.Generator, split: str):
+    """One object's category, material, size and shape (from the bank, a mesh file or the procedural
+    generator): (category, material, size_m, shape_seed, shape_params, grid, mesh in grid units)."""
+    pool = [*config.categories, *[f"mesh:{p}" for p in config.meshes]]
+    category = str(pool[int(rng.integers(len(pool)))])
+    material = get_material(str(rng.choice(config.materials)))
+    size = float(rng.uniform(*config.size_range_m))
+    if config.bank:
+        entry, occ, mesh = bank_object(config, rng, split)
+        category, shape_seed = entry["category"], entry["shape_seed"]
+        params = {**entry.get("shape_params", {"path": entry["source"]}), "bank_entry": entry["name"]}
+        grid = VoxelGrid(occ, size).with_material(material.id)
+    elif category.startswith("mesh:"):  # a user's mesh: its identity is the file
+        shape_seed, params = -1, {"path": category[5:]}
+        occ, mesh = _mesh_object(category[5:], config.res)
+        grid = VoxelGrid(occ, size).with_material(material.id)
+    else:
+        shape_seed = _draw_shape_seed(rng, category, split, config.split_fractions)
+        shape = make_shape(category, shape_seed)
+        params = shape.params
+        grid = shape.voxelize(config.res, size_m=size).with_material(material.id)
+        mesh = shape.mesh(config.mesh_res)
+    return category, material, size, shape_seed, params, grid, mesh
+
+
 def generate_scene(config: SceneConfig, seed: int) -> SceneResult:
     """Draw, simulate, render and sound one scene (nothing is written)."""
     config.validate()
@@ -225,25 +250,7 @@ def generate_scene(config: SceneConfig, seed: int) -> SceneResult:
     bodies, objects, grids = [], [], []
     top = 0.0
     for k in range(n_obj):
-        pool = [*config.categories, *[f"mesh:{p}" for p in config.meshes]]
-        category = str(pool[int(rng.integers(len(pool)))])
-        material = get_material(str(rng.choice(config.materials)))
-        size = float(rng.uniform(*config.size_range_m))
-        if config.bank:
-            entry, occ, mesh = bank_object(config, rng, split)
-            category, shape_seed = entry["category"], entry["shape_seed"]
-            params = {**entry.get("shape_params", {"path": entry["source"]}), "bank_entry": entry["name"]}
-            grid = VoxelGrid(occ, size).with_material(material.id)
-        elif category.startswith("mesh:"):  # a user's mesh: its identity is the file
-            shape_seed, params = -1, {"path": category[5:]}
-            occ, mesh = _mesh_object(category[5:], config.res)
-            grid = VoxelGrid(occ, size).with_material(material.id)
-        else:
-            shape_seed = _draw_shape_seed(rng, category, split, config.split_fractions)
-            shape = make_shape(category, shape_seed)
-            params = shape.params
-            grid = shape.voxelize(config.res, size_m=size).with_material(material.id)
-            mesh = shape.mesh(config.mesh_res)
+        category, material, size, shape_seed, params, grid, mesh = _draw_object(config, rng, split)
         mode = str(rng.choice(["drop", "throw", "tip"]))
         angle = rng.uniform(0, 2 * np.pi)
         radius = rng.uniform(0.0, 0.18)
