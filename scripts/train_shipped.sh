@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Retrain the weights shipped in src/mov3d/weights/ (see src/mov3d/weights/MODEL_CARD.md) on this CPU:
 # a scene dataset, the AVOT-style detector (with and without audio) and the tiny 3D-MOV AV model.
-# Usage: bash scripts/train_shipped.sh [WORKDIR]   (default: data/shipped; resumable)
+# Usage: [ENGINE=DIR] bash scripts/train_shipped.sh [WORKDIR]   (default: data/shipped; resumable; ENGINE:
+# the folder of scripts/make_data.sh, data/engine by default)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
@@ -11,8 +12,10 @@ cats=chair,table,mug,bowl,bottle,hollow_box,monitor,night_stand,toilet
 $mov3d synth scenes --n 100 --out "$work/scenes" --seed 8 --objects 1-3 --duration 2 --categories $cats --workers 2
 # more scenes (new shapes; their training split joins the 3D-MOV training, validation and test stay the first set's)
 $mov3d synth scenes --n 100 --out "$work/scenes-more" --seed 9 --objects 1-3 --duration 2 --categories $cats --workers 2
-$mov3d train-tracker --data "$work/scenes" --out "$work/detector" --epochs 8
-$mov3d train-tracker --data "$work/scenes" --out "$work/detector-noaudio" --epochs 8 --no-audio
+# the detectors learn random looks: the data engine's seen-shape set (bash scripts/make_data.sh ENGINE)
+engine=${ENGINE:-data/engine}
+$mov3d train-tracker --data "$engine/seen" --out "$work/detector" --epochs 5 --frame-step 3
+$mov3d train-tracker --data "$engine/seen" --out "$work/detector-noaudio" --epochs 5 --frame-step 3 --no-audio
 $mov3d train --preset tiny --data "$work/scenes" --extra-data "$work/scenes-more" --out "$work/av" --epochs 1 4 4 \
   --max-items 1000
 .venv/bin/python - "$work" <<'PY'
