@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +24,9 @@ def contact_sheet(sample: str | Path, out: str | Path | None = None, n_frames: i
     meta_path = sample / "meta.json"
     if not meta_path.is_file():
         raise MovError(f"{sample} is not a mov3d sample (no meta.json)")
-    meta = json.loads(meta_path.read_text())
+    from mov3d.datasets.torch_data import read_meta
+
+    meta = read_meta(sample)
     out = Path(out) if out else sample / "contact_sheet.png"
     single = meta.get("generator") == "mov3d.scenes.single"
     if single:
@@ -98,7 +99,7 @@ def dataset_sheet(dataset: str | Path, out: str | Path | None = None, *, n: int 
     dataset, with their boxes, in a grid PNG — the variety of looks and objects at a glance."""
     from PIL import Image, ImageDraw
 
-    from mov3d.datasets.torch_data import read_manifest
+    from mov3d.datasets.torch_data import read_manifest, read_meta
     from mov3d.fileio import atomic_file
     from mov3d.scenes.video import VideoReader
 
@@ -113,7 +114,7 @@ def dataset_sheet(dataset: str | Path, out: str | Path | None = None, *, n: int 
     tiles = []
     for i in picks:
         sample = dataset / names[i]
-        meta = json.loads((sample / "meta.json").read_text())
+        meta = read_meta(sample)
         middle = meta["n_frames"] // 2
         frame = next(rgb for f, (_, rgb) in enumerate(VideoReader(sample / "video.mp4").frames()) if f == middle)
         tile = Image.fromarray(frame)

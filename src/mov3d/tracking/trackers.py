@@ -15,7 +15,6 @@ most ``max_side`` pixels and boxes refer to the downscaled frames).
 
 from __future__ import annotations
 
-import json
 import os
 from importlib import resources
 from pathlib import Path
@@ -36,14 +35,16 @@ def default_weights(use_audio: bool = True) -> Path:
 
 
 def find_meta(video: Path) -> dict | None:
-    """The ``meta.json`` beside a generated sample's video, if there is one."""
-    meta = Path(video).parent / "meta.json"
-    if meta.is_file():
-        try:
-            return json.loads(meta.read_text())
-        except json.JSONDecodeError:
-            return None
-    return None
+    """The ``meta.json`` beside a generated sample's video, if there is one that reads (checked by
+    :func:`~mov3d.datasets.torch_data.read_meta`)."""
+    from mov3d.datasets.torch_data import read_meta
+
+    if not (Path(video).parent / "meta.json").is_file():
+        return None
+    try:
+        return read_meta(Path(video).parent)
+    except MovError:
+        return None
 
 
 def track_video(video: str | os.PathLike, tracker: str = "avot", *, weights: str | os.PathLike | None = None,
