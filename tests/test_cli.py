@@ -223,7 +223,7 @@ def test_synth_and_view(capsys, tmp_path):
     (["synth", "scenes", "--n", "1", "--out", "{tmp}/x", "--categories", "spaceship"], "unknown shape category"),
     (["synth", "scenes", "--n", "1", "--out", "{tmp}/x", "--meshes", "{tmp}/none.obj"], "not found"),
     (["synth", "scenes", "--n", "1", "--out", "{tmp}/x", "--size", "65x64"], "even"),
-    (["synth", "scenes", "--n", "1", "--out", "{tmp}/x", "--config", "{tmp}/bad.json"], "not valid JSON"),
+    (["synth", "scenes", "--n", "1", "--out", "{tmp}/x", "--config", "{tmp}/bad.json"], "not JSON"),
     (["synth", "scenes", "--n", "1", "--out", "{tmp}/x", "--shard", "3/2"], "--shard"),
     (["view", "{tmp}"], "not a mov3d sample"),
 ])

@@ -331,12 +331,9 @@ def cmd_synth(args) -> int:
     cls = _config_class(args.kind)
     data = {}
     if args.config:
-        try:
-            data = json.loads(Path(args.config).read_text())
-        except FileNotFoundError:
-            raise MovError(f"config file not found: {args.config}") from None
-        except json.JSONDecodeError as exc:
-            raise MovError(f"{args.config} is not valid JSON ({exc})") from None
+        from mov3d.config import read_config
+
+        data = read_config(cls, args.config).to_dict()  # checked field by field before anything runs
     if args.kind == "scenes":
         for key, value in (("objects", args.objects), ("duration_s", args.duration), ("fps", args.fps)):
             if value is not None:

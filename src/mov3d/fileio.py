@@ -15,6 +15,9 @@ import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+from struct import error as struct_error
+
+import numpy as np
 
 from mov3d.errors import MovError
 
@@ -100,10 +103,56 @@ def load_torch_file(path: str | os.PathLike, what: str) -> dict:
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
     except (RuntimeError, pickle.UnpicklingError, zipfile.BadZipFile, EOFError, ValueError, OSError) as exc:
-        raise MovError(f"{path} is not a readable {what} ({type(exc).__name__}: {exc})") from None
+        first = next((ln.strip() for ln in str(exc).splitlines() if ln.strip()), "")
+        raise MovError(f"{path} is not a readable {what} ({type(exc).__name__}: {first[:200]})") from None
     if not isinstance(data, dict):
         raise MovError(f"{path} is not a {what} (no dictionary inside)")
     return data
+
+
+MAX_PARAMETERS = 200_000_000  # far above any mov3d model (the paper's 3D-MOV has ~6M)
+
+
+def build_checked(build, args, path, what: str, *, max_parameters: int = MAX_PARAMETERS):
+    """``build(**args)`` for the arguments stored in a checkpoint, refused with one clear
+    :class:`MovError` when they are not a mapping, do not build (wrong types, out of range) or ask for
+    more than ``max_parameters`` parameters: the model is first built on torch's ``meta`` device,
+    which allocates nothing, so absurd sizes are refused before any memory is taken."""
+    import torch
+
+    if not isinstance(args, dict) or not all(isinstance(k, str) for k in args):
+        raise MovError(f"{path}: the {what}'s constructor arguments are not a mapping of names")
+    try:
+        with torch.device("meta"):
+            probe = build(**args)
+        n = sum(p.numel() for p in probe.parameters())
+    except MovError as exc:
+        raise MovError(f"{path}: the stored {what} arguments are invalid ({exc})") from None
+    except (TypeError, ValueError, RuntimeError, KeyError, IndexError, AttributeError, OverflowError,
+            ZeroDivisionError) as exc:
+        raise MovError(f"{path}: the stored {what} arguments {args} do not build a model "
+                       f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
+    if n > max_parameters:
+        raise MovError(f"{path}: the stored {what} arguments ask for {n} parameters (at most {max_parameters})")
+    return build(**args)
+
+
+def load_weights(model, state_dict, path, what: str) -> None:
+    """``model.load_state_dict(state_dict)``, refused with a one-line :class:`MovError` when the
+    weights do not fit or are not finite."""
+    import torch
+
+    if not isinstance(state_dict, dict) or not all(isinstance(v, torch.Tensor) for v in state_dict.values()):
+        raise MovError(f"{path}: the {what}'s weights are not a mapping of tensors")
+    for name, tensor in state_dict.items():
+        if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
+            raise MovError(f"{path}: the {what}'s weight {name} holds NaN or infinite values")
+    try:
+        model.load_state_dict(state_dict)
+    except RuntimeError as exc:
+        lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+        detail = "; ".join(lines[1:3]) if len(lines) > 1 else (lines[0] if lines else "")
+        raise MovError(f"{path}: the weights do not fit the {what} ({detail[:300]})") from None
 
 
 MAX_JSON_BYTES = 64 * 2**20  # a manifest of a million samples is ~40 MB
@@ -137,3 +186,24 @@ def check_name(name, what: str) -> str:
     if not isinstance(name, str) or not _SAFE_NAME.match(name) or ".." in name:
         raise MovError(f"{what} {name!r} is not a plain name (letters, digits, _ . -)")
     return name
+
+
+def read_image(path: str | os.PathLike, *, max_pixels: int = 8192**2) -> np.ndarray:
+    """An image file (PNG, JPEG, ...) as RGB ``(H, W, 3)`` uint8, with one clear :class:`MovError` for
+    a missing or irregular file, a damaged or truncated image, or one of more than ``max_pixels``
+    pixels (refused from its header, before it is decoded)."""
+    from PIL import Image, UnidentifiedImageError
+
+    path = Path(path)
+    if not path.is_file():
+        raise MovError(f"image not found (or not a regular file): {path}")
+    try:
+        with Image.open(path) as img:
+            if img.width * img.height > max_pixels or min(img.size) < 1:
+                raise MovError(f"{path}: a {img.width}x{img.height} image is larger than {max_pixels} pixels")
+            return np.asarray(img.convert("RGB"), dtype=np.uint8)
+    except MovError:
+        raise
+    except (OSError, UnidentifiedImageError, ValueError, SyntaxError, EOFError, Image.DecompressionBombError,
+            struct_error) as exc:
+        raise MovError(f"{path}: not a readable image ({type(exc).__name__}: {exc})") from None

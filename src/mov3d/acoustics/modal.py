@@ -87,11 +87,17 @@ class ShapeModes:
                   and nodes.shape == (shapes.shape[0], 3) and piece.shape == (n,)
                   and np.issubdtype(values.dtype, np.floating) and np.all(np.isfinite(values)) and np.all(values > 0)
                   and np.issubdtype(shapes.dtype, np.floating) and np.all(np.isfinite(shapes)))
+            scalars = [d[k] for k in ("res", "poisson_ratio", "dropped_voxels")]
+            ok = ok and all(a.shape == () and a.dtype.kind in "iuf" and np.isfinite(a) for a in scalars)
+            ok = ok and nodes.dtype.kind in "iu" and piece.dtype.kind in "iu"
             if not ok:
                 raise MovError(f"{path}: the arrays of a modal solve do not fit together")
-            return cls(values, shapes, nodes, int(d["res"]), float(d["poisson_ratio"]), piece,
-                       int(d["dropped_voxels"]), {"cached": True})
-        except (KeyError, TypeError, ValueError) as exc:
+            res, nu, dropped = int(d["res"]), float(d["poisson_ratio"]), int(d["dropped_voxels"])
+            if not (1 <= res <= 1024 and 0 < nu < 0.5 and dropped >= 0
+                    and (nodes.size == 0 or (nodes.min() >= 0 and nodes.max() <= res))):
+                raise MovError(f"{path}: a modal solve's res, Poisson ratio or nodes are out of range")
+            return cls(values, shapes, nodes, res, nu, piece, dropped, {"cached": True})
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:
             raise MovError(f"{path} is not a modal cache entry ({exc})") from None
 
 
@@ -254,12 +260,34 @@ class ModalModel:
         from mov3d.shapes.grid import read_npz
 
         d = read_npz(path, "modes file")
-        try:
-            occ = d["occupancy"]
-            return cls(d["frequencies_hz"], d["omega"], d["damping"], d["mode_shapes"], d["node_positions_m"],
-                       d["nodes"], get_material(str(d["material"])), float(d["size_m"]), occ.shape[0], occ)
-        except KeyError as exc:
-            raise MovError(f"{path} is not a modes file written by `mov3d sound modes` (missing {exc})") from None
+        keys = ("frequencies_hz", "omega", "damping", "mode_shapes", "node_positions_m", "nodes", "occupancy",
+                "size_m", "material")
+        missing = [k for k in keys if k not in d]
+        if missing:
+            raise MovError(f"{path} is not a modes file written by `mov3d sound modes` (missing {', '.join(missing)})")
+        bad = MovError(f"{path}: the arrays of the modes file do not fit together (damaged?)")
+        for key in keys[:6] + ("size_m",):
+            if d[key].dtype.kind not in "iuf" or not np.all(np.isfinite(d[key])):
+                raise MovError(f"{path}: '{key}' must hold finite numbers")
+        freq, omega, damping, shapes, positions, nodes, occ = (d[k] for k in keys[:7])
+        n = freq.shape[0] if freq.ndim == 1 else -1
+        if n < 0 or omega.shape != (n,) or damping.shape != (n,) or shapes.ndim != 3 or shapes.shape[1:] != (3, n) \
+                or positions.shape != (shapes.shape[0], 3) or nodes.shape != positions.shape:
+            raise bad
+        if np.any(freq <= 0) or np.any(omega <= 0) or np.any(damping < 0):
+            raise MovError(f"{path}: frequencies must be positive and damping non-negative")
+        if occ.ndim != 3 or len(set(occ.shape)) != 1 or occ.dtype != bool or d["size_m"].shape != ():
+            raise bad
+        size = float(d["size_m"])
+        if size <= 0:
+            raise MovError(f"{path}: size_m must be positive, got {size}")
+        if d["material"].dtype.kind != "U" or d["material"].shape != ():
+            raise bad
+        if nodes.size and (nodes.min() < 0 or nodes.max() > occ.shape[0]):
+            raise bad
+        return cls(freq.astype(np.float64), omega.astype(np.float64), damping.astype(np.float64),
+                   shapes.astype(np.float64), positions.astype(np.float64), nodes.astype(np.int64),
+                   get_material(str(d["material"])), size, occ.shape[0], occ)
 
 
 def modal_model(grid: VoxelGrid, material: str | Material, *, size_m: float | None = None,

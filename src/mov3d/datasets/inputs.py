@@ -84,11 +84,13 @@ class InputSpec:
         """The spec from a checkpoint's or config's dict; unknown keys are an error, missing ones default."""
         if not isinstance(values, dict):
             raise MovError(f"an input spec must be a mapping, got {type(values).__name__}")
+        from mov3d.config import config_from_dict
+
         unknown = set(values) - {f.name for f in fields(cls)}
         if unknown:
-            raise MovError(f"unknown input spec field(s) {', '.join(sorted(unknown))}; known: "
+            raise MovError(f"unknown input spec field(s) {', '.join(sorted(map(str, unknown)))}; known: "
                            f"{', '.join(f.name for f in fields(cls))}")
-        return cls(**values)
+        return config_from_dict(cls, values)  # each field of its type (finite numbers), then the ranges
 
     def key(self) -> str:
         """A short hash of every field (part of the preprocessing cache key)."""

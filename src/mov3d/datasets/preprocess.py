@@ -34,6 +34,8 @@ def decode_frames(video: Path) -> np.ndarray:
     """All frames of a video as (F, H, W) float32 grayscale."""
     import av
 
+    if not Path(video).is_file():
+        raise MovError(f"video not found (or not a regular file): {video}")
     try:
         with av.open(str(video)) as container:
             return np.stack([to_gray(f.to_ndarray(format="rgb24")) for f in container.decode(video=0)])
@@ -71,6 +73,7 @@ def single_arrays(sample: Path, cache_root: Path | None = None, spec: InputSpec 
 
     from mov3d.acoustics.wav import read_wav
     from mov3d.datasets.inputs import hit_input, view_input
+    from mov3d.fileio import read_image
     from mov3d.shapes.grid import VoxelGrid
 
     sample = Path(sample)
@@ -79,8 +82,7 @@ def single_arrays(sample: Path, cache_root: Path | None = None, spec: InputSpec 
     def build(meta: dict) -> dict:
         views, patches, hits = [], [], {}
         for v, view in enumerate(meta["views"]):
-            with Image.open(sample / "views" / f"{v:02d}.png") as img:
-                views.append(view_input(img, spec))
+            views.append(view_input(Image.fromarray(read_image(sample / "views" / f"{v:02d}.png")), spec))
             if view["hit"] not in hits:
                 y, sr = read_wav(sample / "audio" / f"hit{view['hit']}.wav")
                 hits[view["hit"]] = hit_input(y, sr, spec)

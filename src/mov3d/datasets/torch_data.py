@@ -46,7 +46,7 @@ def read_manifest(root: str | Path) -> dict:
         raise MovError(f"{path}: 'n' must be a non-negative integer, got {n!r}")
     if not isinstance(manifest.get("config", {}), dict):
         raise MovError(f"{path}: 'config' must be an object")
-    splits = manifest.get("splits", {})
+    splits = manifest.get("splits")
     if not isinstance(splits, dict):
         raise MovError(f"{path}: 'splits' must map sample names to train/val/test")
     for name, split in splits.items():
@@ -56,15 +56,20 @@ def read_manifest(root: str | Path) -> dict:
     return manifest
 
 
-def read_meta(sample: str | Path) -> dict:
+def read_meta(sample: str | Path, kind: str | None = None) -> dict:
     """A sample's ``meta.json``, checked where the datasets rely on it: an object, ``n_frames`` a
-    plausible count, every object named plainly (its files are ``sources/NAME.wav``, ``voxels/NAME.npz``)."""
+    plausible count, every object named plainly (its files are ``sources/NAME.wav``, ``voxels/NAME.npz``).
+    ``kind="scenes"`` also checks what :class:`SceneDataset` reads of each object: ``in_view`` (one
+    bool per frame), ``visible_fraction`` (one number in [0, 1] per frame, optional), ``category`` (a
+    string) and ``material_id`` (an integer, optional)."""
     from mov3d.fileio import check_name, read_json
 
     path = Path(sample) / "meta.json"
     meta = read_json(path, "sample meta.json")
     if not isinstance(meta, dict):
         raise MovError(f"{path} is not a sample's meta.json (a JSON object is expected)")
+    if kind == "scenes" and not {"n_frames", "objects"} <= set(meta):
+        raise MovError(f"{path}: a scene's meta.json needs 'n_frames' and 'objects'")
     n_frames = meta.get("n_frames", 0)
     if isinstance(n_frames, bool) or not isinstance(n_frames, int) or not 0 <= n_frames <= 10**6:
         raise MovError(f"{path}: n_frames must be an integer in [0, 10^6], got {n_frames!r}")
@@ -73,6 +78,22 @@ def read_meta(sample: str | Path) -> dict:
         raise MovError(f"{path}: 'objects' must be a list of objects")
     for obj in objects:
         check_name(obj.get("name"), f"{path}: object")
+    if kind == "scenes":
+        for obj in objects:
+            where = f"{path}: object {obj['name']}"
+            in_view = obj.get("in_view")
+            if not isinstance(in_view, list) or len(in_view) != n_frames or not all(isinstance(v, bool)
+                                                                                     for v in in_view):
+                raise MovError(f"{where}: 'in_view' must be {n_frames} true/false values")
+            visible = obj.get("visible_fraction", [1.0] * n_frames)
+            if not isinstance(visible, list) or len(visible) != n_frames or not all(
+                    isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v <= 1 for v in visible):
+                raise MovError(f"{where}: 'visible_fraction' must be {n_frames} numbers in [0, 1]")
+            if not isinstance(obj.get("category", ""), str):
+                raise MovError(f"{where}: 'category' must be a string")
+            mid = obj.get("material_id", 0)
+            if isinstance(mid, bool) or not isinstance(mid, int) or mid < 0:
+                raise MovError(f"{where}: 'material_id' must be a non-negative integer")
     return meta
 
 
@@ -120,7 +141,7 @@ class SceneDataset:
         self.categories: dict[tuple[str, int], str] = {}
         self.visible: dict[tuple[str, int], np.ndarray] = {}
         for name in _samples(self.root, self.manifest, split):
-            meta = read_meta(self.root / name)
+            meta = read_meta(self.root / name, kind="scenes")
             n_frames = meta["n_frames"]
             for k, obj in enumerate(meta["objects"]):
                 self.categories[name, k] = obj.get("category", "")

@@ -63,30 +63,36 @@ def load_checkpoint(path: str | os.PathLike):
 
     The dict always has ``input_spec`` (a dict), ``labels`` and ``notes`` (a list of strings, empty
     for a checkpoint of the current format)."""
-    from mov3d.fileio import load_torch_file
-    from mov3d.models.mov3d_net import build_model
+    from mov3d.fileio import build_checked, load_torch_file, load_weights
+    from mov3d.models.mov3d_net import MODELS, build_model
 
     ckpt = load_torch_file(path, "mov3d checkpoint")
-    if "model_name" not in ckpt or "state_dict" not in ckpt:
-        raise MovError(f"{path} is not a mov3d checkpoint (no model_name/state_dict)")
-    model = build_model(ckpt["model_name"], **ckpt["model_args"])
-    try:
-        model.load_state_dict(ckpt["state_dict"])
-    except RuntimeError as exc:
-        raise MovError(f"{path} does not fit model {ckpt['model_name']} {ckpt['model_args']}: {exc}") from None
+    if "model_name" not in ckpt or "state_dict" not in ckpt or "model_args" not in ckpt:
+        raise MovError(f"{path} is not a mov3d checkpoint (no model_name/model_args/state_dict)")
+    if not isinstance(ckpt["model_name"], str) or ckpt["model_name"] not in MODELS:
+        raise MovError(f"{path}: unknown model {ckpt['model_name']!r} (known: {', '.join(MODELS)})")
+    model = build_checked(lambda **a: build_model(ckpt["model_name"], **a), ckpt["model_args"], path, "model")
+    load_weights(model, ckpt["state_dict"], path, f"model {ckpt['model_name']}")
     notes = []
     if "input_spec" not in ckpt:
         ckpt["input_spec"] = LEGACY_INPUT_SPEC.to_dict()
         notes.append(f"{Path(path).name} was saved before checkpoints recorded their input spec: assuming the "
                      "inputs of that time (8-bit crops, loudness referenced to the patches at every frame)")
-    InputSpec.from_dict(ckpt["input_spec"])  # validates
+    try:
+        InputSpec.from_dict(ckpt["input_spec"])  # validates
+    except MovError as exc:
+        raise MovError(f"{path}: its input spec is invalid ({exc})") from None
     if "labels" not in ckpt:
         ckpt["labels"] = head_labels(model)
         notes.append(f"{Path(path).name} was saved before checkpoints carried their label lists: assuming the "
                      "material table and category list of that time (first entries, in today's order)")
     expected = head_labels(model)
+    if not isinstance(ckpt["labels"], dict):
+        raise MovError(f"{path}: 'labels' must map materials/categories to lists of names")
     for key in ("materials", "categories"):
         names = ckpt["labels"].get(key, [])
+        if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+            raise MovError(f"{path}: labels[{key!r}] must be a list of names")
         if len(names) != len(expected[key]):
             raise MovError(f"{path}: {len(names)} {key} labels for a head of {len(expected[key])} outputs")
     ckpt["notes"] = notes

@@ -95,11 +95,16 @@ class VideoReader:
                     kind = "audio only" if container.streams.audio else "no streams"
                     raise MovError(f"{self.path} has no video stream ({kind}); mov3d needs frames")
                 vs = container.streams.video[0]
-                self.width, self.height = vs.codec_context.width, vs.codec_context.height
+                codec = vs.codec_context
+                if codec is None:
+                    raise MovError(f"{self.path}: the video stream has no decoder (damaged or unknown codec)")
+                self.width, self.height = codec.width, codec.height
                 self.has_audio = bool(container.streams.audio)
                 self.nominal_fps = float(vs.average_rate) if vs.average_rate else None
         except av.FFmpegError as exc:
             raise MovError(f"{self.path}: not a readable video ({exc})") from None
+        except (UnicodeDecodeError, ValueError, ZeroDivisionError, OverflowError) as exc:
+            raise MovError(f"{self.path}: not a readable video ({type(exc).__name__}: {exc})") from None
         if not self.width or not self.height:
             raise MovError(f"{self.path}: the video stream has no frame size")
         scale = min(1.0, max_side / max(self.width, self.height))

@@ -14,8 +14,9 @@ BOX_COLOURS = [(230, 60, 60), (60, 200, 80), (70, 120, 240)]
 def contact_sheet(sample: str | Path, out: str | Path | None = None, n_frames: int = 6) -> Path:
     """Scene sample: frames with their boxes, the mix's spectrogram with impact markers, each
     object's voxels. Single-view sample: its views, a hit's spectrogram, the voxels."""
-    import soundfile as sf
-
+    from mov3d.acoustics.wav import read_wav
+    from mov3d.fileio import read_image
+    from mov3d.scenes.video import VideoReader
     from mov3d.shapes.grid import VoxelGrid
     from mov3d.shapes.voxelize import occupancy_to_mesh
     from mov3d.viz import draw_mesh, png_figure, pyplot
@@ -29,38 +30,39 @@ def contact_sheet(sample: str | Path, out: str | Path | None = None, n_frames: i
     meta = read_meta(sample)
     out = Path(out) if out else sample / "contact_sheet.png"
     single = meta.get("generator") == "mov3d.scenes.single"
-    if single:
-        from PIL import Image
-
-        frames = [np.asarray(Image.open(p).convert("RGB")) for p in sorted((sample / "views").glob("*.png"))]
-        picks = np.linspace(0, len(frames) - 1, min(n_frames, len(frames))).round().astype(int)
-        images = [frames[i] for i in picks]
-        audio, sr = sf.read(sample / "audio" / "hit0.wav")
-        markers = [0.0]
-        grids = [VoxelGrid.load(sample / "voxels.npz")]
-        labels = [f"{meta['object']['category']} ({meta['object']['material']})"]
-    else:
-        import av
-
-        with av.open(str(sample / "video.mp4")) as container:
-            frames = [f.to_ndarray(format="rgb24") for f in container.decode(video=0)]
-        if not frames:
-            raise MovError(f"{sample}/video.mp4 has no frames")
-        picks = np.linspace(0, len(frames) - 1, n_frames).round().astype(int)
-        images = []
-        for f in picks:
-            img = frames[f].copy()
-            for k, obj in enumerate(meta["objects"]):
-                x0, y0, x1, y1 = obj["boxes"][f]
-                if x1 > x0 and y1 > y0:
-                    c = BOX_COLOURS[k % 3]
-                    img[y0:y1, [x0, x1 - 1]] = c
-                    img[[y0, y1 - 1], x0:x1] = c
-            images.append(img)
-        audio, sr = sf.read(sample / "audio.wav")
-        markers = sorted({i["time_s"] for o in meta["objects"] for i in o["impacts"]})
-        grids = [VoxelGrid.load(sample / "voxels" / f"{o['name']}.npz") for o in meta["objects"]]
-        labels = [f"{o['name']}: {o['category']} ({o['material']})" for o in meta["objects"]]
+    try:
+        if single:
+            frames = [read_image(p) for p in sorted((sample / "views").glob("*.png"))]
+            if not frames:
+                raise MovError(f"{sample}/views holds no PNG views")
+            picks = np.linspace(0, len(frames) - 1, min(n_frames, len(frames))).round().astype(int)
+            images = [frames[i] for i in picks]
+            audio, sr = read_wav(sample / "audio" / "hit0.wav")
+            markers = [0.0]
+            grids = [VoxelGrid.load(sample / "voxels.npz")]
+            labels = [f"{meta['object']['category']} ({meta['object']['material']})"]
+        else:
+            meta = read_meta(sample, kind="scenes")
+            frames = [img for _, img in VideoReader(sample / "video.mp4").frames()]
+            picks = np.linspace(0, len(frames) - 1, n_frames).round().astype(int)
+            images = []
+            for f in picks:
+                img = frames[f].copy()
+                h, w = img.shape[:2]
+                for k, obj in enumerate(meta["objects"]):
+                    x0, y0, x1, y1 = (int(np.clip(v, 0, w if i % 2 == 0 else h)) for i, v in enumerate(obj["boxes"][f]))
+                    if x1 > x0 and y1 > y0:
+                        c = BOX_COLOURS[k % 3]
+                        img[y0:y1, [x0, x1 - 1]] = c
+                        img[[y0, y1 - 1], x0:x1] = c
+                images.append(img)
+            audio, sr = read_wav(sample / "audio.wav")
+            markers = sorted({float(i["time_s"]) for o in meta["objects"] for i in o["impacts"]})
+            grids = [VoxelGrid.load(sample / "voxels" / f"{o['name']}.npz") for o in meta["objects"]]
+            labels = [f"{o['name']}: {o['category']} ({o['material']})" for o in meta["objects"]]
+    except (KeyError, TypeError, ValueError, IndexError) as exc:
+        raise MovError(f"{sample}/meta.json does not describe the sample's files "
+                       f"({type(exc).__name__}: {exc})") from None
 
     cols = max(len(images), len(grids) + 2)
     fig = pyplot().figure(figsize=(2.2 * cols, 5.0), dpi=100)

@@ -124,11 +124,24 @@ class VoxelGrid:
         data = read_npz(path, "voxel file", VoxelFormatError)
         if "occupancy" not in data:
             raise VoxelFormatError(f"{path} has no 'occupancy' array (keys: {sorted(data)})")
+        from mov3d.acoustics.materials import MATERIAL_NAMES
+
+        for key, value in data.items():
+            if value.dtype.kind not in "biuf":
+                raise VoxelFormatError(f"{path}: '{key}' has dtype {value.dtype}, not numbers")
+        if "size_m" in data and data["size_m"].shape not in ((), (1,)):
+            raise VoxelFormatError(f"{path}: 'size_m' must be one number, got shape {data['size_m'].shape}")
+        material = data.get("material")
+        if material is not None and material.dtype.kind == "f":
+            raise VoxelFormatError(f"{path}: 'material' holds floats, not material ids")
         try:
-            size = float(data["size_m"]) if "size_m" in data else 1.0
-            return cls(data["occupancy"], size, data.get("material"))
+            size = float(data["size_m"].reshape(-1)[0]) if "size_m" in data else 1.0
+            grid = cls(data["occupancy"], size, material)
         except (ParameterError, TypeError, ValueError) as exc:
             raise VoxelFormatError(f"{path}: {exc}") from None
+        if grid.material is not None and grid.material[grid.occupancy].max(initial=0) >= len(MATERIAL_NAMES):
+            raise VoxelFormatError(f"{path}: material ids beyond the {len(MATERIAL_NAMES)} known materials")
+        return grid
 
 
 def read_npz(path: str | os.PathLike, what: str, error: type[MovError] = MovError) -> dict[str, np.ndarray]:

@@ -19,6 +19,7 @@ from mov3d.fileio import atomic_file
 from mov3d.shapes.grid import VoxelGrid
 
 MESH_SUFFIXES = (".off", ".obj", ".ply", ".stl")
+MAX_BINVOX_DIM = 1024  # 1024³ voxels is 1 GB of booleans; ShapeNetVox32 is 32³
 
 # (3, 3) rotation taking a y-up frame to mov3d's z-up frame: +90° about x.
 Y_UP_TO_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
@@ -78,6 +79,8 @@ def parse_off(text: str, *, source: str = "<string>") -> tuple[np.ndarray, np.nd
         if not items or len(items) < items[0] + 1 or items[0] < 3:
             raise MeshError(f"{source}: malformed face line {ln[:40]!r}")
         idx = items[1:items[0] + 1]
+        if min(idx) < 0 or max(idx) >= n_vertices:
+            raise MeshError(f"{source}: a face refers to a vertex that does not exist")
         triangles.extend((idx[0], idx[i], idx[i + 1]) for i in range(1, len(idx) - 1))
     faces = np.array(triangles, dtype=np.int64).reshape(-1, 3)
     if len(faces) and (faces.min() < 0 or faces.max() >= n_vertices):
@@ -184,9 +187,8 @@ def read_binvox(path: str | os.PathLike, *, up: str = "y") -> VoxelGrid:
         occupancy = data_xzy[:, ::-1, :]  # ours [i, j, k] = file [x=i, y=k, z=N-1-j]
     else:
         occupancy = np.transpose(data_xzy, (0, 2, 1))
-    size = scale if scale > 0 else 1.0
     try:
-        return VoxelGrid(np.ascontiguousarray(occupancy), size)
+        return VoxelGrid(np.ascontiguousarray(occupancy), scale)
     except ParameterError as exc:
         raise VoxelFormatError(f"{path}: {exc}") from exc
 
@@ -216,9 +218,14 @@ def _parse_binvox_header(raw: bytes, source: str) -> tuple[tuple[int, int, int],
                 d = [int(v) for v in value.split()]
                 if len(d) != 3 or min(d) <= 0:
                     raise ValueError(value)
+                if max(d) > MAX_BINVOX_DIM:
+                    raise VoxelFormatError(f"{source}: binvox dim {' '.join(map(str, d))} is larger than "
+                                           f"{MAX_BINVOX_DIM} (refused before reading the data)")
                 dims = (d[0], d[1], d[2])
             elif key == "scale":
                 scale = float(value)
+                if not np.isfinite(scale) or scale <= 0:
+                    raise VoxelFormatError(f"{source}: binvox scale must be a positive number, got {value!r}")
         except ValueError:
             raise VoxelFormatError(f"{source}: malformed binvox header line {line!r}") from None
     if dims is None:

@@ -15,6 +15,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from mov3d.errors import ParameterError
 from mov3d.tracking.boxes import corners, decode, encode, iou_matrix, make_anchors, nms
 
 INPUT_SIZE = 128
@@ -37,6 +38,13 @@ class AVOTDetector(nn.Module):
 
     def __init__(self, use_audio: bool = True, width: int = 16, input_size: int = INPUT_SIZE):
         super().__init__()
+        if not isinstance(use_audio, bool):
+            raise ParameterError(f"use_audio must be true or false, got {use_audio!r}")
+        if isinstance(width, bool) or not isinstance(width, int) or not 1 <= width <= 256:
+            raise ParameterError(f"width must be an integer in [1, 256], got {width!r}")
+        if isinstance(input_size, bool) or not isinstance(input_size, int) or not 64 <= input_size <= 2048 \
+                or input_size % 32:
+            raise ParameterError(f"input_size must be a multiple of 32 in [64, 2048], got {input_size!r}")
         self.use_audio, self.width, self.input_size = use_audio, width, input_size
         w = width
         self.stem = nn.Sequential(nn.Conv2d(3, w, 3, stride=2, padding=1), nn.BatchNorm2d(w), nn.ReLU())  # S/2

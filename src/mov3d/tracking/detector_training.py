@@ -172,9 +172,8 @@ def load_detector(path: str | os.PathLike):
     ckpt = load_torch_file(path, "detector weights")
     if ckpt.get("kind") != "mov3d-detector":
         raise MovError(f"{path} is not mov3d detector weights (train them with `mov3d train-tracker`)")
-    model = AVOTDetector(**ckpt["args"])
-    try:
-        model.load_state_dict(ckpt["state_dict"])
-    except RuntimeError as exc:
-        raise MovError(f"{path}: the weights do not fit the detector ({exc})") from None
+    from mov3d.fileio import build_checked, load_weights
+
+    model = build_checked(AVOTDetector, ckpt.get("args"), path, "detector")
+    load_weights(model, ckpt.get("state_dict"), path, "detector")
     return model.eval()

@@ -68,13 +68,52 @@ class TrackSet:
 
     @classmethod
     def from_dict(cls, data: dict) -> TrackSet:
-        try:
-            tracks = [Track(int(t["id"]), list(t["frames"]), [list(b) for b in t["boxes"]], list(t["scores"]),
-                            t.get("label", "")) for t in data["tracks"]]
-            return cls(tracks, list(data["times"]), tuple(data["size"]), data.get("tracker", ""),
-                       list(data.get("notes", [])))
-        except (KeyError, TypeError, ValueError) as exc:
-            raise MovError(f"not a mov3d tracks file ({exc})") from None
+        """A TrackSet from :meth:`to_dict`'s form, checked: a positive integer frame size, finite
+        non-decreasing times, and per track increasing frame indices within the video, one finite box
+        ``[x0, y0, x1, y1]`` (x1 >= x0, y1 >= y0) and one finite score per frame."""
+        import math
+
+        def number(v) -> bool:
+            return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+        if not isinstance(data, dict):
+            raise MovError("not a mov3d tracks file (a JSON object is expected)")
+        times, size, raw = data.get("times"), data.get("size"), data.get("tracks")
+        if not isinstance(times, list) or not all(number(t) for t in times) or any(
+                b < a for a, b in zip(times, times[1:], strict=False)):
+            raise MovError("not a mov3d tracks file ('times' must be finite, non-decreasing seconds)")
+        if not (isinstance(size, list) and len(size) == 2 and all(
+                isinstance(v, int) and not isinstance(v, bool) and 0 < v <= 2**16 for v in size)):
+            raise MovError("not a mov3d tracks file ('size' must be [width, height] in pixels)")
+        if not isinstance(raw, list) or not all(isinstance(t, dict) for t in raw):
+            raise MovError("not a mov3d tracks file ('tracks' must be a list of objects)")
+        tracks = []
+        for t in raw:
+            tid, frames, boxes, scores = t.get("id"), t.get("frames"), t.get("boxes"), t.get("scores")
+            label, where = t.get("label", ""), f"track {t.get('id')!r}"
+            if isinstance(tid, bool) or not isinstance(tid, int) or not isinstance(label, str):
+                raise MovError(f"not a mov3d tracks file ({where}: 'id' must be an integer, 'label' a string)")
+            if not (isinstance(frames, list) and isinstance(boxes, list) and isinstance(scores, list)
+                    and len(frames) == len(boxes) == len(scores)):
+                raise MovError(f"not a mov3d tracks file ({where}: 'frames', 'boxes' and 'scores' must be "
+                               "lists of one length)")
+            if not all(isinstance(f, int) and not isinstance(f, bool) and 0 <= f < len(times) for f in frames) \
+                    or any(b <= a for a, b in zip(frames, frames[1:], strict=False)):
+                raise MovError(f"not a mov3d tracks file ({where}: frames must be increasing indices "
+                               f"below {len(times)})")
+            for b in boxes:
+                if not (isinstance(b, list) and len(b) == 4 and all(number(v) for v in b)
+                        and b[2] >= b[0] and b[3] >= b[1]):
+                    raise MovError(f"not a mov3d tracks file ({where}: box {b!r} is not [x0, y0, x1, y1])")
+            if not all(number(s) for s in scores):
+                raise MovError(f"not a mov3d tracks file ({where}: scores must be finite numbers)")
+            tracks.append(Track(tid, list(frames), [[float(v) for v in b] for b in boxes],
+                                [float(s) for s in scores], label))
+        notes = data.get("notes", [])
+        tracker = data.get("tracker", "")
+        if not isinstance(notes, list) or not all(isinstance(n, str) for n in notes) or not isinstance(tracker, str):
+            raise MovError("not a mov3d tracks file ('notes' must be strings, 'tracker' a string)")
+        return cls(tracks, [float(t) for t in times], (size[0], size[1]), tracker, list(notes))
 
     def write_json(self, path: str | os.PathLike) -> Path:
         from mov3d.fileio import atomic_file
@@ -85,10 +124,14 @@ class TrackSet:
 
     @classmethod
     def read_json(cls, path: str | os.PathLike) -> TrackSet:
+        """A ``tracks.json`` written by :meth:`write_json` (``mov3d track``), checked by :meth:`from_dict`."""
+        from mov3d.fileio import read_json
+
+        data = read_json(path, "tracks file")
         try:
-            return cls.from_dict(json.loads(Path(path).read_text()))
-        except (OSError, json.JSONDecodeError) as exc:
-            raise MovError(f"{path}: cannot read tracks ({exc})") from None
+            return cls.from_dict(data)
+        except MovError as exc:
+            raise MovError(f"{path}: {exc}") from None
 
     def mot_rows(self) -> list[tuple]:
         rows = []
