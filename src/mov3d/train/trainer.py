@@ -266,7 +266,28 @@ class Trainer:
             raise MovError(f"{path} was trained on other inputs ({ckpt['input_spec']}); use a new --out")
         self.model.load_state_dict(ckpt["state_dict"])
         self.state = {k: ckpt[k] for k in ("stage", "epoch", "step")}
+        self._trim_log()
         return ckpt.get("optimizer")
+
+    def _trim_log(self) -> None:
+        """Drop the ``log.csv`` rows of epochs after the checkpoint (a run killed between logging an
+        epoch and saving it logs that epoch again when it resumes)."""
+        path = self.out / "log.csv"
+        if not self.is_main or not path.is_file():
+            return
+        stages = self.model.stages
+        done = self.state["stage"], self.state["epoch"]
+        with open(path, newline="") as fh:
+            rows = list(csv.reader(fh))
+        if not rows:
+            return
+        keep = [rows[0]] + [r for r in rows[1:] if len(r) > 1 and r[0] in stages and r[1].isdigit()
+                            and (stages.index(r[0]), int(r[1])) <= done]
+        if len(keep) != len(rows):
+            from mov3d.fileio import atomic_file
+
+            with atomic_file(path) as tmp, open(tmp, "w", newline="") as fh:
+                csv.writer(fh).writerows(keep)
 
     # -- running ----------------------------------------------------------------------------------
     def evaluate(self) -> dict:
@@ -354,6 +375,9 @@ class Trainer:
         from tqdm import tqdm
 
         loader = self._loader(self.train_data, s_index, epoch, shuffle=True)
+        # the model's own random draws (dropout, modality dropout) restart from (seed, stage, epoch), so
+        # a run resumed at any epoch boundary draws what an uninterrupted one draws
+        torch.manual_seed(self.config.seed * 1000 + s_index * 100 + epoch + 1)
         bar = tqdm(loader, desc=f"{stage} {epoch + 1}/{n_epochs}", disable=not (self.progress and self.is_main))
         total, count = 0.0, 0
         for batch in bar:
