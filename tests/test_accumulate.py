@@ -73,3 +73,18 @@ def test_accumulator_all_reduce_over_two_processes(tmp_path):
     assert sorted(a) == sorted(b) and {"category/bowl", "category/chair"} <= set(a)
     assert all(np.array_equal(a[k], b[k]) for k in a)
     assert a["all"][-1] == 6  # three items from each rank
+
+
+def test_material_confusion_and_per_material_groups():
+    names = ["wood", "steel", "glass"]
+    truth = torch.tensor([0, 0, 1, 2, 2, 2])
+    guess = [0, 1, 1, 2, 0, 2]  # wood 1/2, steel 1/1, glass 2/3
+    logits = torch.full((6, 3), -5.0)
+    logits[torch.arange(6), torch.tensor(guess)] = 5.0
+    acc = Accumulator(names)
+    acc.update(torch.full((6, 4, 4, 4), 0.5), torch.ones(6, 4, 4, 4), logits, truth, ["mug"] * 6, [False] * 6)
+    c = acc.material_confusion()
+    assert c["counts"] == [[1, 1, 0], [0, 1, 0], [1, 0, 2]]
+    assert c["accuracy"] == pytest.approx({"wood": 0.5, "steel": 1.0, "glass": 2 / 3})
+    s = acc.summary(0.4)
+    assert s["material/glass"]["n"] == 3 and s["material/glass"]["material_accuracy"] == pytest.approx(2 / 3)

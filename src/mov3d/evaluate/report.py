@@ -38,7 +38,7 @@ def evaluate_checkpoint(checkpoint: str | os.PathLike, data: str | os.PathLike |
     return {"checkpoint": str(checkpoint), "model": ckpt["model_name"], "model_args": ckpt["model_args"],
             "data": root, "protocol": protocol_of(root), "views": views, "threshold": threshold,
             "notes": ckpt["notes"],
-            "results": acc.summary(threshold), "gallery": shown}
+            "results": acc.summary(threshold), "material_confusion": acc.material_confusion(), "gallery": shown}
 
 
 def protocol_of(root: str | os.PathLike) -> str:
@@ -73,6 +73,14 @@ def write_eval_report(out: str | os.PathLike, evaluation: dict) -> Path:
                  "|---" * (len(keys) + 1) + "|"]
         for g, r in rows.items():
             lines.append(f"| {g} | " + " | ".join(_fmt(r.get(k)) for k in keys) + " |")
+        confusion = evaluation.get("material_confusion")
+        if confusion and sum(map(sum, confusion["counts"])):
+            names = confusion["materials"]
+            lines += ["", "Material confusion (rows: true material, columns: predicted; counts of test items):", "",
+                      "| true \\ predicted | " + " | ".join(names) + " | recall |", "|---" * (len(names) + 2) + "|"]
+            for name, row in zip(names, confusion["counts"], strict=True):
+                recall = confusion["accuracy"][name]
+                lines.append(f"| {name} | " + " | ".join(str(c) for c in row) + f" | {_fmt(recall)} |")
         (tmp / "results.md").write_text("\n".join(lines) + "\n")
         _category_bars(tmp / "categories.png", rows, f"iou@{t:g}")
         if evaluation["gallery"]:

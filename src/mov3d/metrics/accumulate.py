@@ -68,6 +68,8 @@ class Accumulator:
 
         self.material_names = list(material_names or MATERIAL_NAMES)
         self.groups: dict[str, _Sums] = {}
+        m = len(self.material_names)
+        self.confusion = np.zeros((m, m), np.int64)  # [true material, predicted material] counts
 
     def _group(self, key: str) -> _Sums:
         return self.groups.setdefault(key, _Sums())
@@ -85,7 +87,12 @@ class Accumulator:
         bce = torch.nn.functional.binary_cross_entropy(p, t, reduction="none").flatten(1).mean(1).cpu().numpy()
         correct = None
         if material_logits is not None and materials is not None:
-            correct = (torch.as_tensor(material_logits).argmax(1).cpu() == torch.as_tensor(materials).cpu()).numpy()
+            predicted = torch.as_tensor(material_logits).argmax(1).cpu().numpy()
+            truth = torch.as_tensor(materials).cpu().numpy()
+            correct = predicted == truth
+            m = len(self.material_names)
+            ok = (truth >= 0) & (truth < m) & (predicted < m)
+            np.add.at(self.confusion, (truth[ok], predicted[ok]), 1)
         category_hits = None
         if category_logits is not None and categories is not None:
             category_hits = torch.as_tensor(category_logits).argmax(1).cpu().numpy() == category_ids(categories)
@@ -93,7 +100,8 @@ class Accumulator:
             c = None if correct is None else bool(correct[i])
             category = categories[i] if categories is not None else ""
             material = self.material_names[int(materials[i])] if materials is not None else ""
-            keys = ["all", f"category/{category}"] + [f"case/{x}" for x in
+            keys = ["all", f"category/{category}"] + ([f"material/{material}"] if material else []) + [
+                f"case/{x}" for x in
                                                        cases(category, material, bool(occluded[i]) if occluded
                                                              is not None else False)]
             cc = None if category_hits is None else bool(category_hits[i])
@@ -113,6 +121,17 @@ class Accumulator:
         table = torch.tensor(np.stack([self._group(k).vector() for k in union]), dtype=torch.float64)
         dist.all_reduce(table)
         self.groups = {k: _Sums.from_vector(row) for k, row in zip(union, table.numpy(), strict=True)}
+        confusion = torch.as_tensor(self.confusion)
+        dist.all_reduce(confusion)
+        self.confusion = confusion.numpy()
+
+    def material_confusion(self) -> dict:
+        """``{"materials": names, "counts": [[true i predicted j]], "accuracy": {name: recall}}`` over
+        the items with a material prediction (empty counts for a model without a material head)."""
+        rows = self.confusion.sum(1)
+        return {"materials": self.material_names, "counts": self.confusion.tolist(),
+                "accuracy": {name: (float(self.confusion[i, i] / rows[i]) if rows[i] else None)
+                             for i, name in enumerate(self.material_names)}}
 
     def best_threshold(self) -> float:
         s = self.groups["all"]
