@@ -227,3 +227,13 @@ def test_checkpoints_carry_their_input_spec_and_labels(data_root, tmp_path):
     # resuming a run with other inputs is refused
     with pytest.raises(MovError, match="other inputs"):
         Trainer.from_config(_config(data_root, epochs=(0, 1, 0)), tmp_path / "r", progress=False).run()
+
+
+def test_max_samples_nests_subsets_and_val_items_caps_validation(data_root, tmp_path):
+    full = Trainer.from_config(_config(data_root), tmp_path / "a", progress=False)
+    names = sorted({full.train_data[i]["sample"] for i in range(len(full.train_data))})
+    small = Trainer.from_config(_config(data_root, max_samples=2, val_items=1), tmp_path / "b", progress=False)
+    assert sorted({small.train_data[i]["sample"] for i in range(len(small.train_data))}) == names[:2]
+    assert len(small.val_data) == 1 and len(full.val_data) > 1
+    with pytest.raises(MovError):
+        _config(data_root, max_samples=-1).validate()

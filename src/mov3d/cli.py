@@ -533,6 +533,9 @@ def _add_train(sub) -> None:
             ("device", "cpu or cuda", {}),
             ("views", "single-view data: views per item", {}),
             ("max_items", "use at most this many training items of each dataset, spread over it (0: all)", {}),
+            ("max_samples", "train on only the first this many scenes (or shapes) of the training split, "
+                            "e.g. for a learning curve (0: all)", {}),
+            ("val_items", "validation items per evaluation, spread over the split (0: --max-items)", {}),
             ("window", "scene data: frames per window (0: the preset's)", {}),
             ("unimodal_weight", "AV: weight of the auxiliary BCE of each modality decoded alone", {}),
             ("modality_dropout", "AV: probability of zeroing one modality's code per sample in training", {}),

@@ -13,7 +13,8 @@ from mov3d.errors import MovError
 
 
 def build_dataset(root: str | os.PathLike, split: str, *, window: int, views: int = 1, augment: bool | None = None,
-                  seed: int = 0, max_items: int = 0, spec: InputSpec | None = None, required: bool | None = None):
+                  seed: int = 0, max_items: int = 0, spec: InputSpec | None = None, required: bool | None = None,
+                  max_samples: int = 0):
     """A :class:`~mov3d.datasets.torch_data.SceneDataset` (``window`` frames per item) or
     :class:`~mov3d.datasets.torch_data.SingleViewDataset` (``views`` views per item) over ``root``'s
     ``split``, cut to ``max_items`` spread evenly over it (0: all).
@@ -22,6 +23,8 @@ def build_dataset(root: str | os.PathLike, split: str, *, window: int, views: in
         augment: random crop jitter and view choice; default: on for the training split only.
         required: a split without finished samples is an error; default: only for ``"train"``
             (otherwise None is returned).
+        max_samples: only the split's first this many samples (scenes or shapes; 0: all), before
+            ``max_items`` (a learning curve over data size: smaller sets are nested in larger ones).
     """
     from mov3d.datasets.torch_data import SceneDataset, SingleViewDataset, read_manifest
 
@@ -31,9 +34,11 @@ def build_dataset(root: str | os.PathLike, split: str, *, window: int, views: in
     required = split == "train" if required is None else required
     try:
         if kind == "scenes":
-            data = SceneDataset(root, split, window=window, augment=augment, seed=seed, spec=spec)
+            data = SceneDataset(root, split, window=window, augment=augment, seed=seed, spec=spec,
+                                max_samples=max_samples)
         elif kind == "single":
-            data = SingleViewDataset(root, split, views=views, augment=augment, seed=seed, spec=spec)
+            data = SingleViewDataset(root, split, views=views, augment=augment, seed=seed, spec=spec,
+                                     max_samples=max_samples)
         else:
             raise MovError(f"{root}: unknown dataset kind {kind!r}")
     except MovError as exc:

@@ -104,11 +104,13 @@ def _manifest(root: Path, kind: str) -> dict:
     return manifest
 
 
-def _samples(root: Path, manifest: dict, split: str | None) -> list[str]:
+def _samples(root: Path, manifest: dict, split: str | None, max_samples: int = 0) -> list[str]:
+    """The finished samples of ``split`` in name order; the first ``max_samples`` of them when set (so
+    that smaller subsets are nested in larger ones: a learning curve's data sizes)."""
     names = [n for n, s in sorted(manifest["splits"].items()) if split in (None, s) and (root / n).is_dir()]
     if not names:
         raise MovError(f"{root} has no finished samples in split {split!r}")
-    return names
+    return names[:max_samples] if max_samples > 0 else names
 
 
 def _item_rng(seed: int, epoch_key: tuple[int, ...], index: int) -> np.random.Generator:
@@ -130,7 +132,7 @@ class SceneDataset:
 
     def __init__(self, root: str | Path, split: str | None = "train", *, window: int = 10,
                  strides: tuple[int, ...] = (1, 2, 3), augment: bool = False, seed: int = 0,
-                 spec: InputSpec | None = None):
+                 spec: InputSpec | None = None, max_samples: int = 0):
         self.root = Path(root)
         self.spec = spec or InputSpec()
         self.manifest = _manifest(self.root, "scenes")
@@ -140,7 +142,7 @@ class SceneDataset:
         self.items: list[tuple[str, int, int, int]] = []  # (sample, object, start, stride)
         self.categories: dict[tuple[str, int], str] = {}
         self.visible: dict[tuple[str, int], np.ndarray] = {}
-        for name in _samples(self.root, self.manifest, split):
+        for name in _samples(self.root, self.manifest, split, max_samples):
             meta = read_meta(self.root / name, kind="scenes")
             n_frames = meta["n_frames"]
             for k, obj in enumerate(meta["objects"]):
@@ -196,13 +198,13 @@ class SingleViewDataset:
     :func:`mov3d.datasets.preprocess.single_arrays`)."""
 
     def __init__(self, root: str | Path, split: str | None = "train", *, views: int = 1, augment: bool = False,
-                 seed: int = 0, spec: InputSpec | None = None):
+                 seed: int = 0, spec: InputSpec | None = None, max_samples: int = 0):
         self.root = Path(root)
         self.spec = spec or InputSpec()
         self.manifest = _manifest(self.root, "single")
         self.views, self.augment, self.seed = views, augment, seed
         self.epoch_key: tuple[int, ...] = (0,)
-        self.names = _samples(self.root, self.manifest, split)
+        self.names = _samples(self.root, self.manifest, split, max_samples)
         self.categories = {}
         for name in self.names:
             meta = read_meta(self.root / name)

@@ -50,6 +50,8 @@ class TrainConfig:
     views: int = 1
     window: int = 0  # 0: the preset's
     max_items: int = 0  # 0: all; else that many items spread evenly over the split (quick runs, tests)
+    max_samples: int = 0  # 0: all; else only the training split's first that many scenes/shapes (data curves)
+    val_items: int = 0  # validation items per evaluation, spread over the split (0: max_items)
     thresholds: tuple[float, ...] = (0.3, 0.4, 0.5)
     modality_dropout: float = 0.0
     unimodal_weight: float = 0.0  # AV: weight of the BCE of each modality decoded alone (auxiliary)
@@ -76,6 +78,8 @@ class TrainConfig:
             raise ParameterError("variant must be av|a|v and fusion add|concat|mfb")
         if len(self.epochs) != 3 or min(self.epochs) < 0:
             raise ParameterError("epochs must be three non-negative counts (autoencoder, decoder, joint)")
+        if min(self.max_items, self.max_samples, self.val_items) < 0:
+            raise ParameterError("max_items, max_samples and val_items must be >= 0 (0: all)")
         if self.batch_size < 1 or not self.lr > 0:
             raise ParameterError("batch_size and lr must be positive")
         if self.category_weight < 0 or (self.category_weight > 0 and not model_class(self.model).has_category_head):
@@ -100,9 +104,11 @@ def _dataset(config: TrainConfig, split: str, *, views: int | None = None):
     from mov3d.datasets.build import build_dataset
     from mov3d.models.presets import frames_per_window
 
+    train = split == "train"
     return build_dataset(config.data, split, window=frames_per_window(config.preset, config.window),
-                         views=views or config.views, seed=config.seed, max_items=config.max_items,
-                         spec=config.input_spec)
+                         views=views or config.views, seed=config.seed,
+                         max_items=config.max_items if train or not config.val_items else config.val_items,
+                         spec=config.input_spec, max_samples=config.max_samples if train else 0)
 
 
 def _training_set(config: TrainConfig):
