@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import re
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -119,10 +120,14 @@ def load_mesh(path: str | os.PathLike, *, up: str = "z"):
         except UnicodeDecodeError:
             raise MeshError(f"{path}: not a text OFF file") from None
         vertices, faces = parse_off(text, source=str(path))
-        mesh = trimesh.Trimesh(vertices, faces, process=True)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            mesh = trimesh.Trimesh(vertices, faces, process=True)
     else:
         try:
-            loaded = trimesh.load(path, force="mesh", process=True)
+            with warnings.catch_warnings():  # numpy's cast warnings on damaged numbers: the checks below decide
+                warnings.simplefilter("ignore", RuntimeWarning)
+                loaded = trimesh.load(path, force="mesh", process=True)
         except Exception as exc:  # trimesh raises many types for bad files
             raise MeshError(f"{path}: could not read the mesh ({type(exc).__name__}: {exc})") from None
         if not isinstance(loaded, trimesh.Trimesh):
