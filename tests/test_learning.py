@@ -36,7 +36,15 @@ def _test_iou(data, out, **kw):
 
 
 def test_tiny_models_clear_the_mean_shape_floor(seen_set, tmp_path):
+    from mov3d.evaluate.baselines import constant_baselines
+
     floor = _test_iou(seen_set, tmp_path / "mean", model="mean", epochs=(0, 1, 0))
+    baselines = constant_baselines(seen_set)
+    # two ways to the mean-shape figure: the trained `mean` model through `mov3d eval`, and plain numpy
+    assert baselines["mean_shape"]["iou"] == pytest.approx(floor, abs=1e-3)
+    # one shape per category, seen in training: the category's mean is the shape itself
+    assert baselines["category_mean"]["iou"] == pytest.approx(1.0)
+    assert baselines["best_constant"]["iou"] >= baselines["mean_shape"]["iou"] - 1e-9  # an oracle on test
     for variant in ("v", "av"):
         iou = _test_iou(seen_set, tmp_path / variant, variant=variant, epochs=(8, 16, 8))
         assert iou >= floor + MARGIN, (variant, iou, floor)

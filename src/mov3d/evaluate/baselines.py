@@ -1,0 +1,108 @@
+"""Trivial baselines every learned figure is read against, on the same items (windows or views) as
+``mov3d eval``:
+
+- ``mean_shape``: the voxel-wise mean of the training items, thresholded at the validation-chosen
+  threshold (what the ``mean`` model predicts);
+- ``best_constant``: the one grid that scores best on the *test* items themselves (their own mean,
+  thresholded at the test-chosen threshold): an oracle upper bound on any input-blind prediction;
+- ``category_mean``: the training mean of the item's own category (told, not recognised), threshold
+  chosen on validation: what naming the category alone is worth.
+
+Every figure weighs an object by its number of items, as the evaluation does.
+
+    python -m mov3d.evaluate.baselines DATASET [--window 10]   (prints JSON)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+from mov3d.metrics.accumulate import THRESHOLDS
+
+
+def _items(data) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """(voxels (n, N, N, N) bool, item counts (n,), categories) per object of a SceneDataset (its
+    windows counted) or per item of a SingleViewDataset."""
+    grids, weights, cats = [], [], []
+    if hasattr(data, "items"):  # scenes: one item per (scene, object, window)
+        counts: dict[tuple[str, int], int] = {}
+        for name, k, _start, _stride in data.items:
+            counts[name, k] = counts.get((name, k), 0) + 1
+        for (name, k), n in counts.items():
+            grids.append(data._arrays(name)["voxels"][k])
+            weights.append(n)
+            cats.append(data.categories[name, k])
+    else:
+        for i in range(len(data)):
+            item = data[i]
+            grids.append(item["voxels"].numpy() > 0.5)
+            weights.append(1)
+            cats.append(item["category"])
+    return np.stack(grids).astype(bool), np.asarray(weights, float), cats
+
+
+def _iou_curve(pred_prob: np.ndarray, targets: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Weighted mean IoU over ``targets`` of ``pred_prob >= t`` for every t of THRESHOLDS
+    (``pred_prob``: one grid for all, or one per target)."""
+    out = []
+    flat_t = targets.reshape(len(targets), -1)
+    for t in THRESHOLDS:
+        p = (pred_prob >= t).reshape(-1 if pred_prob.ndim == 4 else 1, flat_t.shape[1])
+        inter = (p & flat_t).sum(1)
+        union = (p | flat_t).sum(1)
+        iou = np.where(union > 0, inter / np.maximum(union, 1), 1.0)
+        out.append(float((iou * weights).sum() / weights.sum()))
+    return np.asarray(out)
+
+
+def constant_baselines(root, *, window: int = 10) -> dict:
+    """The baselines above for dataset ``root`` (its train, val and test splits)."""
+    from mov3d.datasets.build import build_dataset
+    from mov3d.evaluate.report import protocol_of
+
+    splits = {s: build_dataset(root, s, window=window, augment=False, required=True) for s in ("train", "val", "test")}
+    (train, w_train, train_c), (val, w_val, val_c), (test, w_test, test_c) = (
+        _items(splits[s]) for s in ("train", "val", "test"))
+
+    def weighted_mean(grids, w):
+        return np.tensordot(w / w.sum(), grids.astype(np.float32), axes=1)
+
+    mean = weighted_mean(train, w_train)
+    t_val = int(np.argmax(_iou_curve(mean, val, w_val)))
+    figures = {"protocol": protocol_of(root), "objects": {"train": len(train), "val": len(val), "test": len(test)},
+               "items": {"train": int(w_train.sum()), "val": int(w_val.sum()), "test": int(w_test.sum())}}
+    figures["mean_shape"] = {"iou": float(_iou_curve(mean, test, w_test)[t_val]), "threshold": THRESHOLDS[t_val]}
+    test_curve = _iou_curve(weighted_mean(test, w_test), test, w_test)
+    figures["best_constant"] = {"iou": float(test_curve.max()), "threshold": THRESHOLDS[int(np.argmax(test_curve))],
+                                "note": "fitted on the test items themselves (an upper bound on input-blind guesses)"}
+    means = {}
+    for c in sorted(set(train_c)):
+        pick = [i for i, x in enumerate(train_c) if x == c]
+        means[c] = weighted_mean(train[pick], w_train[pick])
+
+    def per_category(cats):
+        return np.stack([means.get(c, mean) for c in cats])
+
+    t_cat = int(np.argmax(_iou_curve(per_category(val_c), val, w_val)))
+    figures["category_mean"] = {"iou": float(_iou_curve(per_category(test_c), test, w_test)[t_cat]),
+                                "threshold": THRESHOLDS[t_cat]}
+    for key in ("mean_shape", "best_constant", "category_mean"):
+        figures[key]["iou"] = round(figures[key]["iou"], 4)
+    return figures
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m mov3d.evaluate.baselines", description=__doc__.split("\n\n")[0])
+    ap.add_argument("data")
+    ap.add_argument("--window", type=int, default=10)
+    args = ap.parse_args(argv)
+    print(json.dumps(constant_baselines(args.data, window=args.window), indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
