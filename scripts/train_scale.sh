@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# Training at scale on the data engine's sets (#15): what limits the scene reconstructor, measured on
+# the seen-shape set (Sound20K's protocol) first: baselines, the stage recipe (the paper's decoder on
+# frozen autoencoder features vs end to end), capacity (tiny vs the paper's size), data size (nested
+# subsets of the training scenes) and seeds. Each run is resumable (rerun this script); RUNS/*/eval holds
+# `mov3d eval` of each finished run, RUNS/baselines.json the trivial baselines.
+# Usage: [ENGINE=DIR] [RUNS=DIR] [ONLY="name ..."] bash scripts/train_scale.sh
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/setup.sh > /dev/null
+engine=${ENGINE:-data/engine}
+runs=${RUNS:-data/runs}
+mov3d=.venv/bin/mov3d
+mkdir -p "$runs"
+data="$engine/seen"
+common=(--data "$data" --window 10 --max-items 8000 --val-items 2000 --quiet)
+[ -f "$runs/baselines.json" ] || .venv/bin/python -m mov3d.evaluate.baselines "$data" > "$runs/baselines.json"
+declare -A grid=(
+  [seen-tiny-staged-s0]="--preset tiny --epochs 1 3 3 --seed 0"
+  [seen-tiny-e2e-s0]="--preset tiny --epochs 0 0 7 --seed 0"
+  [seen-tiny-e2e-s1]="--preset tiny --epochs 0 0 7 --seed 1"
+  [seen-tiny-e2e-v-s0]="--preset tiny --epochs 0 0 7 --seed 0 --variant v"
+  [seen-tiny-e2e-400-s0]="--preset tiny --epochs 0 0 7 --seed 0 --max-samples 400"
+  [seen-tiny-e2e-800-s0]="--preset tiny --epochs 0 0 7 --seed 0 --max-samples 800"
+  [seen-3dmov-e2e-s0]="--preset 3d-mov --epochs 0 0 4 --seed 0"
+)
+for name in ${ONLY:-${!grid[@]}}; do
+  # shellcheck disable=SC2086
+  $mov3d train "${common[@]}" ${grid[$name]} --out "$runs/$name"
+  [ -f "$runs/$name/eval/results.json" ] || $mov3d eval --run "$runs/$name" --out "$runs/$name/eval"
+done
