@@ -104,7 +104,7 @@ def scene(tmp_path_factory):
 
 @pytest.mark.parametrize("spec", [InputSpec(), LEGACY_INPUT_SPEC], ids=["clip", "frames"])
 def test_training_cache_and_reconstruct_make_identical_inputs(scene, spec):
-    from mov3d.acoustics.wav import read_wav
+    from mov3d.acoustics.wav import read_wav, source_file
     from mov3d.datasets.inputs import crops_from_uint8
     from mov3d.datasets.preprocess import scene_arrays
     from mov3d.tracking.inputs import track_inputs
@@ -113,7 +113,7 @@ def test_training_cache_and_reconstruct_make_identical_inputs(scene, spec):
     meta = json.loads((scene / "meta.json").read_text())
     cached = scene_arrays(scene, spec=spec)  # what training reads
     tracks = from_meta(meta)  # reconstruct --tracker gt
-    sources = {t.id: read_wav(scene / "sources" / f"{t.label}.wav") for t in tracks.tracks}
+    sources = {t.id: read_wav(source_file(scene, t.label)) for t in tracks.tracks}
     objects = track_inputs(scene / "video.mp4", tracks, spec=spec, sources=sources)
     assert len(objects) == len(meta["objects"]) == 2
     for k, obj in enumerate(objects):

@@ -10,6 +10,7 @@ import pytest
 import soundfile as sf
 
 from mov3d.acoustics.materials import get_material
+from mov3d.acoustics.wav import read_wav
 from mov3d.datasets.synth import synth
 from mov3d.errors import MeshError, MovError, ParameterError, UnknownNameError
 from mov3d.scenes.build import BodySpec, box_decomposition, mass_properties, scene_xml
@@ -82,10 +83,18 @@ def test_sample_folder_contract(scene):
     mix, sr = sf.read(out / "audio.wav", dtype="float32")
     assert sr == 44100 and len(mix) == 44100
     total = np.zeros_like(mix, dtype=np.float64)
+    bound = 2.0**-24 * np.abs(mix).max()  # the mix's own float32 rounding
     for name in ["obj0", "obj1", "obj2", "floor"]:
-        y, _ = sf.read(out / "sources" / f"{name}.wav", dtype="float32")
+        with sf.SoundFile(out / "sources" / f"{name}.flac") as f:  # 24-bit FLAC with a power-of-two gain
+            assert f.subtype == "PCM_24"
+            gain = float(f.comment.split("=")[1])
+        y, _ = read_wav(out / "sources" / f"{name}.flac")
+        exact = result.sources[name].astype(np.float64)
+        assert gain >= np.abs(exact).max() and np.log2(gain) == round(np.log2(gain))
+        assert np.abs(y - exact).max() <= gain * 2.0**-24  # one half step of 24 bits at the gain
         total += y
-    assert np.abs(total - mix).max() <= 1e-6 * max(1.0, np.abs(mix).max())
+        bound += gain * 2.0**-24
+    assert np.abs(total - mix).max() <= bound
     meta = json.loads((out / "meta.json").read_text())
     for k, obj in enumerate(meta["objects"]):
         grid = VoxelGrid.load(out / "voxels" / f"obj{k}.npz")
@@ -151,7 +160,7 @@ def test_boxes_from_masks_handles_empty():
 def _bytes(folder):
     out = {}
     for p in sorted(folder.rglob("*")):
-        if p.is_file() and p.suffix in (".wav", ".npz", ".json") and p.name != "manifest.json":
+        if p.is_file() and p.suffix in (".wav", ".flac", ".npz", ".json") and p.name != "manifest.json":
             out[str(p.relative_to(folder))] = p.read_bytes()
     return out
 

@@ -82,7 +82,7 @@ def predict_object(model, window: int, crops: np.ndarray, patches: np.ndarray) -
 def _object_audio(video: Path, tracks, meta: dict | None):
     """Per track id: its own source where the video is a generated sample (tracks matched to the
     ground-truth objects by overlap), else nothing (the mix is used)."""
-    from mov3d.acoustics.wav import read_wav
+    from mov3d.acoustics.wav import read_wav, source_file
 
     if meta is None:
         return {}, {}
@@ -93,8 +93,8 @@ def _object_audio(video: Path, tracks, meta: dict | None):
         from_meta(meta), tracks)
     sources = {}
     for tid, name in labels.items():
-        path = video.parent / "sources" / f"{name}.wav"
-        if path.is_file():
+        path = source_file(video.parent, name)
+        if path is not None:
             sources[tid] = read_wav(path)
     return sources, labels
 

@@ -99,7 +99,7 @@ def scene_arrays(sample: Path, cache_root: Path | None = None, spec: InputSpec |
     voxels (n_obj, N, N, N) bool, material ids (n_obj,), from a scene sample (cached; S =
     ``spec.crop_size``). Crops and patches are :func:`~mov3d.datasets.inputs.object_inputs` of the
     object's boxes in every frame and its own source."""
-    from mov3d.acoustics.wav import read_wav
+    from mov3d.acoustics.wav import read_wav, source_file
     from mov3d.shapes.grid import VoxelGrid
 
     sample = Path(sample)
@@ -111,7 +111,10 @@ def scene_arrays(sample: Path, cache_root: Path | None = None, spec: InputSpec |
         crops, patches, voxels, materials = [], [], [], []
         for obj in meta["objects"]:
             n = min(len(obj["boxes"]), len(frames))
-            audio = read_wav(sample / "sources" / f"{obj['name']}.wav")
+            path = source_file(sample, obj["name"])
+            if path is None:
+                raise MovError(f"{sample}: object {obj['name']} has no source in sources/")
+            audio = read_wav(path)
             c, p = object_inputs(frames[:n], obj["boxes"][:n], times[:n], audio, spec, video_times_s=times)
             crops.append(crops_to_uint8(c))
             patches.append(p.astype(np.float16))

@@ -4,10 +4,12 @@ A sample is drawn entirely from ``(config, seed)``: objects (category, shape see
 their initial poses and velocities, then simulation, rendering, impacts and synthesis. It is
 written as one folder (DESIGN.md, "Data contracts"), atomically::
 
-    video.mp4  audio.wav  sources/objK.wav  sources/floor.wav  voxels/objK.npz  meta.json
+    video.mp4  audio.wav  sources/objK.flac  sources/floor.flac  voxels/objK.npz  meta.json
 
-``audio.wav`` is exactly the float32 sum of the files in ``sources/`` (the floor rings too; it is
-never reconstructed).
+``audio.wav`` (float32) is the sum of the sources (the floor rings too; it is never reconstructed).
+The sources are stored as 24-bit FLAC with a power-of-two gain ``g`` (:func:`mov3d.acoustics.wav.write_source`),
+so the files in ``sources/`` sum to the mix within ``sum(g) * 2**-24`` plus the mix's own float32
+rounding (samples made before generator 5 have float32 ``.wav`` sources that sum to it exactly).
 """
 
 from __future__ import annotations
@@ -31,8 +33,8 @@ from mov3d.scenes.simulate import Impact, boxes_from_masks, simulate
 from mov3d.shapes.categories import category_names, get_category, make_shape
 from mov3d.shapes.grid import VoxelGrid
 
-GENERATOR_VERSION = 4  # 2: category seed streams keyed by the whole name, random looks; 3: image floors,
-# sensor effects, the third object drawn; 4: distractors
+GENERATOR_VERSION = 5  # 2: category seed streams keyed by the whole name, random looks; 3: image floors,
+# sensor effects, the third object drawn; 4: distractors; 5: sources as 24-bit FLAC
 OBJECT_MATERIALS = ["ceramic", "glass", "wood", "plastic", "iron", "polycarbonate", "steel"]  # Sound20K-like
 SPLITS = ("train", "val", "test")
 
@@ -374,7 +376,7 @@ def _impact_dict(i: Impact) -> dict:
 
 def write_scene(out_dir: str | Path, result: SceneResult) -> dict:
     """Write a sample folder atomically; returns the encoding time."""
-    from mov3d.acoustics.wav import write_wav
+    from mov3d.acoustics.wav import write_source, write_wav
     from mov3d.fileio import atomic_dir
     from mov3d.scenes.video import write_video
 
@@ -385,7 +387,7 @@ def write_scene(out_dir: str | Path, result: SceneResult) -> dict:
         sr = result.meta["sr"]
         write_wav(tmp / "audio.wav", result.mix, sr)
         for name, y in result.sources.items():
-            write_wav(tmp / "sources" / f"{name}.wav", y, sr)
+            write_source(tmp / "sources" / f"{name}.flac", y, sr)
         for k, grid in enumerate(result.grids):
             grid.save(tmp / "voxels" / f"obj{k}.npz")
         clock = time.perf_counter()
