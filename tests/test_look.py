@@ -131,3 +131,42 @@ def test_distractors_are_drawn_but_never_tracked_or_heard():
     assert drawn[0].sum() > 50, "the distractor is not drawn"
     assert not (sim.segmentation[drawn] == 0).any()  # never part of the object's mask
     assert all(i.other == -1 and i.body == 0 for i in sim.impacts if i.body >= 0)  # it is never hit
+
+
+@pytest.mark.parametrize("motion", ["pan", "shake"])
+def test_a_moving_camera_is_recorded_and_the_boxes_follow_it(motion):
+    """Every frame's camera is in meta; each object's centre, projected through that frame's camera
+    (a pinhole projection written here, not the renderer's), lands inside its box of that frame."""
+    from mov3d.scenes.sample import SceneConfig, generate_scene
+
+    config = SceneConfig(objects=(2, 2), width=96, height=96, duration_s=1.0, fps=15, res=16, mesh_res=24,
+                         categories=["table", "bowl", "hollow_box"], camera_motion=motion)
+    meta = generate_scene(config, 3).meta
+    path = meta["camera"]["path"]
+    assert len(path) == meta["n_frames"] == 15
+    positions = np.array([c["position"] for c in path])
+    moved = np.linalg.norm(positions - positions[0], axis=1).max()
+    assert moved > (0.05 if motion == "pan" else 0.002), moved
+    assert meta["look"]["camera_pan_deg" if motion == "pan" else "camera_shake_m"] != 0
+    cam = meta["camera"]
+    hits = total = 0
+    for f, c in enumerate(path):
+        r, p = np.array(c["R_world_to_cam"]), np.array(c["position"])
+        for obj in meta["objects"]:
+            x0, y0, x1, y1 = obj["boxes"][f]
+            if x1 - x0 < 4 or y1 - y0 < 4 or obj["visible_fraction"][f] < 0.8:
+                continue
+            xc = r @ (np.array(obj["poses"][f][:3]) - p)
+            u, v = cam["fx"] * xc[0] / xc[2] + cam["cx"], cam["fy"] * xc[1] / xc[2] + cam["cy"]
+            total += 1
+            hits += x0 - 2 <= u <= x1 + 2 and y0 - 2 <= v <= y1 + 2
+    assert total >= 10 and hits / total >= 0.9, (hits, total)
+
+
+def test_a_static_camera_is_unchanged_by_the_option():
+    from mov3d.scenes.sample import SceneConfig, generate_scene
+
+    kw = dict(objects=(1, 1), width=64, height=64, duration_s=0.4, fps=15, res=16, mesh_res=24, categories=["bowl"])
+    a = generate_scene(SceneConfig(**kw), 4)
+    b = generate_scene(SceneConfig(**kw, camera_motion="static"), 4)
+    assert np.array_equal(a.frames, b.frames) and "path" not in a.meta["camera"]

@@ -357,6 +357,10 @@ def cmd_synth(args) -> int:
 
         named = {"train": list(TRAIN_IMAGES), "held-out": list(HELD_OUT_IMAGES), "none": []}
         data["floor_images"] = named.get(args.floor_images, args.floor_images.split(","))
+    if args.camera_motion is not None:
+        if args.kind != "scenes":
+            raise ParameterError("--camera-motion is for `synth scenes`")
+        data["camera_motion"] = args.camera_motion
     if args.each_ratio:
         if args.kind != "bank":
             raise ParameterError("--each-ratio is for `synth bank`")
@@ -415,6 +419,9 @@ def _add_synth(sub) -> None:
     synth.add_argument("--protocol", choices=["unseen-shape", "seen-shape"], default=None,
                        help="with --bank: unseen-shape (default; no shape in two splits) or seen-shape "
                             "(Sound20K's: every split draws from all the bank's shapes; split by scene)")
+    synth.add_argument("--camera-motion", choices=["static", "pan", "shake", "random"], default=None,
+                       help="scenes: static (default), pan (a slow 15-60° swing), shake (hand-held, 3-12 mm) or "
+                            "random (a third each); every frame's camera goes into meta.json")
     synth.add_argument("--config", default=None, help="a JSON file of config fields (flags override it)")
     synth.add_argument("--workers", type=int, default=1, help="processes (default: %(default)s)")
     synth.add_argument("--shard", default="0/1", help="make only samples with index %% N == i (default 0/1)")

@@ -108,9 +108,57 @@ class SceneLook:
     noise: float = 0.0  # sensor: Gaussian noise sigma, in [0, 1] units of the 8-bit range
     crf: int = 20  # H.264 quality of video.mp4 (higher: more compression)
     distractors: tuple[Distractor, ...] = ()
+    camera_pan_deg: float = 0.0  # a slow pan: the camera swings this far around its target over the clip
+    camera_shake_m: float = 0.0  # hand-held shake: smooth wobble of this amplitude (position; target a third)
+    camera_shake_seed: int = 0  # the wobble's phases
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+    @property
+    def camera_moves(self) -> bool:
+        return bool(self.camera_pan_deg or self.camera_shake_m)
+
+
+CAMERA_MOTIONS = ("static", "pan", "shake", "random")  # random: a third each of static, pan, shake
+
+
+def camera_path(look: SceneLook, n_frames: int, fps: float) -> np.ndarray:
+    """The camera's (position, target) in every frame, (n_frames, 2, 3) metres: the look's fixed
+    camera, swung by ``camera_pan_deg`` about the vertical through its target (linearly, centred on
+    the clip's middle) and wobbled by ``camera_shake_m`` (a sum of three sinusoids per axis between 0.5
+    and 3 Hz with phases from ``camera_shake_seed``; the target moves a third as much)."""
+    t = np.arange(n_frames) / float(fps)
+    duration = max(t[-1], 1e-9) if n_frames else 1.0
+    pos0, target = np.asarray(look.camera_position_m, float), np.asarray(look.camera_target_m, float)
+    angle = np.deg2rad(look.camera_pan_deg) * (t / duration - 0.5)
+    offset = pos0 - target
+    c, s = np.cos(angle), np.sin(angle)
+    pos = np.stack([target[0] + c * offset[0] - s * offset[1], target[1] + s * offset[0] + c * offset[1],
+                    np.full(n_frames, pos0[2])], axis=1)
+    tgt = np.repeat(target[None], n_frames, 0)
+    if look.camera_shake_m:
+        rng = np.random.default_rng(look.camera_shake_seed)
+        freqs, phases = rng.uniform(0.5, 3.0, (2, 3, 3)), rng.uniform(0, 2 * np.pi, (2, 3, 3))
+        wobble = np.sin(2 * np.pi * freqs[..., None] * t + phases[..., None]).sum(1) / 3  # (2, 3, T) in [-1, 1]
+        pos = pos + look.camera_shake_m * wobble[0].T
+        tgt = tgt + look.camera_shake_m / 3 * wobble[1].T
+    return np.stack([pos, tgt], axis=1)
+
+
+def with_camera_motion(look: SceneLook, motion: str, rng: np.random.Generator) -> SceneLook:
+    """``look`` with the camera motion ``motion`` (one of CAMERA_MOTIONS) drawn from ``rng``: a pan of
+    15-60 degrees, or a shake of 3-12 mm."""
+    from dataclasses import replace
+
+    if motion == "random":
+        motion = ("static", "pan", "shake")[int(rng.integers(3))]
+    if motion == "pan":
+        return replace(look, camera_pan_deg=round(float(rng.choice([-1, 1]) * rng.uniform(15, 60)), 3))
+    if motion == "shake":
+        return replace(look, camera_shake_m=round(float(rng.uniform(0.003, 0.012)), 5),
+                       camera_shake_seed=int(rng.integers(2**31)))
+    return look
 
 
 def _fixed_appearance(material: str) -> Appearance:

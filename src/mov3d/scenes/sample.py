@@ -28,7 +28,15 @@ from mov3d.acoustics.synthesis import Hit, synthesize
 from mov3d.config import config_from_dict
 from mov3d.errors import ParameterError
 from mov3d.scenes.build import MAX_OBJECTS, object_body, scene_xml
-from mov3d.scenes.look import TRAIN_IMAGES, apply_sensor, draw_look, fixed_look
+from mov3d.scenes.look import (
+    CAMERA_MOTIONS,
+    TRAIN_IMAGES,
+    apply_sensor,
+    camera_path,
+    draw_look,
+    fixed_look,
+    with_camera_motion,
+)
 from mov3d.scenes.simulate import Impact, boxes_from_masks, simulate
 from mov3d.shapes.categories import category_names, get_category, make_shape
 from mov3d.shapes.grid import VoxelGrid
@@ -63,6 +71,7 @@ class SceneConfig:
     floor_images: list[str] = field(default_factory=lambda: list(TRAIN_IMAGES))  # skimage.data floor pictures
     bank: str = ""  # a shape bank to draw the objects from (mov3d.datasets.bank); "": make new shapes
     protocol: str = "unseen-shape"  # with a bank: "unseen-shape" (split by shape) or "seen-shape" (by scene)
+    camera_motion: str = "static"  # static, pan (a slow swing), shake (hand-held) or random (a third each)
 
     def validate(self) -> SceneConfig:
         lo, hi = self.objects
@@ -77,6 +86,9 @@ class SceneConfig:
                 known = ", ".join(TRAIN_IMAGES + HELD_OUT_IMAGES)
                 raise ParameterError(f"unknown floor image {name!r}; known: {known}")
         get_material(self.floor_material)
+        if self.camera_motion not in CAMERA_MOTIONS:
+            raise ParameterError(f"camera_motion must be one of {', '.join(CAMERA_MOTIONS)}, "
+                                 f"got {self.camera_motion!r}")
         if self.duration_s <= 0 or self.fps <= 0:
             raise ParameterError("duration_s and fps must be positive")
         if self.width % 2 or self.height % 2 or min(self.width, self.height) < 16:
@@ -284,10 +296,14 @@ def generate_scene(config: SceneConfig, seed: int) -> SceneResult:
     # the look from its own stream, so that shapes and trajectories are the same with or without it
     look_rng = np.random.default_rng([seed, 1])
     look = draw_look(look_rng, materials, tuple(config.floor_images)) if config.randomize else fixed_look(materials)
+    if config.camera_motion != "static":  # its own stream: a static scene is the same with or without the option
+        look = with_camera_motion(look, config.camera_motion, np.random.default_rng([seed, 2]))
+    path = camera_path(look, int(round(config.duration_s * config.fps)), config.fps) if look.camera_moves else None
     xml = scene_xml(bodies, floor=floor, timestep=config.timestep_s, width=config.width, height=config.height,
                     look=look)
     sim = simulate(xml, len(bodies), duration_s=config.duration_s, fps=config.fps, width=config.width,
-                   height=config.height, velocities=[(b.linear_velocity, b.angular_velocity) for b in bodies])
+                   height=config.height, velocities=[(b.linear_velocity, b.angular_velocity) for b in bodies],
+                   camera_path=path)
     timings["simulate_s"] = sim.timings["simulate_s"]
     timings["render_s"] = sim.timings["render_s"]
     sim.frames = apply_sensor(sim.frames, look, look_rng)

@@ -72,11 +72,14 @@ def import_mujoco():
 def simulate(xml: str, n_objects: int, *, duration_s: float, fps: int, width: int, height: int,
              jump_ratio: float = 3.0, window_s: float = 0.01, cooldown_s: float = 0.03,
              min_impulse_ns: float = 1e-5, render: bool = True,
-             velocities: list[tuple[np.ndarray, np.ndarray]] | None = None) -> Simulation:
+             velocities: list[tuple[np.ndarray, np.ndarray]] | None = None,
+             camera_path: np.ndarray | None = None) -> Simulation:
     """Step the scene for ``duration_s`` and render ``fps`` frames per second.
 
     ``velocities``: per object, the initial linear (m/s, world) and angular (rad/s, body frame)
-    velocity of its free joint (MJCF has no attribute for them).
+    velocity of its free joint (MJCF has no attribute for them). ``camera_path``: (n_frames, 2, 3)
+    camera position and target per frame (a moving camera; None: MJCF's camera ``cam`` stays put);
+    the camera of every frame is then in ``Simulation.camera["path"]``.
     """
     import time
 
@@ -117,6 +120,7 @@ def simulate(xml: str, n_objects: int, *, duration_s: float, fps: int, width: in
     force = np.zeros(6)
     window_steps = max(1, int(round(window_s / dt)))
     next_frame = 0
+    path: list[dict] = []
     for step in range(n_steps):  # impacts at t < duration: the audio ends there
         clock = time.perf_counter()
         if step:
@@ -162,6 +166,9 @@ def simulate(xml: str, n_objects: int, *, duration_s: float, fps: int, width: in
             for k, bid in enumerate(body_ids):
                 poses[next_frame, k, :3] = data.xpos[bid]
                 poses[next_frame, k, 3:] = data.xquat[bid]
+            if camera_path is not None:
+                _place_camera(data, cam_id, *camera_path[next_frame])
+                path.append(camera_parameters(model, data, cam_id, width, height))
             if renderer is not None:
                 _render_frame(mujoco, renderer, data, cam_id, geom_obj, n_objects, frames, seg, solo, next_frame)
             timings["render_s"] += time.perf_counter() - clock
@@ -170,6 +177,9 @@ def simulate(xml: str, n_objects: int, *, duration_s: float, fps: int, width: in
         _emit(impacts, ev)
     impacts.sort(key=lambda e: (e.time_s, e.body, e.other))
     camera = camera_parameters(model, data, cam_id, width, height)
+    if camera_path is not None:  # the first frame's camera, and every frame's position and rotation
+        camera = {**path[0], "path": [{"position": np.round(c["position"], 6).tolist(),
+                                       "R_world_to_cam": np.round(c["R_world_to_cam"], 6).tolist()} for c in path]}
     if renderer is not None:
         renderer.close()
     return Simulation(frames, np.arange(n_frames) / fps, seg, solo, poses, impacts, camera, timings)
@@ -213,6 +223,18 @@ def _render_frame(mujoco, renderer, data, cam_id, geom_obj, n_objects, frames, s
         ids = renderer.render()
         solo[f, k] = (ids[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)) & (ids[..., 0] >= 0)
     renderer.disable_segmentation_rendering()
+
+
+def _place_camera(data, cam_id: int, position, target) -> None:
+    """Point camera ``cam_id`` from ``position`` at ``target`` (z up) for the next render: MuJoCo
+    recomputes ``cam_xpos``/``cam_xmat`` from the model at every step, so setting them here moves the
+    camera for this frame only."""
+    from mov3d.scenes.build import camera_xyaxes
+
+    xy = np.asarray(camera_xyaxes(position, target), float).reshape(2, 3)
+    z = np.cross(xy[0], xy[1])
+    data.cam_xpos[cam_id] = position
+    data.cam_xmat[cam_id] = np.stack([xy[0], xy[1], z], axis=1).reshape(-1)  # columns: camera x, y, z
 
 
 def camera_parameters(model, data, cam_id: int, width: int, height: int) -> dict:
