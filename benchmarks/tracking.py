@@ -56,7 +56,8 @@ def run(argv: list[str]) -> dict:
     if args.max_scenes:
         names = names[: args.max_scenes]
     weights = {"avot": args.weights or default_weights(True), "avot-noaudio": args.weights_noaudio or
-               default_weights(False), "opencv": args.weights or default_weights(True), "gt": None, "motion": None}
+               default_weights(False), "opencv": args.weights or default_weights(True), "gt": None, "motion": None,
+               "fused": args.weights or default_weights(True)}
     trackers = args.trackers.split(",")
     groups: dict[str, dict[str, object]] = {t: {} for t in trackers}
     seconds = {t: 0.0 for t in trackers}

@@ -74,3 +74,38 @@ def test_motion_tracker_on_videos(tmp_path, rng, kind):
         assert tracks.tracks == []  # nothing moves, nothing is tracked
     else:
         assert any("moving camera" in n for n in tracks.notes)
+
+
+class _StubDetector:
+    """Detects the moving square where it truly is, plus a confident still box (a distractor, a floor
+    pattern) in every frame: what a detector trained on other floors does."""
+
+    input_size = 64
+    use_audio = False
+
+    def __init__(self, truth):
+        self.truth, self.frame = truth, 0
+
+    def detect(self, inputs, patches, size, *, score_threshold=0.5):
+        out = []
+        for _ in range(len(inputs)):
+            box = self.truth[min(self.frame, len(self.truth) - 1)]
+            out.append((np.array([box, [90.0, 60.0, 120.0, 90.0]]), np.array([0.9, 0.95])))
+            self.frame += 1
+        return out
+
+
+def test_fused_tracker_needs_motion_to_start_and_keeps_objects_at_rest(tmp_path, rng):
+    from mov3d.scenes.video import VideoReader
+    from mov3d.tracking.trackers import _fused
+
+    frames, truth = _square_video(n=40, rng=rng)
+    frames[25:] = frames[24]  # the square comes to rest at frame 24 and stays
+    truth[25:] = truth[24]
+    write_video(tmp_path / "v.mp4", np.ascontiguousarray(frames), fps=20)
+    notes = []
+    tracks = _fused(VideoReader(tmp_path / "v.mp4"), _StubDetector(truth), None, 0.5, False, notes, {})
+    assert len(tracks.tracks) == 1, [t.boxes[0] for t in tracks.tracks]  # the still box never starts a track
+    t = tracks.tracks[0]
+    assert t.frames[-1] == 39 and len(t) >= 30  # still tracked after it stopped moving
+    assert iou_matrix(np.asarray(t.boxes[-1:]), truth[-1:])[0, 0] > 0.9

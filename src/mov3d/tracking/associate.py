@@ -91,11 +91,15 @@ class Associator:
         allowed = (iou > 0.1) | (missed & near & (app <= self.max_appearance))
         return np.where(allowed & (app <= max(self.max_appearance * 2, 0.5)), cost, INVALID)
 
-    def update(self, frame: int, boxes, scores, features: list[np.ndarray] | None = None) -> None:
+    def update(self, frame: int, boxes, scores, features: list[np.ndarray] | None = None,
+               can_birth=None) -> None:
+        """One frame's detections. ``can_birth``: per detection, whether it may start a track (None:
+        all may, given ``birth_score``); the others can only continue live tracks."""
         from scipy.optimize import linear_sum_assignment
 
         boxes = np.asarray(boxes, np.float64).reshape(-1, 4)
         scores = np.asarray(scores, np.float64).reshape(-1)
+        can_birth = np.ones(len(boxes), bool) if can_birth is None else np.asarray(can_birth, bool).reshape(-1)
         features = features if features is not None else [np.zeros(1)] * len(boxes)
         cost = self.cost_matrix(frame, boxes, features)
         matched_t, matched_d = set(), set()
@@ -119,7 +123,7 @@ class Associator:
             survivors.append(s)
         self.live = survivors
         for j in range(len(boxes)):
-            if j not in matched_d and scores[j] >= self.birth_score:
+            if j not in matched_d and scores[j] >= self.birth_score and can_birth[j]:
                 t = Track(self.next_id)
                 self.next_id += 1
                 t.add(frame, boxes[j], scores[j])
@@ -145,3 +149,4 @@ class Associator:
 
 def _unit(v: np.ndarray) -> np.ndarray:
     return v / max(np.linalg.norm(v), 1e-9)
+

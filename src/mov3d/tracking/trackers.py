@@ -24,7 +24,7 @@ import numpy as np
 from mov3d.errors import MovError, UnknownNameError
 from mov3d.tracking.tracks import TrackSet, from_meta
 
-TRACKERS = ("avot", "avot-noaudio", "opencv", "gt", "motion")
+TRACKERS = ("avot", "avot-noaudio", "opencv", "gt", "motion", "fused")
 CHUNK = 16
 
 
@@ -83,6 +83,8 @@ def track_video(video: str | os.PathLike, tracker: str = "avot", *, weights: str
     detector = load_detector(weights or default_weights(use_audio and tracker != "avot-noaudio"))
     if tracker == "opencv":
         return _opencv(reader, detector, audio, score_threshold, progress, notes)
+    if tracker == "fused":
+        return _fused(reader, detector, audio, score_threshold, progress, notes, associator_options or {})
     return _avot(reader, detector, audio, score_threshold, progress, notes, associator_options or {})
 
 
@@ -149,6 +151,69 @@ def _motion(reader, progress, notes, options) -> TrackSet:
         notes.append("most of the picture moves (a moving camera?): background subtraction cannot tell "
                      "objects from background; use --tracker avot")
     return TrackSet(assoc.finish(), times, tuple(reader.out_size), "motion", notes)
+
+
+def _fused(reader, detector, audio, score_threshold, progress, notes, options, *, low_score: float = 0.25,
+           onset_frames: int = 2, min_overlap: float = 0.3) -> TrackSet:
+    """Detector, motion and sound together. Every detection down to ``low_score`` may continue a live
+    track (objects at rest stay tracked; a low-confidence frame is not a miss), but a track is born
+    only from a *moving* detection (one that a background-subtraction blob covers by ``min_overlap``
+    of its area) scoring ``score_threshold``, or, within ``onset_frames`` of an audio onset, from a
+    moving detection of any kept score or a motion blob the detector missed. A still distractor or a
+    floor pattern never moves, so never starts a track. With a moving camera background subtraction
+    sees everything move: the motion cue is dropped and births fall back to the detector's score."""
+    from mov3d.tracking.associate import Associator, appearance
+    from mov3d.tracking.boxes import box_area, iou_matrix
+    from mov3d.tracking.motion import MotionProposer, camera_moves
+    from mov3d.tracking.onsets import detect_onsets
+
+    assoc = Associator(**{"birth_score": low_score, **options})
+    propose = MotionProposer()
+    onsets = detect_onsets(audio, 44100) if audio is not None else np.zeros(0)
+    all_times: list[float] = []
+    size = tuple(reader.out_size)
+    moving_camera = False
+    for times, rgbs, inputs, patches in _frames_with_audio(reader, audio, detector.input_size, progress):
+        dets = detector.detect(inputs, patches if audio is not None else None, size, score_threshold=low_score)
+        for t, rgb, (boxes, scores) in zip(times, rgbs, dets, strict=True):
+            frame = len(all_times)
+            all_times.append(t)
+            blobs = propose(rgb)
+            if len(all_times) > 10 and not moving_camera and camera_moves(propose.foreground_fraction):
+                moving_camera = True
+            boxes, scores = np.asarray(boxes, float).reshape(-1, 4), np.asarray(scores, float).reshape(-1)
+            near_onset = bool(len(onsets)) and float(np.min(np.abs(onsets - t))) * _fps(reader) <= onset_frames
+            if moving_camera:
+                moving = np.zeros(len(boxes), bool)
+                can_birth = scores >= max(score_threshold, 0.7)
+            else:
+                inter = _intersection(boxes, blobs)
+                moving = (inter.max(1, initial=0) / np.maximum(box_area(boxes), 1)) >= min_overlap
+                can_birth = moving & ((scores >= score_threshold) | near_onset)
+                if near_onset and len(blobs):  # a moving blob at an onset that no detection covers
+                    covered = iou_matrix(blobs, boxes).max(1, initial=0) > 0.3 if len(boxes) else np.zeros(
+                        len(blobs), bool)
+                    extra = blobs[~covered]
+                    boxes = np.concatenate([boxes, extra])
+                    scores = np.concatenate([scores, np.full(len(extra), max(low_score, 0.5))])
+                    can_birth = np.concatenate([can_birth, np.ones(len(extra), bool)])
+            assoc.update(frame, boxes, scores, [appearance(rgb, b) for b in boxes], can_birth=can_birth)
+    if moving_camera:
+        notes.append("the camera moves: the motion cue was dropped (tracks born from the detector's score alone)")
+    return TrackSet(assoc.finish(), all_times, size, "fused", notes)
+
+
+def _fps(reader) -> float:
+    return float(reader.nominal_fps or 30.0)
+
+
+def _intersection(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(len(a), len(b)) intersection areas of boxes ``[x0, y0, x1, y1]``."""
+    if not len(a) or not len(b):
+        return np.zeros((len(a), len(b)))
+    w = np.clip(np.minimum(a[:, None, 2], b[None, :, 2]) - np.maximum(a[:, None, 0], b[None, :, 0]), 0, None)
+    h = np.clip(np.minimum(a[:, None, 3], b[None, :, 3]) - np.maximum(a[:, None, 1], b[None, :, 1]), 0, None)
+    return w * h
 
 
 def _opencv(reader, detector, audio, score_threshold, progress, notes) -> TrackSet:
