@@ -6,6 +6,11 @@ accuracy on scenes with 2-3 objects; frames per second of each tracker against t
 frame rate (real-time factor), measured in the same run.
 
     python -m benchmarks tracking --data SCENES [--splits val,test] [--weights W --weights-noaudio W2]
+        [--trackers gt,avot,fused,motion] [--max-scenes N] [--still]
+
+``--still`` adds the videos where nothing sounds, made from the first scene's first frame: the frame held
+for 3 s (nothing moves), and the same with a textured square sliding across it (only a distractor
+moves); for each tracker the tracks and boxes it finds there (the right answer: none).
 """
 
 from __future__ import annotations
@@ -48,6 +53,7 @@ def run(argv: list[str]) -> dict:
     parser.add_argument("--weights-noaudio", default=None)
     parser.add_argument("--trackers", default="gt,avot,avot-noaudio,opencv")
     parser.add_argument("--max-scenes", type=int, default=0)
+    parser.add_argument("--still", action="store_true", help="also the still and distractor-only videos")
     args = parser.parse_args(argv)
     root = Path(args.data)
     manifest = read_manifest(root)
@@ -100,6 +106,39 @@ def run(argv: list[str]) -> dict:
     for t in trackers:
         o = onsets[t]
         o["accuracy"] = round(o["correct"] / o["matched"], 4) if o["matched"] else None
-    return {"benchmark": "tracking", "data": str(root), "scenes": len(names), "frames": frames,
-            "size": list(meta["config"]["width"] for _ in [0]) + [meta["config"]["height"]] if names else None,
-            "table": table, "onset_association": onsets, "speed": speed}
+    out = {"benchmark": "tracking", "data": str(root), "scenes": len(names), "frames": frames,
+           "size": list(meta["config"]["width"] for _ in [0]) + [meta["config"]["height"]] if names else None,
+           "table": table, "onset_association": onsets, "speed": speed}
+    if args.still and names:
+        out["silent_videos"] = _silent_videos(root / names[0] / "video.mp4", [t for t in trackers if t != "gt"],
+                                              weights)
+    return out
+
+
+def _silent_videos(video: Path, trackers: list[str], weights: dict) -> dict:
+    """Tracks and boxes each tracker finds on a still frame held 3 s and on it with a sliding textured
+    square, both with a silent soundtrack (nothing sounds: the right answer is no track)."""
+    import tempfile
+
+    from mov3d.scenes.video import VideoReader, write_video
+    from mov3d.tracking.trackers import track_video
+
+    _, first = next(iter(VideoReader(video).frames()))
+    h, w = first.shape[:2]
+    pattern = np.random.default_rng(3).integers(0, 256, (h // 6, w // 6, 3)).astype(np.uint8)
+    moving = []
+    for i in range(90):
+        frame = first.copy()
+        x = int(i * (w - pattern.shape[1]) / 89)
+        frame[h // 3:h // 3 + pattern.shape[0], x:x + pattern.shape[1]] = pattern
+        moving.append(frame)
+    result = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for kind, frames in (("still", np.stack([first] * 90)), ("distractor moves", np.stack(moving))):
+            path = Path(tmp) / f"{kind.replace(' ', '_')}.mp4"
+            write_video(path, frames, 30, audio=np.zeros(3 * 44100, np.float32))
+            for tracker in trackers:
+                tracks = track_video(path, tracker, weights=weights[tracker])
+                result.setdefault(kind, {})[tracker] = {"tracks": len(tracks.tracks),
+                                                        "boxes": sum(len(t) for t in tracks.tracks)}
+    return result

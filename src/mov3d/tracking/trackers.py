@@ -154,14 +154,15 @@ def _motion(reader, progress, notes, options) -> TrackSet:
 
 
 def _fused(reader, detector, audio, score_threshold, progress, notes, options, *, low_score: float = 0.25,
-           onset_frames: int = 2, min_overlap: float = 0.3) -> TrackSet:
+           onset_frames: int = 2, min_overlap: float = 0.3, require_sound: bool = False) -> TrackSet:
     """Detector, motion and sound together. Every detection down to ``low_score`` may continue a live
     track (objects at rest stay tracked; a low-confidence frame is not a miss), but a track is born
     only from a *moving* detection (one that a background-subtraction blob covers by ``min_overlap``
     of its area) scoring ``score_threshold``, or, within ``onset_frames`` of an audio onset, from a
     moving detection of any kept score or a motion blob the detector missed. A still distractor or a
     floor pattern never moves, so never starts a track. With a moving camera background subtraction
-    sees everything move: the motion cue is dropped and births fall back to the detector's score."""
+    sees everything move: the motion cue is dropped and births fall back to the detector's score.
+    ``require_sound`` (with a soundtrack): keep only :func:`sounding_tracks`."""
     from mov3d.tracking.associate import Associator, appearance
     from mov3d.tracking.boxes import box_area, iou_matrix
     from mov3d.tracking.motion import MotionProposer, camera_moves
@@ -200,7 +201,25 @@ def _fused(reader, detector, audio, score_threshold, progress, notes, options, *
             assoc.update(frame, boxes, scores, [appearance(rgb, b) for b in boxes], can_birth=can_birth)
     if moving_camera:
         notes.append("the camera moves: the motion cue was dropped (tracks born from the detector's score alone)")
-    return TrackSet(assoc.finish(), all_times, size, "fused", notes)
+    tracks = TrackSet(assoc.finish(), all_times, size, "fused", notes)
+    if require_sound and audio is not None:
+        tracks = sounding_tracks(tracks, onsets)
+    return tracks
+
+
+def sounding_tracks(tracks: TrackSet, onsets) -> TrackSet:
+    """Only the tracks that sound: those to which some audio onset is assigned (their motion changes
+    at an onset, :func:`mov3d.tracking.onsets.assign_onsets`). A silent video keeps no track; a thing
+    that moves but never rings (a pushed distractor, a hand) is dropped."""
+    from mov3d.tracking.onsets import assign_onsets
+
+    heard = {a.track_id for a in assign_onsets(tracks, onsets) if a.track_id is not None}
+    kept = [t for t in tracks.tracks if t.id in heard]
+    dropped = len(tracks.tracks) - len(kept)
+    notes = list(tracks.notes) + ([f"{dropped} track(s) that never sounded were dropped"] if dropped else [])
+    for new_id, t in enumerate(kept, 1):
+        t.id = new_id
+    return TrackSet(kept, tracks.times, tracks.size, tracks.tracker, notes)
 
 
 def _fps(reader) -> float:
