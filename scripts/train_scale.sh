@@ -17,11 +17,11 @@ common=(--data "$data" --window 10 --max-items 8000 --val-items 2000 --quiet)
 [ -f "$runs/baselines.json" ] || .venv/bin/python -m mov3d.evaluate.baselines "$data" > "$runs/baselines.json"
 declare -A grid=(
   [seen-tiny-staged-s0]="--preset tiny --epochs 1 3 3 --seed 0"
-  [seen-tiny-e2e-s0]="--preset tiny --epochs 0 0 7 --seed 0"
-  [seen-tiny-e2e-s1]="--preset tiny --epochs 0 0 7 --seed 1"
-  [seen-tiny-e2e-v-s0]="--preset tiny --epochs 0 0 7 --seed 0 --variant v"
-  [seen-tiny-e2e-400-s0]="--preset tiny --epochs 0 0 7 --seed 0 --max-samples 400"
-  [seen-tiny-e2e-800-s0]="--preset tiny --epochs 0 0 7 --seed 0 --max-samples 800"
+  [seen-tiny-e2e-s0]="--preset tiny --epochs 0 0 4 --seed 0"
+  [seen-tiny-e2e-s1]="--preset tiny --epochs 0 0 4 --seed 1"
+  [seen-tiny-e2e-v-s0]="--preset tiny --epochs 0 0 4 --seed 0 --variant v"
+  [seen-tiny-e2e-400-s0]="--preset tiny --epochs 0 0 4 --seed 0 --max-samples 400"
+  [seen-tiny-e2e-800-s0]="--preset tiny --epochs 0 0 4 --seed 0 --max-samples 800"
   [seen-3dmov-e2e-s0]="--preset 3d-mov --epochs 0 0 4 --seed 0"
 )
 for name in ${ONLY:-${!grid[@]}}; do
