@@ -192,7 +192,7 @@ def _write_object(folder: Path, k: int, obj, pred: Prediction, head_labels: dict
     from mov3d.acoustics.spectrogram import save_spectrogram_png
     from mov3d.shapes.grid import write_npz
     from mov3d.shapes.voxelize import occupancy_to_mesh
-    from mov3d.viz import save_three_views
+    from mov3d.viz import save_voxel_views
 
     occ, mat = pred.occupancy, pred.material
     name = f"obj{k}"
@@ -202,7 +202,7 @@ def _write_object(folder: Path, k: int, obj, pred: Prediction, head_labels: dict
     if (occ >= level).any():
         mesh = occupancy_to_mesh(occ, level=level)
         mesh.export(folder / f"{name}.ply")
-        save_three_views(folder / f"{name}_views.png", mesh.vertices, mesh.faces)
+        save_voxel_views(folder / f"{name}_views.png", occ >= level)
         (folder / f"{name}_mesh.json").write_text(_mesh_json(mesh, (176, 184, 205)))
         entry.update(mesh=f"{name}.ply", views=f"{name}_views.png", triangles=int(len(mesh.faces)))
     else:

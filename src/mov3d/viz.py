@@ -117,3 +117,49 @@ def save_three_views(path: str | os.PathLike, vertices: np.ndarray, faces: np.nd
             fig.suptitle(title, fontsize=11)
         fig.subplots_adjust(0, 0, 1, 0.88 if title else 0.95, wspace=0)
     return Path(path)
+
+
+def voxel_views(occupancy: np.ndarray, *, size_px: int = 300, color=(176, 184, 205)) -> np.ndarray:
+    """Front (from -y), side (from +x) and top (from +z) orthographic views of a voxel grid
+    ``[i, j, k]`` = (x, y, z), depth-shaded (nearer is brighter), side by side on white: an
+    (size_px, 3 * size_px, 3) uint8 image made with numpy alone (milliseconds, where
+    :func:`save_three_views` draws a mesh with matplotlib in ~0.4 s)."""
+    occ = np.asarray(occupancy, bool)
+    n = occ.shape[0]
+    views = []
+    # (grid seen along the view axis from the near side, rows top-down, columns left to right)
+    front = np.transpose(occ, (2, 1, 0))[::-1]  # [z from the top, y from the camera at -y, x]
+    side = np.transpose(occ, (2, 0, 1))[::-1, ::-1]  # [z from the top, x from the camera at +x, y]
+    top = np.transpose(occ, (1, 2, 0))[::-1, ::-1]  # [y from the top, z from the camera at +z, x]
+    for grid in (front, side, top):
+        hit = grid.any(axis=1)
+        depth = np.argmax(grid, axis=1).astype(np.float64)
+        shade = np.where(hit, 1.0 - 0.6 * depth / max(n - 1, 1), 0.0)
+        # a little relief: darken where the depth steps (edges and creases)
+        step = np.zeros_like(shade)
+        step[:, 1:] = np.abs(np.diff(depth, axis=1))
+        step[1:, :] = np.maximum(step[1:, :], np.abs(np.diff(depth, axis=0)))
+        shade = np.where(hit, shade * np.where(step > 1, 0.8, 1.0), 0.0)
+        rgb = np.where(hit[..., None], shade[..., None] * np.asarray(color, float), 255.0)
+        views.append(rgb)
+    image = np.concatenate(views, axis=1).astype(np.uint8)
+    scale = max(1, size_px // n)
+    return np.repeat(np.repeat(image, scale, axis=0), scale, axis=1)
+
+
+def save_voxel_views(path: str | os.PathLike, occupancy: np.ndarray, *, size_px: int = 300) -> Path:
+    """:func:`voxel_views` as a PNG with the view names, written atomically."""
+    from PIL import Image, ImageDraw
+
+    from mov3d.fileio import atomic_file
+
+    image = Image.fromarray(voxel_views(occupancy, size_px=size_px))
+    draw = ImageDraw.Draw(image)
+    w = image.width // 3
+    for i, name in enumerate(("front", "side", "top")):
+        draw.text((i * w + 6, 4), name, fill=(60, 60, 60))
+        if i:
+            draw.line([(i * w, 0), (i * w, image.height)], fill=(220, 220, 220))
+    with atomic_file(path) as tmp:
+        image.save(tmp, format="PNG")
+    return Path(path)
