@@ -68,3 +68,28 @@ def test_png(tmp_path, rng):
     path = save_spectrogram_png(tmp_path / "s.png", rng.standard_normal(SR) * 0.1, title="noise", markers_s=[0.5])
     img = Image.open(path)
     assert img.size[0] >= 600 and np.asarray(img.convert("L")).std() > 5
+
+
+@pytest.mark.parametrize("sr,n_fft,n_mels,fmin,fmax", [(44100, 2048, 64, 0.0, None), (44100, 1323, 64, 0.0, None),
+                                                        (22050, 512, 40, 50.0, 8000.0), (16000, 400, 80, 0.0, 7600.0)])
+def test_mel_filters_are_librosas(sr, n_fft, n_mels, fmin, fmax):
+    """Made in numpy (no librosa import, no numba compile at a process's first patch), the filters are
+    librosa's own numbers (the reference), bit for bit."""
+    import librosa
+
+    from mov3d.acoustics.spectrogram import hz_to_mel, mel_filters, mel_to_hz
+
+    ours = mel_filters(sr, n_fft, n_mels, fmin, fmax)
+    assert np.array_equal(ours, librosa.filters.mel(sr=sr, n_fft=n_fft, n_mels=n_mels, fmin=fmin, fmax=fmax))
+    f = np.array([0.0, 440.0, 999.0, 1000.0, 4000.0, 16000.0])
+    assert np.allclose(hz_to_mel(f), librosa.hz_to_mel(f), rtol=1e-12, atol=0)
+    assert np.allclose(mel_to_hz(hz_to_mel(f)), f, rtol=1e-12, atol=1e-9)
+
+
+def test_hann_is_scipys():
+    from scipy.signal import get_window
+
+    from mov3d.acoustics.spectrogram import hann
+
+    for n in (1, 2, 25, 400, 1323, 2048):
+        assert np.array_equal(hann(n), get_window("hann", n, fftbins=True))

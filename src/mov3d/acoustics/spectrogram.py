@@ -1,10 +1,11 @@
 """Log-mel spectrogram patches for the network, and spectrogram pictures for people.
 
-Conventions are librosa's: a Hann window (``scipy.signal.get_window("hann", N, fftbins=True)``), the
-power spectrum ``|X|²`` of an ``n_fft``-point FFT, Slaney mel filters from ``librosa.filters.mel``,
-decibels ``10 log10(S / ref)``. Patches are then mapped to [0, 1]: ``(dB + top_db) / top_db``
-clipped, so silence (and the zero padding to the image size) is 0 and the loudest bin of the
-reference is 1.
+Conventions are librosa's: a periodic Hann window (``scipy.signal.get_window("hann", N, fftbins=True)``'s
+numbers, :func:`hann`), the power spectrum ``|X|²`` of an ``n_fft``-point FFT, Slaney mel filters
+(``librosa.filters.mel``'s numbers, :func:`mel_filters`), decibels ``10 log10(S / ref)``. Both are made
+here in numpy, so that making a patch imports neither scipy.signal nor librosa (~2 s at a process's
+first patch). Patches are then mapped to [0, 1]: ``(dB + top_db) / top_db`` clipped, so silence (and
+the zero padding to the image size) is 0 and the loudest bin of the reference is 1.
 
 Two patch layouts (the paper's Section III-B):
 
@@ -17,6 +18,7 @@ Two patch layouts (the paper's Section III-B):
 
 from __future__ import annotations
 
+import functools
 import os
 from pathlib import Path
 
@@ -42,20 +44,60 @@ def _check_signal(y: np.ndarray, sr: int) -> np.ndarray:
     return y.astype(np.float64)
 
 
+_F_SP = 200.0 / 3  # Slaney's mel scale: linear below 1 kHz (3 mels per 200 Hz), logarithmic above
+_MIN_LOG_HZ, _LOG_STEP = 1000.0, np.log(6.4) / 27.0
+_MIN_LOG_MEL = _MIN_LOG_HZ / _F_SP
+
+
+def hz_to_mel(f):
+    """Slaney's (the Auditory Toolbox's) mel scale, as ``librosa.hz_to_mel(f, htk=False)``."""
+    f = np.asarray(f, np.float64)
+    return np.where(f >= _MIN_LOG_HZ, _MIN_LOG_MEL + np.log(np.maximum(f, 1e-300) / _MIN_LOG_HZ) / _LOG_STEP,
+                    f / _F_SP)
+
+
+def mel_to_hz(m):
+    """The inverse of :func:`hz_to_mel`."""
+    m = np.asarray(m, np.float64)
+    return np.where(m >= _MIN_LOG_MEL, _MIN_LOG_HZ * np.exp(_LOG_STEP * (m - _MIN_LOG_MEL)), _F_SP * m)
+
+
+def hann(n: int) -> np.ndarray:
+    """The periodic Hann window of ``n`` samples, as ``scipy.signal.get_window("hann", n, fftbins=True)``."""
+    if n <= 1:
+        return np.ones(n)
+    return (0.5 + 0.5 * np.cos(np.linspace(-np.pi, np.pi, n + 1)))[:n]
+
+
+@functools.lru_cache(maxsize=16)
+def mel_filters(sr: int, n_fft: int, n_mels: int, fmin: float = 0.0, fmax: float | None = None) -> np.ndarray:
+    """(n_mels, 1 + n_fft // 2) float32 triangular filters on Slaney's mel scale with Slaney's area
+    normalisation: the same numbers as ``librosa.filters.mel`` (its defaults), in numpy alone, so that
+    a process need not import librosa (and compile its numba code, ~1.2 s) to make a patch."""
+    fmax = float(sr) / 2 if fmax is None else float(fmax)
+    fft_hz = np.fft.rfftfreq(n=n_fft, d=1.0 / sr)
+    mel_hz = mel_to_hz(np.linspace(float(hz_to_mel(fmin)), float(hz_to_mel(fmax)), n_mels + 2))
+    fdiff = np.diff(mel_hz)
+    ramps = np.subtract.outer(mel_hz, fft_hz)
+    weights = np.zeros((n_mels, len(fft_hz)), np.float32)
+    for i in range(n_mels):
+        weights[i] = np.maximum(0, np.minimum(-ramps[i] / fdiff[i], ramps[i + 2] / fdiff[i + 1]))
+    weights *= (2.0 / (mel_hz[2:n_mels + 2] - mel_hz[:n_mels]))[:, None]
+    weights.setflags(write=False)
+    return weights
+
+
 def _mel_power_at(y: np.ndarray, centres: np.ndarray, *, sr: int, win_length: int, n_fft: int, n_mels: int,
                   fmin: float, fmax: float | None) -> np.ndarray:
     """Mel power of Hann windows centred on sample positions ``centres`` (M,) -> (n_mels, M).
     Samples outside the signal are zeros."""
-    import librosa
-    from scipy.signal import get_window
-
-    window = get_window("hann", win_length, fftbins=True)
+    window = hann(win_length)
     starts = np.round(np.asarray(centres, dtype=np.float64) - win_length / 2).astype(np.int64)
     idx = starts[:, None] + np.arange(win_length)[None, :]
     valid = (idx >= 0) & (idx < len(y))
     frames = np.where(valid, y[np.clip(idx, 0, max(len(y) - 1, 0))], 0.0) * window
     power = np.abs(np.fft.rfft(frames, n=n_fft, axis=1)) ** 2  # (M, 1 + n_fft/2)
-    mel = librosa.filters.mel(sr=sr, n_fft=n_fft, n_mels=n_mels, fmin=fmin, fmax=fmax)
+    mel = mel_filters(int(sr), int(n_fft), int(n_mels), float(fmin), None if fmax is None else float(fmax))
     return mel @ power.T
 
 
