@@ -85,7 +85,7 @@ def test_bad_weights(tmp_path):
         load_detector(tmp_path / "other.pt")
 
 
-@pytest.mark.parametrize("tracker", ["avot", "opencv", "gt"])
+@pytest.mark.parametrize("tracker", ["avot", "fused", "opencv", "gt"])
 def test_trackers_run_on_a_generated_video(scenes, weights, tracker):
     video = scenes / "scene_000000" / "video.mp4"  # a training video of the detector
     assert json.loads((scenes / "manifest.json").read_text())["splits"]["scene_000000"] == "train"

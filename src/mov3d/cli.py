@@ -648,14 +648,15 @@ def cmd_track(args) -> int:
 def _video_arguments(parser, video_help: str) -> None:
     """What every command that tracks a video takes: the video, --out, the tracker and its weights,
     the frame size, --quiet."""
-    from mov3d.tracking.trackers import TRACKERS
+    from mov3d.tracking.trackers import DEFAULT_TRACKER, TRACKERS
 
     parser.add_argument("video", metavar="VIDEO", help=video_help)
     parser.add_argument("--out", required=True, help="output folder")
-    parser.add_argument("--tracker", default="avot", choices=TRACKERS,
-                        help="avot (audio-visual detector + association, default), avot-noaudio, opencv (CSRT), "
-                             "gt (a generated sample's own boxes), motion (background subtraction alone: no "
-                             "learned part; still cameras)")
+    parser.add_argument("--tracker", default=DEFAULT_TRACKER, choices=TRACKERS,
+                        help="fused (default: the audio-visual detector, with tracks born only where something "
+                             "moves; the best measured), avot (the detector + association alone), avot-noaudio, "
+                             "opencv (CSRT), gt (a generated sample's own boxes), motion (background "
+                             "subtraction alone: no learned part; still cameras)")
     parser.add_argument("--weights", default=None, help="detector weights (default: the shipped ones)")
     parser.add_argument("--max-side", type=int, default=1024, help="downscale frames to at most this many pixels")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")

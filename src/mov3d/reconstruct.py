@@ -105,7 +105,7 @@ def _mesh_json(mesh, color) -> str:
 
 
 def reconstruct(video: str | os.PathLike, out: str | os.PathLike, *, model: str | os.PathLike | None = None,
-                tracker: str = "avot", weights: str | os.PathLike | None = None, threshold: float | None = None,
+                tracker: str = "fused", weights: str | os.PathLike | None = None, threshold: float | None = None,
                 max_side: int = 1024, progress: bool = True) -> dict:
     """Run the whole pipeline on ``video`` and write ``out/``; returns the ``result.json`` content."""
     from mov3d.fileio import atomic_dir, check_writable_dir

@@ -12,7 +12,7 @@ from pathlib import Path
 from mov3d.tracking.tracks import TrackSet
 
 
-def track_to_folder(video: str | os.PathLike, out: str | os.PathLike, *, tracker: str = "avot",
+def track_to_folder(video: str | os.PathLike, out: str | os.PathLike, *, tracker: str = "fused",
                     weights: str | os.PathLike | None = None, use_audio: bool = True, max_side: int = 1024,
                     score_threshold: float = 0.5, progress: bool = True) -> tuple[TrackSet, dict]:
     """Track ``video`` into the folder ``out`` (written atomically); returns the tracks and the summary."""

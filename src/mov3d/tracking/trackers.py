@@ -8,6 +8,9 @@
   frame with detections (the paper's comparison point); a lost object is not re-acquired.
 - ``motion``: background subtraction alone (:mod:`mov3d.tracking.motion`), no learned part: the
   baseline a learned tracker must beat on footage it was not trained on (still cameras only).
+- ``fused`` (the default): the detector's boxes, but a track is born only where background
+  subtraction sees motion (or, at an audio onset, from a moving blob the detector missed), so a
+  still distractor, a floor pattern or a still video make no track (:func:`_fused`).
 
 Frames are streamed (a long or 4K video costs a few frames of memory; frames are downscaled to at
 most ``max_side`` pixels and boxes refer to the downscaled frames).
@@ -25,6 +28,8 @@ from mov3d.errors import MovError, UnknownNameError
 from mov3d.tracking.tracks import TrackSet, from_meta
 
 TRACKERS = ("avot", "avot-noaudio", "opencv", "gt", "motion", "fused")
+# the best measured on random-look scenes (benchmarks/tracking.py; MODEL_CARD.md): MOTA 0.26 vs avot's 0.14
+DEFAULT_TRACKER = "fused"
 CHUNK = 16
 
 
@@ -47,7 +52,7 @@ def find_meta(video: Path) -> dict | None:
         return None
 
 
-def track_video(video: str | os.PathLike, tracker: str = "avot", *, weights: str | os.PathLike | None = None,
+def track_video(video: str | os.PathLike, tracker: str = DEFAULT_TRACKER, *, weights: str | os.PathLike | None = None,
                 use_audio: bool = True, max_side: int = 1024, score_threshold: float = 0.5,
                 progress: bool = False, associator_options: dict | None = None,
                 audio: np.ndarray | None = None) -> TrackSet:
@@ -153,12 +158,12 @@ def _motion(reader, progress, notes, options) -> TrackSet:
     return TrackSet(assoc.finish(), times, tuple(reader.out_size), "motion", notes)
 
 
-def _fused(reader, detector, audio, score_threshold, progress, notes, options, *, low_score: float = 0.25,
-           onset_frames: int = 2, min_overlap: float = 0.3, require_sound: bool = False) -> TrackSet:
+def _fused(reader, detector, audio, score_threshold, progress, notes, options, *, low_score: float = 0.5,
+           onset_frames: int = 2, min_overlap: float = 0.05, require_sound: bool = False) -> TrackSet:
     """Detector, motion and sound together. Every detection down to ``low_score`` may continue a live
-    track (objects at rest stay tracked; a low-confidence frame is not a miss), but a track is born
-    only from a *moving* detection (one that a background-subtraction blob covers by ``min_overlap``
-    of its area) scoring ``score_threshold``, or, within ``onset_frames`` of an audio onset, from a
+    track (objects at rest stay tracked), but a track is born only from a *moving* detection (one
+    holding a background-subtraction blob, at least half of the blob inside it, covering
+    ``min_overlap`` of its area) scoring ``score_threshold``, or, within ``onset_frames`` of an audio onset, from a
     moving detection of any kept score or a motion blob the detector missed. A still distractor or a
     floor pattern never moves, so never starts a track. With a moving camera background subtraction
     sees everything move: the motion cue is dropped and births fall back to the detector's score.
@@ -168,6 +173,7 @@ def _fused(reader, detector, audio, score_threshold, progress, notes, options, *
     from mov3d.tracking.motion import MotionProposer, camera_moves
     from mov3d.tracking.onsets import detect_onsets
 
+    low_score = min(low_score, score_threshold)
     assoc = Associator(**{"birth_score": low_score, **options})
     propose = MotionProposer()
     onsets = detect_onsets(audio, 44100) if audio is not None else np.zeros(0)
@@ -188,8 +194,12 @@ def _fused(reader, detector, audio, score_threshold, progress, notes, options, *
                 moving = np.zeros(len(boxes), bool)
                 can_birth = scores >= max(score_threshold, 0.7)
             else:
+                # moving: a blob lies mostly inside the box and covers a little of it (a flat-coloured
+                # object shows motion only at its leading and trailing edges: the aperture problem)
                 inter = _intersection(boxes, blobs)
-                moving = (inter.max(1, initial=0) / np.maximum(box_area(boxes), 1)) >= min_overlap
+                inside = inter / np.maximum(box_area(blobs), 1)[None, :] >= 0.5
+                covers = inter / np.maximum(box_area(boxes), 1)[:, None] >= min_overlap
+                moving = (inside & covers).any(axis=1)
                 can_birth = moving & ((scores >= score_threshold) | near_onset)
                 if near_onset and len(blobs):  # a moving blob at an onset that no detection covers
                     covered = iou_matrix(blobs, boxes).max(1, initial=0) > 0.3 if len(boxes) else np.zeros(
