@@ -118,6 +118,4 @@ def read_wav(path: str | os.PathLike) -> tuple[np.ndarray, int]:
         y = y * np.float32(gain)
     if not np.all(np.isfinite(y)):
         raise MovError(f"{path} holds NaN or infinite samples")
-    if len(y) == 0:
-        raise MovError(f"{path} holds no samples (an empty data chunk)")
     return y.mean(axis=1), int(sr)
