@@ -93,3 +93,11 @@ def test_hann_is_scipys():
 
     for n in (1, 2, 25, 400, 1323, 2048):
         assert np.array_equal(hann(n), get_window("hann", n, fftbins=True))
+
+
+def test_silence_is_zero_not_loudest():
+    from mov3d.acoustics.spectrogram import frame_patches
+
+    for y in (np.zeros(0, np.float32), np.zeros(44100, np.float32)):  # an empty clip, a silent one
+        p = frame_patches(y, np.array([0.0, 0.5]), sr=44100)
+        assert p.shape == (2, 64, 25) and not p.any()

@@ -95,15 +95,21 @@ def _mel_power_at(y: np.ndarray, centres: np.ndarray, *, sr: int, win_length: in
     starts = np.round(np.asarray(centres, dtype=np.float64) - win_length / 2).astype(np.int64)
     idx = starts[:, None] + np.arange(win_length)[None, :]
     valid = (idx >= 0) & (idx < len(y))
-    frames = np.where(valid, y[np.clip(idx, 0, max(len(y) - 1, 0))], 0.0) * window
+    if len(y) == 0:  # an empty clip is silence
+        frames = np.zeros(idx.shape)
+    else:
+        frames = np.where(valid, y[np.clip(idx, 0, len(y) - 1)], 0.0) * window
     power = np.abs(np.fft.rfft(frames, n=n_fft, axis=1)) ** 2  # (M, 1 + n_fft/2)
     mel = mel_filters(int(sr), int(n_fft), int(n_mels), float(fmin), None if fmax is None else float(fmax))
     return mel @ power.T
 
 
 def to_unit_db(mel_power: np.ndarray, *, ref: float, top_db: float = 80.0, amin: float = 1e-10) -> np.ndarray:
-    """``(10 log10(max(S, amin) / ref) + top_db) / top_db`` clipped to [0, 1]."""
-    db = 10.0 * np.log10(np.maximum(mel_power, amin) / max(ref, amin))
+    """``(10 log10(max(S, amin) / ref) + top_db) / top_db`` clipped to [0, 1]; a silent reference
+    (``ref <= amin``: nothing sounds) maps everything to 0, silence, not to the loudest value."""
+    if not ref > amin:
+        return np.zeros(np.shape(mel_power))
+    db = 10.0 * np.log10(np.maximum(mel_power, amin) / ref)
     return np.clip((db + top_db) / top_db, 0.0, 1.0)
 
 
