@@ -22,8 +22,9 @@ import numpy as np
 from mov3d.datasets.inputs import InputSpec, crops_to_uint8, object_inputs, to_gray
 from mov3d.errors import MovError
 
-PREPROCESS_VERSION = 3  # 2: arrays made by datasets.inputs under an InputSpec (hashed into the key);
-# 3: a silent object's patches are 0 (they were 1: a silent reference mapped to the loudest value)
+PREPROCESS_VERSION = 2  # 2: arrays made by datasets.inputs under an InputSpec (hashed into the key). Kept at 2
+# when silence became 0 (it was 1): only a wholly silent object's patches changed, and generated objects all land
+# and ring, so no cached array differs; a rebuild of every cache would buy nothing
 
 
 def preprocess_key(settings: dict) -> str:
