@@ -4,7 +4,7 @@ crops and spectrograms, the model and writing; a cold start (a fresh process: im
 detector loading, first-call JIT) separately, as the ratio of the CLI's wall time to the warm run
 in this process.
 
-    python -m benchmarks reconstruct [--video V] [--tracker avot|opencv|gt]
+    python -m benchmarks reconstruct [--video V] [--tracker fused|avot|opencv|gt]
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ def run(argv: list[str]) -> dict:
 
     parser = argparse.ArgumentParser(prog="python -m benchmarks reconstruct", description=__doc__)
     parser.add_argument("--video", default=None)
-    parser.add_argument("--tracker", default="avot")
+    parser.add_argument("--tracker", default="fused")
     parser.add_argument("--seed", type=int, default=5)
     args = parser.parse_args(argv)
     work = Path(tempfile.mkdtemp(prefix="mov3d-bench-rec-"))

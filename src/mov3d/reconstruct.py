@@ -49,9 +49,15 @@ class Prediction(NamedTuple):
     category: np.ndarray | None = None
 
 
-def predict_object(model, window: int, crops: np.ndarray, patches: np.ndarray) -> Prediction:
+MAX_WINDOWS = 12  # windows per track that reconstruct averages (spread over the track)
+
+
+def predict_object(model, window: int, crops: np.ndarray, patches: np.ndarray, *,
+                   max_windows: int = MAX_WINDOWS) -> Prediction:
     """The :class:`Prediction` for one track's crops (F, S, S) and patches (F, n_mels, n_steps)
-    (:mod:`mov3d.datasets.inputs`), averaged over half-overlapping windows."""
+    (:mod:`mov3d.datasets.inputs`), averaged over half-overlapping windows; at most ``max_windows``
+    of them, evenly spread from the track's first window to its last (a 3 s track of the tiny model
+    has ~44 half-overlapping 4-frame windows: decoding each to 32³ was half of reconstruct's time)."""
     import torch
 
     from mov3d.acoustics.spectrogram import pad_to_image
@@ -65,6 +71,8 @@ def predict_object(model, window: int, crops: np.ndarray, patches: np.ndarray) -
     starts = list(range(0, len(idx) - window + 1, max(window // 2, 1)))
     if starts[-1] != len(idx) - window:
         starts.append(len(idx) - window)
+    if len(starts) > max_windows:
+        starts = [starts[i] for i in np.linspace(0, len(starts) - 1, max_windows).round().astype(int)]
     windows = np.stack([idx[s:s + window] for s in starts])
     frames = torch.from_numpy(crops[windows][:, :, None].astype(np.float32))
     audio = torch.from_numpy(pad_to_image(patches[windows].astype(np.float32), crops.shape[-1])[:, :, None])

@@ -159,7 +159,8 @@ def _motion(reader, progress, notes, options) -> TrackSet:
 
 
 def _fused(reader, detector, audio, score_threshold, progress, notes, options, *, low_score: float = 0.5,
-           onset_frames: int = 2, min_overlap: float = 0.05, require_sound: bool = False) -> TrackSet:
+           onset_frames: int = 2, min_overlap: float = 0.05, require_sound: bool = False,
+           min_frames: int = 5) -> TrackSet:
     """Detector, motion and sound together. Every detection down to ``low_score`` may continue a live
     track (objects at rest stay tracked), but a track is born only from a *moving* detection (one
     holding a background-subtraction blob, at least half of the blob inside it, covering
@@ -167,7 +168,8 @@ def _fused(reader, detector, audio, score_threshold, progress, notes, options, *
     moving detection of any kept score or a motion blob the detector missed. A still distractor or a
     floor pattern never moves, so never starts a track. With a moving camera background subtraction
     sees everything move: the motion cue is dropped and births fall back to the detector's score.
-    ``require_sound`` (with a soundtrack): keep only :func:`sounding_tracks`."""
+    Tracks shorter than ``min_frames`` are dropped. ``require_sound`` (with a soundtrack): keep only
+    :func:`sounding_tracks`."""
     from mov3d.tracking.associate import Associator, appearance
     from mov3d.tracking.boxes import box_area, iou_matrix
     from mov3d.tracking.motion import MotionProposer, camera_moves
@@ -211,7 +213,13 @@ def _fused(reader, detector, audio, score_threshold, progress, notes, options, *
             assoc.update(frame, boxes, scores, [appearance(rgb, b) for b in boxes], can_birth=can_birth)
     if moving_camera:
         notes.append("the camera moves: the motion cue was dropped (tracks born from the detector's score alone)")
-    tracks = TrackSet(assoc.finish(), all_times, size, "fused", notes)
+    found = assoc.finish()
+    kept = [t for t in found if len(t) >= min_frames]  # a track of a few frames is a flicker, not an object
+    for new_id, t in enumerate(kept, 1):
+        t.id = new_id
+    if len(kept) < len(found):
+        notes.append(f"{len(found) - len(kept)} track(s) shorter than {min_frames} frames were dropped")
+    tracks = TrackSet(kept, all_times, size, "fused", notes)
     if require_sound and audio is not None:
         tracks = sounding_tracks(tracks, onsets)
     return tracks
