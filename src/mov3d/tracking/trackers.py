@@ -28,7 +28,7 @@ from mov3d.errors import MovError, UnknownNameError
 from mov3d.tracking.tracks import TrackSet, from_meta
 
 TRACKERS = ("avot", "avot-noaudio", "opencv", "gt", "motion", "fused")
-# the best measured on random-look scenes (benchmarks/tracking.py; MODEL_CARD.md): MOTA 0.26 vs avot's 0.14
+# the best measured on random-look scenes (benchmarks/tracking.py; MODEL_CARD.md): MOTA 0.30 vs avot's 0.14
 DEFAULT_TRACKER = "fused"
 CHUNK = 16
 
