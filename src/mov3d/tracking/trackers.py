@@ -28,7 +28,9 @@ from mov3d.errors import MovError, UnknownNameError
 from mov3d.tracking.tracks import TrackSet, from_meta
 
 TRACKERS = ("avot", "avot-noaudio", "opencv", "gt", "motion", "fused")
-# the best measured on random-look scenes (benchmarks/tracking.py; MODEL_CARD.md): MOTA 0.30 vs avot's 0.14
+AVOT_BIRTH = 0.6  # the Associator's default birth score, which avot uses
+# the best measured (benchmarks/tracking.py; MODEL_CARD.md): MOTA 0.35 vs avot's 0.14 on random-look scenes,
+# 0.41 vs 0.35 on scenes unlike the training ones (held-out floors, moving cameras)
 DEFAULT_TRACKER = "fused"
 CHUNK = 16
 
@@ -160,16 +162,20 @@ def _motion(reader, progress, notes, options) -> TrackSet:
 
 def _fused(reader, detector, audio, score_threshold, progress, notes, options, *, low_score: float = 0.5,
            onset_frames: int = 2, min_overlap: float = 0.05, require_sound: bool = False,
-           min_frames: int = 5) -> TrackSet:
-    """Detector, motion and sound together. Every detection down to ``low_score`` may continue a live
-    track (objects at rest stay tracked), but a track is born only from a *moving* detection (one
-    holding a background-subtraction blob, at least half of the blob inside it, covering
-    ``min_overlap`` of its area) scoring ``score_threshold``, or, within ``onset_frames`` of an audio onset, from a
-    moving detection of any kept score or a motion blob the detector missed. A still distractor or a
-    floor pattern never moves, so never starts a track. With a moving camera background subtraction
-    sees everything move: the motion cue is dropped and births fall back to the detector's score.
-    Tracks shorter than ``min_frames`` are dropped. ``require_sound`` (with a soundtrack): keep only
-    :func:`sounding_tracks`."""
+           min_frames: int = 5, max_foreground: float = 0.25,
+           onset_blobs: bool = False) -> TrackSet:
+    """Detector, motion and sound together: avot's tracks, less those that never move. Every detection
+    down to ``low_score`` may continue a live track (objects at rest stay tracked), but a track is
+    born only from a detection avot would start (score >= ``AVOT_BIRTH``) that is *moving*: it holds
+    a background-subtraction blob (at least half of the blob inside it, covering ``min_overlap`` of
+    its area). So fused never starts a track avot would not, and a still distractor, a floor pattern
+    or a still video start none. With a moving camera background subtraction sees everything move:
+    once :func:`~mov3d.tracking.motion.camera_moves` says so (checked from the fifth frame) births
+    need score >= 0.7 alone. ``onset_blobs`` (off: on random-look scenes with a panning camera it
+    started dozens of tracks on background blobs): also start a track from a blob no detection covers
+    within ``onset_frames`` of an audio onset, unless more than ``max_foreground`` of the frame is
+    foreground. Tracks shorter than ``min_frames`` are dropped. ``require_sound`` (with a
+    soundtrack): keep only :func:`sounding_tracks`."""
     from mov3d.tracking.associate import Associator, appearance
     from mov3d.tracking.boxes import box_area, iou_matrix
     from mov3d.tracking.motion import MotionProposer, camera_moves
@@ -188,8 +194,11 @@ def _fused(reader, detector, audio, score_threshold, progress, notes, options, *
             frame = len(all_times)
             all_times.append(t)
             blobs = propose(rgb)
-            if len(all_times) > 10 and not moving_camera and camera_moves(propose.foreground_fraction):
+            if len(all_times) > 4 and not moving_camera and camera_moves(propose.foreground_fraction):
                 moving_camera = True
+            # in a frame where much of the picture changes (the camera moved, the light flickered) a
+            # blob is background, not an object: it starts no track of its own
+            frame_moves = propose.foreground_fraction[-1] > max_foreground
             boxes, scores = np.asarray(boxes, float).reshape(-1, 4), np.asarray(scores, float).reshape(-1)
             near_onset = bool(len(onsets)) and float(np.min(np.abs(onsets - t))) * _fps(reader) <= onset_frames
             if moving_camera:
@@ -202,8 +211,10 @@ def _fused(reader, detector, audio, score_threshold, progress, notes, options, *
                 inside = inter / np.maximum(box_area(blobs), 1)[None, :] >= 0.5
                 covers = inter / np.maximum(box_area(boxes), 1)[:, None] >= min_overlap
                 moving = (inside & covers).any(axis=1)
-                can_birth = moving & ((scores >= score_threshold) | near_onset)
-                if near_onset and len(blobs):  # a moving blob at an onset that no detection covers
+                # births: what avot would start (score >= its birth score), and only where it moves, so
+                # that fused never starts more tracks than avot
+                can_birth = moving & (scores >= max(score_threshold, AVOT_BIRTH))
+                if onset_blobs and near_onset and len(blobs) and not frame_moves:  # a blob no detection covers
                     covered = iou_matrix(blobs, boxes).max(1, initial=0) > 0.3 if len(boxes) else np.zeros(
                         len(blobs), bool)
                     extra = blobs[~covered]
