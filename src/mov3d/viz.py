@@ -100,30 +100,11 @@ def save_voxel_preview(path: str | os.PathLike, occupancy: np.ndarray, *, title:
     return save_mesh_preview(path, mesh.vertices, mesh.faces, title=title, size_px=size_px, **view)
 
 
-THREE_VIEWS = (("front", 0.0, -90.0), ("side", 0.0, 0.0), ("top", 90.0, -90.0))
-
-
-def save_three_views(path: str | os.PathLike, vertices: np.ndarray, faces: np.ndarray, *, title: str = "",
-                     size_px: int = 300) -> Path:
-    """Front, side and top views of a mesh in grid units, side by side in one PNG."""
-    fig = pyplot().figure(figsize=(3 * size_px / 100, size_px / 100 + (0.3 if title else 0)), dpi=100)
-    with png_figure(fig, path):
-        for i, (name, elevation, azimuth) in enumerate(THREE_VIEWS):
-            ax = fig.add_subplot(1, 3, i + 1, projection="3d")
-            draw_mesh(ax, np.asarray(vertices, float), np.asarray(faces), elevation_deg=elevation,
-                      azimuth_deg=azimuth)
-            ax.set_title(name, fontsize=9)
-        if title:
-            fig.suptitle(title, fontsize=11)
-        fig.subplots_adjust(0, 0, 1, 0.88 if title else 0.95, wspace=0)
-    return Path(path)
-
-
 def voxel_views(occupancy: np.ndarray, *, size_px: int = 300, color=(176, 184, 205)) -> np.ndarray:
     """Front (from -y), side (from +x) and top (from +z) orthographic views of a voxel grid
     ``[i, j, k]`` = (x, y, z), depth-shaded (nearer is brighter), side by side on white: an
-    (size_px, 3 * size_px, 3) uint8 image made with numpy alone (milliseconds, where
-    :func:`save_three_views` draws a mesh with matplotlib in ~0.4 s)."""
+    (size_px, 3 * size_px, 3) uint8 image made with numpy alone (milliseconds, where drawing the
+    mesh with matplotlib 3D took ~0.4 s)."""
     occ = np.asarray(occupancy, bool)
     n = occ.shape[0]
     views = []

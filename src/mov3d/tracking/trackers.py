@@ -8,9 +8,9 @@
   frame with detections (the paper's comparison point); a lost object is not re-acquired.
 - ``motion``: background subtraction alone (:mod:`mov3d.tracking.motion`), no learned part: the
   baseline a learned tracker must beat on footage it was not trained on (still cameras only).
-- ``fused`` (the default): the detector's boxes, but a track is born only where background
-  subtraction sees motion (or, at an audio onset, from a moving blob the detector missed), so a
-  still distractor, a floor pattern or a still video make no track (:func:`_fused`).
+- ``fused`` (the default): avot's tracks, but a track is born only from a detection avot would start
+  that background subtraction sees moving, so a still distractor, a floor pattern or a still video
+  make no track (:func:`_fused`).
 
 Frames are streamed (a long or 4K video costs a few frames of memory; frames are downscaled to at
 most ``max_side`` pixels and boxes refer to the downscaled frames).
@@ -177,7 +177,7 @@ def _fused(reader, detector, audio, score_threshold, progress, notes, options, *
     foreground. Tracks shorter than ``min_frames`` are dropped. ``require_sound`` (with a
     soundtrack): keep only :func:`sounding_tracks`."""
     from mov3d.tracking.associate import Associator, appearance
-    from mov3d.tracking.boxes import box_area, iou_matrix
+    from mov3d.tracking.boxes import box_area, intersection_matrix, iou_matrix
     from mov3d.tracking.motion import MotionProposer, camera_moves
     from mov3d.tracking.onsets import detect_onsets
 
@@ -200,21 +200,20 @@ def _fused(reader, detector, audio, score_threshold, progress, notes, options, *
             # blob is background, not an object: it starts no track of its own
             frame_moves = propose.foreground_fraction[-1] > max_foreground
             boxes, scores = np.asarray(boxes, float).reshape(-1, 4), np.asarray(scores, float).reshape(-1)
-            near_onset = bool(len(onsets)) and float(np.min(np.abs(onsets - t))) * _fps(reader) <= onset_frames
             if moving_camera:
-                moving = np.zeros(len(boxes), bool)
                 can_birth = scores >= max(score_threshold, 0.7)
             else:
                 # moving: a blob lies mostly inside the box and covers a little of it (a flat-coloured
                 # object shows motion only at its leading and trailing edges: the aperture problem)
-                inter = _intersection(boxes, blobs)
+                inter = intersection_matrix(boxes, blobs)
                 inside = inter / np.maximum(box_area(blobs), 1)[None, :] >= 0.5
                 covers = inter / np.maximum(box_area(boxes), 1)[:, None] >= min_overlap
                 moving = (inside & covers).any(axis=1)
                 # births: what avot would start (score >= its birth score), and only where it moves, so
                 # that fused never starts more tracks than avot
                 can_birth = moving & (scores >= max(score_threshold, AVOT_BIRTH))
-                if onset_blobs and near_onset and len(blobs) and not frame_moves:  # a blob no detection covers
+                near_onset = onset_blobs and len(onsets) and np.min(np.abs(onsets - t)) * _fps(reader) <= onset_frames
+                if near_onset and len(blobs) and not frame_moves:  # a blob no detection covers
                     covered = iou_matrix(blobs, boxes).max(1, initial=0) > 0.3 if len(boxes) else np.zeros(
                         len(blobs), bool)
                     extra = blobs[~covered]
@@ -253,15 +252,6 @@ def sounding_tracks(tracks: TrackSet, onsets) -> TrackSet:
 
 def _fps(reader) -> float:
     return float(reader.nominal_fps or 30.0)
-
-
-def _intersection(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(len(a), len(b)) intersection areas of boxes ``[x0, y0, x1, y1]``."""
-    if not len(a) or not len(b):
-        return np.zeros((len(a), len(b)))
-    w = np.clip(np.minimum(a[:, None, 2], b[None, :, 2]) - np.maximum(a[:, None, 0], b[None, :, 0]), 0, None)
-    h = np.clip(np.minimum(a[:, None, 3], b[None, :, 3]) - np.maximum(a[:, None, 1], b[None, :, 1]), 0, None)
-    return w * h
 
 
 def _opencv(reader, detector, audio, score_threshold, progress, notes) -> TrackSet:
