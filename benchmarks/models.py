@@ -78,4 +78,29 @@ def run(argv: list[str]) -> dict:
                      "peak_rss_mb_so_far": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)})
     return {"benchmark": "models", "preset": args.preset, "batch": args.batch, "frames": args.frames,
             "threads": torch.get_num_threads(), "matmul_gflops": round(peak / 1e9, 1), "results": rows,
+            "voxel_decoder_layout": _decoder_layout(torch, args.batch, args.steps),
             "note": "training FLOPs taken as 3x the forward pass"}
+
+
+def _decoder_layout(torch, batch: int, steps: int) -> dict:
+    """The voxel decoder's forward + backward in channels-last 3D (what it uses) against the default
+    layout, alternating in the same run; and the largest difference of their logits."""
+    from mov3d.models.layers import VoxelDecoder
+
+    torch.manual_seed(0)
+    decoder = VoxelDecoder(64).eval()  # eval: batch norm from running statistics, the same in both layouts
+    z = torch.randn(batch, 64)
+    seconds = {"channels_last_3d": 0.0, "contiguous": 0.0}
+    logits = {}
+    for _ in range(steps + 1):
+        for name, layout in (("channels_last_3d", torch.channels_last_3d), ("contiguous", torch.contiguous_format)):
+            decoder.memory_format = layout
+            decoder.zero_grad()
+            start = time.perf_counter()
+            out = decoder(z)
+            out.mean().backward()
+            seconds[name] += time.perf_counter() - start
+            logits[name] = out.detach()
+    return {"forward_backward_s": {k: round(v / (steps + 1), 3) for k, v in seconds.items()},
+            "speedup": round(seconds["contiguous"] / seconds["channels_last_3d"], 2),
+            "max_logit_difference": float((logits["channels_last_3d"] - logits["contiguous"]).abs().max())}

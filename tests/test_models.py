@@ -145,3 +145,30 @@ def test_audio_gate_starts_as_the_visual_model():
     out = model(frames, torch.rand(2, 2, 1, 84, 84))
     out["occupancy_logits"].sum().backward()
     assert model.audio_gate.grad is not None and model.audio_gate.grad.abs().sum() > 0
+
+
+@pytest.mark.parametrize("res", [30, 32])
+def test_voxel_decoder_layout_changes_speed_not_values(gen, res):
+    """The decoder runs channels-last 3D for speed: its logits and gradients equal the default layout's
+    (float32 summation order apart) in training and in evaluation mode."""
+    from mov3d.models.layers import VoxelDecoder
+
+    decoder = VoxelDecoder(16, res, channels=(32, 16, 8, 8, 4))
+    z = torch.randn(3, 16, generator=gen)
+    for train in (True, False):
+        decoder.train(train)
+        results = []
+        for layout in (torch.contiguous_format, torch.channels_last_3d):
+            decoder.memory_format = layout
+            decoder.zero_grad()
+            if train:  # batch norm's running statistics must not drift between the two passes
+                decoder.load_state_dict(state) if results else (state := {k: v.clone() for k, v in
+                                                                          decoder.state_dict().items()})
+            out = decoder(z)
+            assert out.shape == (3, res, res, res) and out.is_contiguous()
+            (out * torch.linspace(-1, 1, out.numel()).view_as(out)).sum().backward()
+            results.append((out.detach(), decoder.fc.weight.grad.clone()))
+        (a, ga), (b, gb) = results
+        # float32 rounding, relative to each tensor's scale (batch norm over 3 items amplifies it)
+        assert (a - b).abs().max() <= 1e-4 * a.abs().max()
+        assert (ga - gb).abs().max() <= 1e-4 * ga.abs().max()

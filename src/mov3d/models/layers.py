@@ -169,7 +169,11 @@ class VoxelDecoder(nn.Module):
         layers.append(nn.ConvTranspose3d(c[4], 1, 3, stride=1, padding=trim // 2))
         self.deconv = nn.Sequential(*layers)
         self.c0 = c[0]
+        self.memory_format = torch.channels_last_3d  # torch.contiguous_format: the default layout (benchmarks)
 
     def forward(self, z: torch.Tensor) -> torch.Tensor:
         x = F.relu(self.fc(z)).view(-1, self.c0, self.start, self.start, self.start)
-        return self.deconv(x).squeeze(1)  # (B, N, N, N) logits
+        # channels-last 3D: the CPU's transposed 3D convolutions run ~1.5x faster (forward and backward) in
+        # that layout than in the default one (benchmarks/models.py); same weights, float rounding apart
+        x = x.contiguous(memory_format=self.memory_format)
+        return self.deconv(x).squeeze(1).contiguous()  # (B, N, N, N) logits

@@ -42,7 +42,7 @@ def detector_arrays(sample: Path, size: int) -> dict:
 
 
 class DetectionDataset:
-    """(scene, frame) items of a scene dataset split: image (3, S, S) float, audio (64, 25), anchor
+    """(scene, kept frame) items of a scene dataset split: image (3, S, S) float, audio (64, 25), anchor
     labels (A,) and targets (A, 4). ``augment``: random horizontal flips; ``frame_step``: every k-th
     frame only (neighbouring frames are nearly the same picture)."""
 
@@ -57,8 +57,11 @@ class DetectionDataset:
         self.names = _samples(self.root, manifest, split)
         self.size, self.augment, self.seed, self.min_box_px = size, augment, seed, min_box_px
         self.anchors = make_anchors(size, STRIDES, SIZES, ASPECTS)
-        self.arrays = {name: detector_arrays(self.root / name, size) for name in self.names}
-        self.items = [(name, f) for name in self.names for f in range(0, len(self.arrays[name]["frames"]), frame_step)]
+        # only every frame_step-th frame is kept in memory (the whole seen-shape set at every frame would
+        # be ~7 GB); items index the kept frames
+        self.arrays = {name: {k: np.ascontiguousarray(v[::frame_step])
+                              for k, v in detector_arrays(self.root / name, size).items()} for name in self.names}
+        self.items = [(name, j) for name in self.names for j in range(len(self.arrays[name]["frames"]))]
         if not self.items:
             raise MovError(f"{root}: no frames in split {split!r}")
         self.epoch_key: tuple[int, ...] = (0,)
