@@ -1,0 +1,176 @@
+"""How well can sound alone name an object's material? An upper-bound probe, against chance and the
+majority class on the same split.
+
+Part 1 needs no data: the physics of the material table. In a modal model every mode of an object of
+material m decays at d(ω) = (α_m + β_m ω²) / 2 (Rayleigh damping), whatever the object's shape and
+size; its frequencies scale with the wave speed sqrt(E/ρ) over the object's size. With sizes drawn at
+random, frequencies do not name a material; the decay curve d(ω) does, as far as two materials' curves
+differ. The table lists each material's decay in dB/s at 0.5-8 kHz and its wave speed, and for every
+pair the largest difference of their decay curves over 0.25-8 kHz in dB per 0.25 s (the length of an
+impact before the next one): pairs whose curves differ by a few dB there cannot be told apart from a
+short ring.
+
+Part 2 measures it on a scene dataset (``--data``, e.g. the seen-shape set of ``scripts/make_data.sh``):
+for each object, its ``--impacts`` strongest impacts (times from the scene's ``meta.json``), the first
+0.25 s after each as a log-mel spectrogram (64 bands), and two features per band: the decay slope
+(dB/s, least squares over the segment) and the level at the onset relative to the loudest band (the
+spectral shape); their median over the impacts. A small MLP trained on the training split's objects is
+scored on the validation and test objects, from each object's own clean source (the truth's upper
+bound) and from the mix (what a tracker-assigned onset hears). Chance is 1/7, the majority class is
+beside it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+N_FFT, HOP, SEGMENT_S, N_MELS = 1024, 441, 0.25, 64
+
+
+def material_table(names: list[str]) -> dict:
+    from mov3d.acoustics.materials import get_material
+
+    freqs = (500.0, 1000.0, 2000.0, 4000.0, 8000.0)
+    band = 2 * np.pi * np.geomspace(250.0, 8000.0, 64)
+    db = 20 * np.log10(np.e)  # an amplitude decaying at d 1/s falls 8.69·d dB/s
+    rows, curves = [], {}
+    for name in names:
+        m = get_material(name)
+        curves[name] = db * m.decay_rate(band) * SEGMENT_S
+        rows.append({"material": name, "wave_speed_m_s": round(m.wave_speed_m_s),
+                     **{f"decay_db_per_s_{int(f)}hz": round(float(db * m.decay_rate(2 * np.pi * f)), 1)
+                        for f in freqs}})
+    pairs = []
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            pairs.append({"pair": f"{a}/{b}",
+                          "max_decay_difference_db_per_segment": round(float(np.abs(curves[a] - curves[b]).max()), 1),
+                          "wave_speed_ratio": round(get_material(a).wave_speed_m_s / get_material(b).wave_speed_m_s,
+                                                    3)})
+    pairs.sort(key=lambda p: p["max_decay_difference_db_per_segment"])
+    return {"materials": rows, "pairs_closest_first": pairs}
+
+
+def _log_mel(y: np.ndarray, filters: np.ndarray) -> np.ndarray | None:
+    from mov3d.acoustics.spectrogram import hann
+
+    n = 1 + (len(y) - N_FFT) // HOP
+    if n < 3:
+        return None
+    idx = np.arange(N_FFT)[None] + HOP * np.arange(n)[:, None]
+    power = np.abs(np.fft.rfft(y[idx] * hann(N_FFT), axis=1)) ** 2
+    return 10 * np.log10(power @ filters.T + 1e-12)  # (frames, mels), dB
+
+
+def impact_features(y: np.ndarray, sr: int, times_s: list[float], filters: np.ndarray) -> np.ndarray | None:
+    """Median over the impacts of (per-band decay slope / 100 dB/s, per-band onset level / 10 dB
+    relative to the loudest band), each clipped to a plausible range."""
+    feats = []
+    for t in times_s:
+        start = int(t * sr)
+        mel = _log_mel(y[start:start + int(SEGMENT_S * sr)], filters)
+        if mel is None:
+            continue
+        frame_t = np.arange(len(mel)) * HOP / sr
+        design = np.stack([frame_t, np.ones_like(frame_t)], 1)
+        slope = np.linalg.lstsq(design, mel, rcond=None)[0][0]
+        level = mel[:3].max(0)
+        feats.append(np.concatenate([np.clip(slope, -2000, 500) / 100, np.clip(level - level.max(), -80, 0) / 10]))
+    return np.median(feats, 0) if feats else None
+
+
+def dataset_features(root: Path, n_impacts: int, max_scenes: int) -> dict:
+    from tqdm import tqdm
+
+    from mov3d.acoustics.spectrogram import mel_filters
+    from mov3d.acoustics.wav import read_wav, source_file
+    from mov3d.datasets.torch_data import _manifest, _samples, read_meta
+
+    manifest = _manifest(root, "scenes")
+    names = _samples(root, manifest, None)[: max_scenes or None]
+    out = {"mix": [], "source": [], "material": [], "split": []}
+    filters = None
+    for name in tqdm(names, desc="impact features", leave=False):
+        meta = read_meta(root / name, kind="scenes")
+        mix, sr = read_wav(root / name / "audio.wav")
+        if filters is None:
+            filters = mel_filters(sr, N_FFT, N_MELS, 50.0, min(16000.0, sr / 2))
+        for k, obj in enumerate(meta["objects"]):
+            times = [i["time_s"] for i in sorted(obj.get("impacts", []), key=lambda i: -i["impulse_ns"])[:n_impacts]]
+            source, _ = read_wav(source_file(root / name, f"obj{k}"))
+            fm, fs = impact_features(mix, sr, times, filters), impact_features(source, sr, times, filters)
+            if fm is None or fs is None:
+                continue
+            out["mix"].append(fm)
+            out["source"].append(fs)
+            out["material"].append(int(obj["material_id"]))
+            out["split"].append(manifest["splits"][name])
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+def mlp_accuracy(x: np.ndarray, y: np.ndarray, train: np.ndarray, seed: int, epochs: int = 400) -> np.ndarray:
+    """Predictions on ``~train`` of a 2-layer MLP (128 hidden, dropout, weight decay) fitted on ``train``."""
+    import torch
+
+    torch.manual_seed(seed)
+    mu, sd = x[train].mean(0), x[train].std(0) + 1e-6
+    xt = torch.tensor((x - mu) / sd, dtype=torch.float32)
+    classes = np.unique(y[train])
+    yt = torch.tensor(np.searchsorted(classes, y), dtype=torch.long)
+    net = torch.nn.Sequential(torch.nn.Linear(x.shape[1], 128), torch.nn.ReLU(), torch.nn.Dropout(0.3),
+                              torch.nn.Linear(128, len(classes)))
+    opt = torch.optim.Adam(net.parameters(), 3e-3, weight_decay=1e-3)
+    tr = torch.from_numpy(train)
+    for _ in range(epochs):
+        net.train()
+        loss = torch.nn.functional.cross_entropy(net(xt[tr]), yt[tr])
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    net.eval()
+    with torch.no_grad():
+        return classes[net(xt[~tr]).argmax(1).numpy()]
+
+
+def run(argv: list[str]) -> dict:
+    from mov3d.acoustics.materials import MATERIAL_NAMES
+    from mov3d.scenes.sample import OBJECT_MATERIALS
+
+    parser = argparse.ArgumentParser(prog="python -m benchmarks material_audio", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--data", default=None, help="a scene dataset (without it: the physics table only)")
+    parser.add_argument("--impacts", type=int, default=5, help="strongest impacts per object")
+    parser.add_argument("--max-scenes", type=int, default=0, help="first N finished scenes (0: all)")
+    parser.add_argument("--seeds", type=int, default=3)
+    args = parser.parse_args(argv)
+    figures = {"benchmark": "material_audio", "physics": material_table(list(OBJECT_MATERIALS))}
+    if not args.data:
+        return figures
+    f = dataset_features(Path(args.data), args.impacts, args.max_scenes)
+    train = f["split"] == "train"
+    truth = f["material"][~train]
+    counts = np.bincount(f["material"][train], minlength=len(MATERIAL_NAMES))
+    figures["objects"] = {"train": int(train.sum()), "val_test": int((~train).sum())}
+    figures["majority_class_accuracy"] = round(float((truth == counts.argmax()).mean()), 3)
+    figures["chance"] = round(1 / len(OBJECT_MATERIALS), 3)
+    for kind in ("source", "mix"):
+        accs, confusion = [], np.zeros((len(MATERIAL_NAMES),) * 2, int)
+        for seed in range(args.seeds):
+            pred = mlp_accuracy(f[kind], f["material"], train, seed)
+            accs.append(float((pred == truth).mean()))
+            np.add.at(confusion, (truth, pred), 1)
+        used = [MATERIAL_NAMES.index(m) for m in OBJECT_MATERIALS]
+        figures[kind] = {"accuracy_mean": round(float(np.mean(accs)), 3), "accuracy_seeds": [round(a, 3) for a in accs],
+                         "per_material": {MATERIAL_NAMES[i]: round(float(confusion[i, i] / max(confusion[i].sum(), 1)), 2)
+                                          for i in used},
+                         "confusion_rows_true_cols_predicted": {MATERIAL_NAMES[i]: confusion[i, used].tolist()
+                                                                for i in used}}
+    return figures
+
+
+if __name__ == "__main__":
+    print(json.dumps(run(__import__("sys").argv[1:]), indent=2))
