@@ -164,9 +164,9 @@ def run(argv: list[str]) -> dict:
             accs.append(float((pred == truth).mean()))
             np.add.at(confusion, (truth, pred), 1)
         used = [MATERIAL_NAMES.index(m) for m in OBJECT_MATERIALS]
+        recall = {MATERIAL_NAMES[i]: round(float(confusion[i, i] / max(confusion[i].sum(), 1)), 2) for i in used}
         figures[kind] = {"accuracy_mean": round(float(np.mean(accs)), 3), "accuracy_seeds": [round(a, 3) for a in accs],
-                         "per_material": {MATERIAL_NAMES[i]: round(float(confusion[i, i] / max(confusion[i].sum(), 1)), 2)
-                                          for i in used},
+                         "per_material": recall,
                          "confusion_rows_true_cols_predicted": {MATERIAL_NAMES[i]: confusion[i, used].tolist()
                                                                 for i in used}}
     return figures

@@ -157,13 +157,12 @@ def test_voxel_decoder_layout_changes_speed_not_values(gen, res):
     z = torch.randn(3, 16, generator=gen)
     for train in (True, False):
         decoder.train(train)
+        state = {k: v.clone() for k, v in decoder.state_dict().items()}
         results = []
         for layout in (torch.contiguous_format, torch.channels_last_3d):
             decoder.memory_format = layout
             decoder.zero_grad()
-            if train:  # batch norm's running statistics must not drift between the two passes
-                decoder.load_state_dict(state) if results else (state := {k: v.clone() for k, v in
-                                                                          decoder.state_dict().items()})
+            decoder.load_state_dict(state)  # batch norm's running statistics: the same before each pass
             out = decoder(z)
             assert out.shape == (3, res, res, res) and out.is_contiguous()
             (out * torch.linspace(-1, 1, out.numel()).view_as(out)).sum().backward()
