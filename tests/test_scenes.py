@@ -237,6 +237,13 @@ def test_bad_input_leaves_existing_data_alone(tmp_path):
     with pytest.raises(MovError, match="not a mov3d dataset"):
         synth("scenes", tmp_path / "other", n=1, config=config, progress=False)
     assert [p.name for p in (tmp_path / "other").iterdir()] == ["thesis.tex"]
+    # a damaged manifest (not JSON; JSON of the wrong shape) is reported and left as it is
+    for damaged in ('{"kind": ', '{"kind": "scenes", "n": "many", "splits": {}}', '{"kind": "scenes", "splits": '
+                    '{"../escape": "train"}}'):
+        (tmp_path / "ds" / "manifest.json").write_text(damaged)
+        with pytest.raises(MovError, match="repair the manifest"):
+            synth("scenes", tmp_path / "ds", n=1, seed=1, config=config, progress=False)
+        assert (tmp_path / "ds" / "manifest.json").read_text() == damaged
 
 
 def test_mesh_files_as_objects(tmp_path):

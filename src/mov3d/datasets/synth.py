@@ -79,10 +79,12 @@ def prepare(out: Path, kind: str, n: int, seed: int, config) -> dict:
     if out.exists() and not out.is_dir():
         raise MovError(f"{out} is a file, not a dataset folder")
     if path.is_file():
+        from mov3d.datasets.torch_data import read_manifest
+
         try:
-            old = json.loads(path.read_text())
-        except json.JSONDecodeError:
-            raise MovError(f"{path} is damaged; move the folder away or repair the manifest") from None
+            old = read_manifest(out)
+        except MovError as exc:
+            raise MovError(f"{exc}; move the folder away or repair the manifest") from None
         same = {k: old.get(k) for k in ("kind", "generator_version", "seed", "config")}
         want = json.loads(json.dumps({k: manifest[k] for k in same}))
         if same != want:
@@ -189,8 +191,10 @@ def _add(totals: dict, timings: dict, skipped: dict) -> None:
 
 def _record_skipped(out: Path, skipped: dict[str, str]) -> None:
     """List the mesh files a bank could not use (with the reason) in its manifest."""
+    from mov3d.datasets.torch_data import read_manifest
+
     path = out / "manifest.json"
-    manifest = json.loads(path.read_text())
+    manifest = read_manifest(out)
     manifest["skipped"] = {**manifest.get("skipped", {}), **skipped}
     with atomic_file(path) as tmp:
         tmp.write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n")

@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# The detector at scale (#14): AVOT-style detectors trained on the whole seen-shape set of
+# scripts/make_data.sh (random looks), a width ablation, and the tracking tables of issue #14 for each:
+# (a) 30 random-look val/test scenes of that set, (b) 40 scenes made unlike training (pictures never used
+# in training on the floor, a panning or hand-held camera in two scenes of three), (c) the silent videos.
+# Resumable: each training resumes from its last epoch, each benchmark is skipped once its JSON exists.
+# Usage: [ENGINE=DIR] [RUNS=DIR] [ONLY="name ..."] bash scripts/train_tracker_scale.sh
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/setup.sh > /dev/null
+engine=${ENGINE:-data/engine}
+runs=${RUNS:-data/runs}
+mov3d=.venv/bin/mov3d
+mkdir -p "$runs"
+# (b): the same 40-shape bank, other looks; made once (resumable like every synth)
+$mov3d synth scenes --n 40 --out "$engine/unlike" --seed 77 --floor-images held-out --camera-motion random \
+  --bank "$engine/bank40" --protocol seen-shape --workers 2 --quiet
+declare -A grid=(
+  [det-w16]="--width 16 --epochs 8 --frame-step 3"
+  [det-w32]="--width 32 --epochs 8 --frame-step 3"
+)
+for name in ${ONLY:-${!grid[@]}}; do
+  # shellcheck disable=SC2086
+  $mov3d train-tracker --data "$engine/seen" --out "$runs/$name" ${grid[$name]} --quiet
+  w="$runs/$name/detector.pt"
+  [ -f "$runs/$name/tracking-a.json" ] || .venv/bin/python -m benchmarks tracking --data "$engine/seen" \
+    --splits val,test --max-scenes 30 --trackers avot,fused --weights "$w" --still > "$runs/$name/tracking-a.json"
+  [ -f "$runs/$name/tracking-b.json" ] || .venv/bin/python -m benchmarks tracking --data "$engine/unlike" \
+    --splits train,val,test --trackers avot,fused --weights "$w" > "$runs/$name/tracking-b.json"
+done
+# the shipped detector and the baselines, on the same scenes
+for set in a b; do
+  out="$runs/shipped-tracking-$set.json"
+  [ -f "$out" ] && continue
+  if [ "$set" = a ]; then
+    .venv/bin/python -m benchmarks tracking --data "$engine/seen" --splits val,test --max-scenes 30 \
+      --trackers gt,avot,motion,fused --still > "$out"
+  else
+    .venv/bin/python -m benchmarks tracking --data "$engine/unlike" --splits train,val,test \
+      --trackers gt,avot,motion,fused > "$out"
+  fi
+done
