@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# The detector at scale (#14): AVOT-style detectors trained on the whole seen-shape set of
-# scripts/make_data.sh (random looks), a width ablation, and the tracking tables of issue #14 for each:
+# The detector at scale (#14): AVOT-style detectors trained on every finished scene of the seen-shape set
+# of scripts/make_data.sh (random looks) with the shipped detector's recipe (5 epochs, every 3rd frame), a
+# width ablation, and the tracking tables of issue #14 for each:
 # (a) 30 random-look val/test scenes of that set, (b) 40 scenes made unlike training (pictures never used
 # in training on the floor, a panning or hand-held camera in two scenes of three), (c) the silent videos.
 # Resumable: each training resumes from its last epoch, each benchmark is skipped once its JSON exists.
@@ -16,8 +17,8 @@ mkdir -p "$runs"
 $mov3d synth scenes --n 40 --out "$engine/unlike" --seed 77 --floor-images held-out --camera-motion random \
   --bank "$engine/bank40" --protocol seen-shape --workers 2 --quiet
 declare -A grid=(
-  [det-w16]="--width 16 --epochs 8 --frame-step 3"
-  [det-w32]="--width 32 --epochs 8 --frame-step 3"
+  [det-w16]="--width 16 --epochs 5 --frame-step 3"
+  [det-w24]="--width 24 --epochs 5 --frame-step 3"
 )
 for name in ${ONLY:-${!grid[@]}}; do
   # shellcheck disable=SC2086
