@@ -18,6 +18,13 @@ spectral shape); their median over the impacts. A small MLP trained on the train
 scored on the validation and test objects, from each object's own clean source (the truth's upper
 bound) and from the mix (what a tracker-assigned onset hears). Chance is 1/7, the majority class is
 beside it.
+
+Part 3, on the same objects, needs no training: :mod:`mov3d.acoustics.damping` reads each mode's
+decay rate after the object's 5 strongest impacts that leave time to hear a ring (each segment ending
+at the next audible impact of any object in the scene, at most 0.5 s; audible: 2% of the scene's
+strongest) and names the material whose Rayleigh curve fits them best. An object where fewer than 3
+modes are found counts as wrong (its share is reported). ``--skip-scenes`` leaves out the first scenes
+(those its settings were chosen on).
 """
 
 from __future__ import annotations
@@ -83,28 +90,42 @@ def impact_features(y: np.ndarray, sr: int, times_s: list[float], filters: np.nd
     return np.median(feats, 0) if feats else None
 
 
-def dataset_features(root: Path, n_impacts: int, max_scenes: int) -> dict:
+def dataset_features(root: Path, n_impacts: int, max_scenes: int, skip_scenes: int = 0) -> dict:
     from tqdm import tqdm
 
+    from mov3d.acoustics.materials import MATERIAL_NAMES
     from mov3d.acoustics.spectrogram import mel_filters
     from mov3d.acoustics.wav import read_wav, source_file
     from mov3d.datasets.torch_data import _manifest, _samples, read_meta
 
     manifest = _manifest(root, "scenes")
-    names = _samples(root, manifest, None)[: max_scenes or None]
-    out = {"mix": [], "source": [], "material": [], "split": []}
+    names = _samples(root, manifest, None)[: max_scenes or None][skip_scenes:]
+    from mov3d.acoustics.damping import classify_material, impact_decays
+    from mov3d.scenes.sample import OBJECT_MATERIALS
+
+    out = {"mix": [], "source": [], "material": [], "split": [], "physics_source": [], "physics_mix": []}
     filters = None
     for name in tqdm(names, desc="impact features", leave=False):
         meta = read_meta(root / name, kind="scenes")
         mix, sr = read_wav(root / name / "audio.wav")
         if filters is None:
             filters = mel_filters(sr, N_FFT, N_MELS, 50.0, min(16000.0, sr / 2))
+        # the onsets a listener hears: impacts of any object of at least 2% of the scene's strongest
+        impacts = [i for o in meta["objects"] for i in o.get("impacts", [])]
+        loud = 0.02 * max((i["impulse_ns"] for i in impacts), default=0.0)
+        every = sorted(i["time_s"] for i in impacts if i["impulse_ns"] >= loud)
         for k, obj in enumerate(meta["objects"]):
             times = [i["time_s"] for i in sorted(obj.get("impacts", []), key=lambda i: -i["impulse_ns"])[:n_impacts]]
             source, _ = read_wav(source_file(root / name, f"obj{k}"))
             fm, fs = impact_features(mix, sr, times, filters), impact_features(source, sr, times, filters)
             if fm is None or fs is None:
                 continue
+            mine = [i for i in obj.get("impacts", []) if i["impulse_ns"] >= loud]
+            strongest = [i["time_s"] for i in sorted(mine, key=lambda i: -i["impulse_ns"])]
+            own = sorted(i["time_s"] for i in mine)
+            for key, y, onsets in (("physics_source", source, own), ("physics_mix", mix, every)):
+                found = classify_material(impact_decays(y, sr, strongest, all_onsets_s=onsets), OBJECT_MATERIALS)
+                out[key].append(MATERIAL_NAMES.index(found) if found else -1)
             out["mix"].append(fm)
             out["source"].append(fs)
             out["material"].append(int(obj["material_id"]))
@@ -145,12 +166,13 @@ def run(argv: list[str]) -> dict:
     parser.add_argument("--data", default=None, help="a scene dataset (without it: the physics table only)")
     parser.add_argument("--impacts", type=int, default=5, help="strongest impacts per object")
     parser.add_argument("--max-scenes", type=int, default=0, help="first N finished scenes (0: all)")
+    parser.add_argument("--skip-scenes", type=int, default=0, help="leave out the first N finished scenes")
     parser.add_argument("--seeds", type=int, default=3)
     args = parser.parse_args(argv)
     figures = {"benchmark": "material_audio", "physics": material_table(list(OBJECT_MATERIALS))}
     if not args.data:
         return figures
-    f = dataset_features(Path(args.data), args.impacts, args.max_scenes)
+    f = dataset_features(Path(args.data), args.impacts, args.max_scenes, args.skip_scenes)
     train = f["split"] == "train"
     truth = f["material"][~train]
     counts = np.bincount(f["material"][train], minlength=len(MATERIAL_NAMES))
@@ -167,6 +189,19 @@ def run(argv: list[str]) -> dict:
         recall = {MATERIAL_NAMES[i]: round(float(confusion[i, i] / max(confusion[i].sum(), 1)), 2) for i in used}
         figures[kind] = {"accuracy_mean": round(float(np.mean(accs)), 3), "accuracy_seeds": [round(a, 3) for a in accs],
                          "per_material": recall,
+                         "confusion_rows_true_cols_predicted": {MATERIAL_NAMES[i]: confusion[i, used].tolist()
+                                                                for i in used}}
+    for kind in ("physics_source", "physics_mix"):
+        pred = f[kind][~train]
+        confusion = np.zeros((len(MATERIAL_NAMES),) * 2, int)
+        decided = pred >= 0
+        np.add.at(confusion, (truth[decided], pred[decided]), 1)
+        used = [MATERIAL_NAMES.index(m) for m in OBJECT_MATERIALS]
+        figures[kind] = {"accuracy": round(float((pred == truth).mean()), 3),
+                         "undecided_fraction": round(float((~decided).mean()), 3),
+                         "per_material": {MATERIAL_NAMES[i]: round(float(((pred == i) & (truth == i)).sum()
+                                                                         / max((truth == i).sum(), 1)), 2)
+                                          for i in used},
                          "confusion_rows_true_cols_predicted": {MATERIAL_NAMES[i]: confusion[i, used].tolist()
                                                                 for i in used}}
     return figures

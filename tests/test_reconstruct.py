@@ -68,6 +68,12 @@ def test_reconstruct_writes_every_object(setup, tmp_path):
             {ckpt["labels"]["materials"][i]: float(expected.material[i]) for i in top}, abs=1e-4)
         assert obj["category"] == max(obj["category_probabilities"], key=obj["category_probabilities"].get)
         assert obj["category"] in category_names()
+        # the material: the damping fit of the object's own sound where it decides, else the network's
+        assert obj["material_network"] == max(obj["material_probabilities"], key=obj["material_probabilities"].get)
+        sound = obj["material_from_sound"]
+        assert obj["material"] == (sound["material"] or obj["material_network"])
+        if sound["material"]:
+            assert sound["modes"] >= 3 and min(sound["misfit"], key=sound["misfit"].get) == sound["material"]
         truth = VoxelGrid.load(video.parent / "voxels" / f"{truth_name}.npz").occupancy
         predicted = p >= result["threshold"]
         union = np.count_nonzero(predicted | truth)

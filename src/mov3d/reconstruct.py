@@ -221,6 +221,13 @@ def _write_object(folder: Path, k: int, obj, pred: Prediction, head_labels: dict
             top = _most_likely(probabilities, names)
             entry[key] = next(iter(top))
             entry[f"{key}_probabilities"] = top
+    if mat is not None:
+        entry["material_network"] = entry["material"]
+    y, sr = sources.get(obj.track_id, mix)
+    sound = _material_from_sound(y, sr, obj.track_id, onsets)
+    entry["material_from_sound"] = sound
+    if sound.get("material"):  # the damping fit, where it decides, names the material (measured better)
+        entry["material"] = sound["material"]
     if obj.track_id in labels:
         entry["ground_truth_object"] = labels[obj.track_id]
         if meta is not None:
@@ -232,7 +239,6 @@ def _write_object(folder: Path, k: int, obj, pred: Prediction, head_labels: dict
                     from mov3d.metrics.voxel import voxel_iou
 
                     entry["ground_truth"]["iou"] = round(float(voxel_iou(occ[None], truth[None], [level])[0, 0]), 4)
-    y, sr = sources.get(obj.track_id, mix)
     if y is not None and len(y):
         markers = [a.time_s for a in onsets if a.track_id == obj.track_id]
         save_spectrogram_png(folder / f"{name}_spectrogram.png", y, sr=sr, markers_s=markers,
@@ -241,6 +247,27 @@ def _write_object(folder: Path, k: int, obj, pred: Prediction, head_labels: dict
     _crop_strip(folder / f"{name}_crops.png", obj.crops)
     entry["crops"] = f"{name}_crops.png"
     return entry
+
+
+def _material_from_sound(y, sr: int, track_id: int, onsets) -> dict:
+    """The material whose Rayleigh damping fits the decays of the modes heard after this track's
+    onsets (:mod:`mov3d.acoustics.damping`; the most confident onsets first, each segment ending at
+    the next onset of any track), the fitted α and β, and each material's misfit."""
+    from mov3d.acoustics.damping import classify_material, fit_rayleigh, impact_decays, material_misfits
+    from mov3d.scenes.sample import OBJECT_MATERIALS
+
+    mine = [a.time_s for a in sorted((a for a in onsets if a.track_id == track_id), key=lambda a: -a.confidence)]
+    if y is None or not len(y) or not mine:
+        return {"material": None, "why": "no onset of this object was heard"}
+    decays = impact_decays(np.asarray(y, np.float64), int(sr), mine, all_onsets_s=[a.time_s for a in onsets])
+    found = classify_material(decays, OBJECT_MATERIALS)
+    if found is None:
+        return {"material": None, "modes": len(decays), "why": "too few ringing modes after its onsets"}
+    alpha, beta = fit_rayleigh(decays)
+    misfits = material_misfits(decays, OBJECT_MATERIALS)
+    return {"material": found, "modes": len(decays), "rayleigh_alpha_per_s": round(alpha, 4),
+            "rayleigh_beta_s": float(f"{beta:.4g}"),
+            "misfit": {k: round(v, 4) for k, v in sorted(misfits.items(), key=lambda kv: kv[1])}}
 
 
 def _most_likely(probabilities: np.ndarray, names: list[str], k: int = 5) -> dict[str, float]:

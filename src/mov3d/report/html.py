@@ -37,8 +37,18 @@ def write_report(folder: str | Path, result: dict) -> Path:
             mesh_json.unlink()  # embedded below: the page needs no fetch (file:// forbids it)
             viewer = (f"<script type='application/json' id='mesh-{name}'>{data}</script>"
                       f"<canvas class='mov3d-mesh' data-mesh='mesh-{name}' width='320' height='320'></canvas>")
-        material = "".join(_probability_table(key, obj[f"{key}_probabilities"]) for key in ("material", "category")
+        material = "".join(_probability_table(heading, obj[f"{key}_probabilities"]) for key, heading in
+                           (("material", "material (network)"), ("category", "category"))
                            if f"{key}_probabilities" in obj)
+        sound = obj.get("material_from_sound") or {}
+        if sound.get("material"):
+            how = (f" (from its ring: {sound['modes']} modes, Rayleigh α {sound['rayleigh_alpha_per_s']:.3g} 1/s, "
+                   f"β {sound['rayleigh_beta_s']:.3g} s; the network says {obj.get('material_network', '-')})")
+        elif "material_network" in obj:
+            how = f" (network; from the ring: {sound.get('why', 'not measured')})"
+        else:
+            how = ""
+        how = html.escape(how)
         category = f" · category: <b>{html.escape(obj['category'])}</b>" if "category" in obj else ""
         truth = ""
         if "ground_truth" in obj:
@@ -49,7 +59,7 @@ def write_report(folder: str | Path, result: dict) -> Path:
 <section class='object'>
   <h2>{html.escape(name)} <small>track {obj['track']} · {obj['frames']} frames · audio: {html.escape(obj['audio'])}
   </small></h2>
-  <p>material: <b>{html.escape(obj.get('material', 'not estimated'))}</b>{category} · occupied voxels
+  <p>material: <b>{html.escape(obj.get('material', 'not estimated'))}</b>{how}{category} · occupied voxels
   {obj['occupied_voxels']}</p>{truth}
   <div class='row'>{_img(obj.get('crops'), 'crops', 640)}</div>
   <div class='row'>{viewer}{_img(obj.get('views'), 'three views', 640)}</div>

@@ -1,0 +1,148 @@
+"""Material from sound by physics: measure how fast each mode of an impact rings down, and compare
+the decay rates with each material's Rayleigh damping.
+
+In a modal model every mode of an object of material m decays at ``d(ω) = (α_m + β_m ω²) / 2``
+(:meth:`mov3d.acoustics.materials.Material.decay_rate`) whatever the object's shape, size and the hit:
+size and shape move the frequencies, not the curve ``d(ω)``. So a handful of (frequency, decay) pairs
+read off a recording names the material without any training:
+
+1. :func:`mode_decays`: after an onset, the short-time spectrum (Hann window ``n_fft``, hop ``hop``)
+   of the first full window; its peaks within ``dynamic_range_db`` of the loudest that are ``new_db``
+   louder than just before the onset (a mode still ringing from an earlier sound is not this
+   impact's); each peak's level (dB) followed over the windows until it has fallen 30 dB or the
+   segment ends, and a straight line fitted: an amplitude ``e^{-d t}`` falls ``8.686 d`` dB/s.
+2. :func:`material_misfits`: for each candidate material, the median over the measured modes of
+   ``(ln d - ln d_m(ω))²``: the median, because in a mix some peaks belong to other sounds.
+3. :func:`fit_rayleigh`: the (α, β) of the measured decays (non-negative least squares), for people.
+
+Measured on the seen-shape scene set (``python -m benchmarks material_audio --data SEEN``): see
+``docs/results.md``. Limits: materials whose curves nearly coincide (the table's ceramic and iron differ
+by ~1 dB over 0.25 s) are told apart only by the low modes' ring; a mode ringing under a louder one of
+another object, or an onset shared by two objects (a collision) is read as one sound.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mov3d.errors import ParameterError
+
+DB_PER_NEPER = 20 * np.log10(np.e)  # an amplitude e^{-d t} falls 8.686 d dB/s
+
+
+@dataclass(frozen=True)
+class ModeDecay:
+    """One spectral peak after an onset: its frequency (Hz), decay rate d (1/s, amplitude ``e^{-d t}``)
+    and level (dB, the first full window after the onset)."""
+
+    frequency_hz: float
+    decay_per_s: float
+    level_db: float
+
+
+def _spectra_db(y: np.ndarray, n_fft: int, hop: int) -> np.ndarray | None:
+    from mov3d.acoustics.spectrogram import hann
+
+    n = 1 + (len(y) - n_fft) // hop
+    if n < 1:
+        return None
+    idx = np.arange(n_fft)[None] + hop * np.arange(n)[:, None]
+    return 20 * np.log10(np.abs(np.fft.rfft(y[idx] * hann(n_fft), axis=1)) + 1e-9)
+
+
+def mode_decays(y: np.ndarray, sr: int, onset_s: float, end_s: float, *, n_fft: int = 1024, hop: int = 128,
+                max_modes: int = 25, dynamic_range_db: float = 45.0, new_db: float = 10.0,
+                min_hz: float = 80.0, fall_db: float = 30.0) -> list[ModeDecay]:
+    """The decaying modes of the sound between ``onset_s`` and ``end_s`` (e.g. the next onset): at
+    most ``max_modes``, loudest first. Fewer than 4 analysis windows in the segment: none."""
+    y = np.asarray(y, dtype=np.float64)
+    if y.ndim != 1 or not isinstance(sr, int | np.integer) or sr <= 0:
+        raise ParameterError("mode_decays needs a mono signal and a positive integer sample rate")
+    if not (np.isfinite(onset_s) and np.isfinite(end_s)):
+        raise ParameterError(f"onset and end must be finite times, got {onset_s!r}, {end_s!r}")
+    start = max(int(round(onset_s * sr)), 0)
+    spectra = _spectra_db(y[start:max(int(round(end_s * sr)), start)], n_fft, hop)
+    if spectra is None or len(spectra) < 4:
+        return []
+    first = spectra[1]  # window 0 holds the attack; window 1 lies on the ring
+    lead = start - 64  # just before the onset: what was already ringing
+    before = _spectra_db(y[lead - n_fft:lead], n_fft, hop) if lead >= n_fft else None
+    before = before[-1] if before is not None else np.full_like(first, -np.inf)
+    freqs = np.fft.rfftfreq(n_fft, 1 / sr)
+    inner = first[1:-1]
+    peak = (inner > first[:-2]) & (inner >= first[2:]) & (inner > first.max() - dynamic_range_db) \
+        & (inner > before[1:-1] + new_db) & (freqs[1:-1] >= min_hz)
+    bins = np.flatnonzero(peak) + 1
+    bins = bins[np.argsort(-first[bins])][:max_modes]
+    times = np.arange(len(spectra) - 1) * hop / sr
+    out = []
+    for b in bins:
+        level = spectra[1:, b]
+        below = np.flatnonzero(level < level[0] - fall_db)
+        stop = max(int(below[0]) if len(below) else len(level), 3)
+        slope = np.polyfit(times[:stop], level[:stop], 1)[0]  # dB/s
+        out.append(ModeDecay(float(freqs[b]), float(max(-slope / DB_PER_NEPER, 1e-3)), float(first[b])))
+    return out
+
+
+def impact_decays(y: np.ndarray, sr: int, onsets_s, *, all_onsets_s=None, max_impacts: int = 5,
+                  max_ring_s: float = 0.5, n_fft: int = 1024, hop: int = 128, **kwargs) -> list[ModeDecay]:
+    """Mode decays after up to ``max_impacts`` of ``onsets_s`` (an object's onsets, the preferred
+    first: e.g. the strongest), each segment ending at the next onset of ``all_onsets_s`` (every
+    audible onset of the recording; default ``onsets_s``) or after ``max_ring_s``. An onset whose
+    segment is too short to follow a decay (under ``n_fft + 3 hop`` samples) is passed over."""
+    every = np.sort(np.asarray(list(all_onsets_s) if all_onsets_s is not None else list(onsets_s), dtype=float))
+    shortest = (n_fft + 3 * hop) / sr
+    out: list[ModeDecay] = []
+    used = 0
+    for t in np.asarray(list(onsets_s), dtype=float):
+        later = every[every > t + 0.005]
+        end = min(later[0] if len(later) else t + max_ring_s, t + max_ring_s)
+        if end - t < shortest:
+            continue
+        out += mode_decays(y, sr, float(t), float(end), n_fft=n_fft, hop=hop, **kwargs)
+        used += 1
+        if used == max_impacts:
+            break
+    return out
+
+
+def material_misfits(decays: list[ModeDecay], materials) -> dict[str, float]:
+    """Median over the decays of ``(ln d - ln d_m(ω))²`` for each material (lower: fits better)."""
+    from mov3d.acoustics.materials import get_material
+
+    if not decays:
+        raise ParameterError("no mode decays to compare with the materials")
+    omega = 2 * np.pi * np.array([d.frequency_hz for d in decays])
+    measured = np.log([d.decay_per_s for d in decays])
+    out = {}
+    for name in materials:
+        m = get_material(name)
+        out[m.name] = float(np.median((measured - np.log(m.decay_rate(omega))) ** 2))
+    return out
+
+
+def classify_material(decays: list[ModeDecay], materials, *, min_modes: int = 3) -> str | None:
+    """The material whose damping fits ``decays`` best; None with fewer than ``min_modes`` decays."""
+    if len(decays) < min_modes:
+        return None
+    misfits = material_misfits(decays, materials)
+    return min(misfits, key=misfits.get)
+
+
+def fit_rayleigh(decays: list[ModeDecay]) -> tuple[float, float]:
+    """(α 1/s, β s) ≥ 0 minimising Σ (d_i - (α + β ω_i²)/2)² / d_i² (relative errors: every mode
+    counts, fast or slow)."""
+    from scipy.optimize import nnls
+
+    if len(decays) < 2:
+        raise ParameterError("fitting α and β needs at least two mode decays")
+    omega = 2 * np.pi * np.array([d.frequency_hz for d in decays])
+    d = np.array([d.decay_per_s for d in decays])
+    design = np.stack([0.5 * np.ones_like(omega), 0.5 * omega**2], 1) / d[:, None]
+    scale = np.abs(design).max(0)
+    coef, _ = nnls(design / scale, np.ones_like(d))
+    alpha, beta = coef / scale
+    return float(alpha), float(beta)

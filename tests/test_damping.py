@@ -1,0 +1,102 @@
+import numpy as np
+import pytest
+
+from mov3d.acoustics.damping import (
+    ModeDecay,
+    classify_material,
+    fit_rayleigh,
+    impact_decays,
+    material_misfits,
+    mode_decays,
+)
+from mov3d.acoustics.materials import get_material
+from mov3d.errors import ParameterError
+from mov3d.scenes.sample import OBJECT_MATERIALS
+
+SR = 44100
+
+
+def _ring(material: str, freqs_hz, amps, onset_s: float, duration_s: float = 0.8) -> np.ndarray:
+    """Damped sinusoids a e^{-d t} sin(ω t) from ``onset_s``, d = the material's Rayleigh decay: the
+    form of mov3d.acoustics.synthesis, written out here."""
+    t = np.arange(int(duration_s * SR)) / SR - onset_s
+    y = np.zeros_like(t)
+    on = t >= 0
+    for f, a in zip(freqs_hz, amps, strict=True):
+        d = get_material(material).decay_rate(2 * np.pi * f)
+        y[on] += a * np.exp(-d * t[on]) * np.sin(2 * np.pi * f * t[on])
+    return y
+
+
+def _modes(rng, n=10):
+    # well separated frequencies (≥ 3 FFT bins apart at n_fft 1024, anywhere within a bin), 200 Hz - 6 kHz
+    bins = rng.choice(np.arange(10, 280, 6), size=n, replace=False) + rng.uniform(-0.5, 0.5, n)
+    return np.sort(bins * SR / 2048), rng.uniform(0.2, 1.0, n)
+
+
+@pytest.mark.parametrize("material", OBJECT_MATERIALS)
+def test_decay_rates_match_the_rayleigh_curve(material):
+    rng = np.random.default_rng(3)
+    freqs, amps = _modes(rng)
+    y = _ring(material, freqs, amps, 0.1)
+    decays = mode_decays(y, SR, 0.1, 0.8)
+    assert decays
+    checked = 0
+    for dec in decays:
+        f = freqs[np.argmin(np.abs(freqs - dec.frequency_hz))]
+        assert abs(f - dec.frequency_hz) <= SR / 1024  # a peak lies on a mode
+        true = get_material(material).decay_rate(2 * np.pi * f)
+        if true * 20 * np.log10(np.e) < 600:  # measurable: ≥ 5 windows to fall 30 dB
+            assert dec.decay_per_s == pytest.approx(true, rel=0.15, abs=0.5)
+            checked += 1
+    assert checked >= 1
+
+
+@pytest.mark.parametrize("material", OBJECT_MATERIALS)
+def test_every_material_is_named_from_its_ring(material):
+    for seed in range(3):
+        rng = np.random.default_rng([seed, OBJECT_MATERIALS.index(material)])
+        freqs, amps = _modes(rng, 12)
+        y = _ring(material, freqs, amps, 0.05) + 1e-6 * rng.standard_normal(int(0.8 * SR))
+        assert classify_material(mode_decays(y, SR, 0.05, 0.8), OBJECT_MATERIALS) == material
+
+
+def test_rayleigh_fit_recovers_alpha_and_beta():
+    for material in ("wood", "steel", "plastic"):
+        m = get_material(material)
+        f = np.geomspace(200, 8000, 9)
+        decays = [ModeDecay(float(fi), float(m.decay_rate(2 * np.pi * fi)), 0.0) for fi in f]
+        alpha, beta = fit_rayleigh(decays)
+        assert alpha == pytest.approx(m.alpha, rel=1e-6)
+        assert beta == pytest.approx(m.beta, rel=1e-6)
+
+
+def test_a_mode_still_ringing_from_before_is_not_the_new_impacts():
+    # a slow steel tone from 0 s, a wood impact at 0.3 s at other frequencies
+    old = _ring("steel", [1000.0], [1.0], 0.0, 1.0)
+    new = _ring("wood", [600.0, 1700.0], [3.0, 3.0], 0.3, 1.0)
+    decays = mode_decays(old + new, SR, 0.3, 1.0)
+    assert decays and all(abs(d.frequency_hz - 1000.0) > 50 for d in decays)
+    # the same tone heard from its own onset is found
+    assert any(abs(d.frequency_hz - 1000.0) < 50 for d in mode_decays(old, SR, 0.0, 0.3))
+
+
+def test_segments_end_at_the_next_onset():
+    y = _ring("glass", [800.0, 1900.0], [1.0, 0.7], 0.1, 1.0)
+    both = impact_decays(y, SR, [0.1, 0.7], max_impacts=2)
+    short = impact_decays(y, SR, [0.1], all_onsets_s=[0.1, 0.12])  # next onset 20 ms later: too short
+    assert len(both) >= 2 and short == []
+
+
+def test_bad_input():
+    assert mode_decays(np.zeros(100), SR, 0.0, 1.0) == []  # too short to analyse
+    assert mode_decays(np.zeros(SR), SR, 0.5, 0.2) == []  # ends before it starts
+    assert classify_material([], OBJECT_MATERIALS) is None
+    with pytest.raises(ParameterError):
+        material_misfits([], OBJECT_MATERIALS)
+    with pytest.raises(ParameterError):
+        mode_decays(np.zeros((2, 100)), SR, 0.0, 1.0)
+    with pytest.raises(ParameterError):
+        mode_decays(np.zeros(SR), SR, float("nan"), 1.0)
+    with pytest.raises(ParameterError):
+        fit_rayleigh([ModeDecay(100.0, 1.0, 0.0)])
