@@ -1,0 +1,86 @@
+"""``mov3d reconstruct`` as a user runs it, scored against the truth of generated scenes: each scene's
+video alone (its per-object sources are not given, so every object hears the mix, as in a user's
+video), tracked with ``--tracker``, each reconstructed object matched to a true one (the tracker's
+own match), then per matched object: the material named (``material``: the damping fit where it
+decides, else the network), the network's material alone, whether the damping fit decided, and the
+voxel IoU; plus the true objects never reconstructed. Baselines on the same objects: the majority
+material of the scenes' objects, and chance.
+
+    python -m benchmarks reconstruct_quality --data SCENES [--splits val,test] [--max-scenes 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import tempfile
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+
+def run(argv: list[str]) -> dict:
+    from tqdm import tqdm
+
+    from mov3d.datasets.torch_data import _manifest, _samples
+    from mov3d.errors import MovError
+    from mov3d.reconstruct import reconstruct
+    from mov3d.scenes.sample import OBJECT_MATERIALS
+
+    parser = argparse.ArgumentParser(prog="python -m benchmarks reconstruct_quality", description=__doc__)
+    parser.add_argument("--data", required=True)
+    parser.add_argument("--splits", default="val,test")
+    parser.add_argument("--max-scenes", type=int, default=20)
+    parser.add_argument("--tracker", default="fused")
+    parser.add_argument("--model", default=None)
+    args = parser.parse_args(argv)
+    root = Path(args.data)
+    manifest = _manifest(root, "scenes")
+    names = [n for split in args.splits.split(",") for n in _samples(root, manifest, split)][: args.max_scenes]
+    rows, missed, true_objects = [], 0, 0
+    with tempfile.TemporaryDirectory(prefix="mov3d-recq-") as work:
+        for name in tqdm(names, desc="reconstruct", leave=False):
+            scene = Path(work) / name
+            scene.mkdir()
+            for part in ("video.mp4", "meta.json"):  # no sources/: the objects hear the mix
+                shutil.copy(root / name / part, scene / part)
+            shutil.copytree(root / name / "voxels", scene / "voxels")
+            meta = json.loads((scene / "meta.json").read_text())
+            true_objects += len(meta["objects"])
+            try:
+                result = reconstruct(scene / "video.mp4", scene / "out", model=args.model, tracker=args.tracker,
+                                     progress=False)
+            except MovError:  # nothing tracked
+                missed += len(meta["objects"])
+                continue
+            seen = set()
+            for obj in result["objects"]:
+                gt = obj.get("ground_truth")
+                if gt is None or obj["ground_truth_object"] in seen:
+                    continue
+                seen.add(obj["ground_truth_object"])
+                sound = obj.get("material_from_sound") or {}
+                rows.append({"truth": gt["material"], "material": obj.get("material"),
+                             "network": obj.get("material_network"), "sound": sound.get("material"),
+                             "iou": gt.get("iou")})
+            missed += len(meta["objects"]) - len(seen)
+            shutil.rmtree(scene / "out", ignore_errors=True)
+    truth = [r["truth"] for r in rows]
+    majority = Counter(truth).most_common(1)[0][0] if truth else None
+    decided = [r for r in rows if r["sound"]]
+
+    def acc(key, subset):
+        return round(float(np.mean([r[key] == r["truth"] for r in subset])), 3) if subset else None
+
+    return {"benchmark": "reconstruct_quality", "data": str(root), "splits": args.splits, "scenes": len(names),
+            "tracker": args.tracker, "true_objects": true_objects, "matched_objects": len(rows),
+            "objects_not_reconstructed": missed,
+            "material_accuracy": acc("material", rows), "network_material_accuracy": acc("network", rows),
+            "damping_decided_fraction": round(len(decided) / len(rows), 3) if rows else None,
+            "damping_accuracy_where_decided": acc("sound", decided),
+            "network_accuracy_where_damping_decided": acc("network", decided),
+            "majority_material_accuracy": acc("majority", [{**r, "majority": majority} for r in rows]),
+            "chance": round(1 / len(OBJECT_MATERIALS), 3),
+            "mean_iou": round(float(np.mean([r["iou"] for r in rows if r["iou"] is not None])), 3) if rows else None}
