@@ -21,6 +21,10 @@ import numpy as np
 from mov3d.acoustics.materials import Material
 from mov3d.errors import ParameterError
 
+# Multisample anti-aliasing of offscreen frames (MuJoCo's default is 4). Off: on this CPU renderer (EGL on
+# llvmpipe) it halves the time of an RGB frame (69 -> 34 ms on 3 random-look scenes, contended), and
+# the frames differ only along edges (mean absolute difference 0.26 of 255 levels); generator version 6
+OFFSCREEN_SAMPLES = 0
 COLLISION_GROUP = 5
 DISTRACTOR_GROUP = 4  # static objects that never sound
 MAX_OBJECTS = 3  # object visual groups 1..3 of MuJoCo's six
@@ -215,7 +219,7 @@ def scene_xml(bodies: list[BodySpec], *, floor: Material, camera: CameraSpec = C
   <option timestep="{timestep}" gravity="0 0 -9.81"/>
   <visual>
     <global offwidth="{width}" offheight="{height}"/>
-    <quality shadowsize="1024"/>
+    <quality shadowsize="1024" offsamples="{OFFSCREEN_SAMPLES}"/>
     <headlight ambient="{a} {a} {a}" diffuse="{h} {h} {h}" specular="0.2 0.2 0.2"/>
   </visual>
   <asset>{''.join(assets)}</asset>

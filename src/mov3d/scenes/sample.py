@@ -41,8 +41,9 @@ from mov3d.scenes.simulate import Impact, boxes_from_masks, simulate
 from mov3d.shapes.categories import category_names, get_category, make_shape
 from mov3d.shapes.grid import VoxelGrid
 
-GENERATOR_VERSION = 5  # 2: category seed streams keyed by the whole name, random looks; 3: image floors,
-# sensor effects, the third object drawn; 4: distractors; 5: sources as 24-bit FLAC
+GENERATOR_VERSION = 6  # 2: category seed streams keyed by the whole name, random looks; 3: image floors,
+# sensor effects, the third object drawn; 4: distractors; 5: sources as 24-bit FLAC; 6: frames without
+# multisample anti-aliasing (scenes/build.py OFFSCREEN_SAMPLES)
 OBJECT_MATERIALS = ["ceramic", "glass", "wood", "plastic", "iron", "polycarbonate", "steel"]  # Sound20K-like
 SPLITS = ("train", "val", "test")
 
