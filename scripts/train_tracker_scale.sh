@@ -5,7 +5,9 @@
 # (a) 30 random-look val/test scenes of that set, (b) 40 scenes made unlike training (pictures never used
 # in training on the floor, a panning or hand-held camera in two scenes of three), (c) the silent videos.
 # Resumable: each training resumes from its last epoch, each benchmark is skipped once its JSON exists.
-# Usage: [ENGINE=DIR] [RUNS=DIR] [ONLY="name ..."] bash scripts/train_tracker_scale.sh
+# Usage: [ENGINE=DIR] [RUNS=DIR] [ONLY="name ..."] [SHIPPED=0] bash scripts/train_tracker_scale.sh
+# (two at once, one per core: OMP_NUM_THREADS=1 ONLY=det-w16 ... & OMP_NUM_THREADS=1 ONLY=det-w24 SHIPPED=0 ...,
+# after the unlike set exists)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh > /dev/null
@@ -30,6 +32,7 @@ for name in ${ONLY:-${!grid[@]}}; do
     --splits train,val,test --trackers avot,fused --weights "$w" > "$runs/$name/tracking-b.json"
 done
 # the shipped detector and the baselines, on the same scenes
+[ "${SHIPPED:-1}" = 1 ] || exit 0
 for set in a b; do
   out="$runs/shipped-tracking-$set.json"
   [ -f "$out" ] && continue
