@@ -14,7 +14,7 @@ $mov3d synth scenes --n 100 --out "$work/scenes" --seed 8 --objects 1-3 --durati
 $mov3d synth scenes --n 100 --out "$work/scenes-more" --seed 9 --objects 1-3 --duration 2 --categories $cats --workers 2
 # the detectors learn random looks: the data engine's seen-shape set (bash scripts/make_data.sh ENGINE)
 engine=${ENGINE:-data/engine}
-$mov3d train-tracker --data "$engine/seen" --out "$work/detector" --epochs 5 --frame-step 3
+$mov3d train-tracker --data "$engine/seen" --out "$work/detector" --width 24 --epochs 5 --frame-step 3
 $mov3d train-tracker --data "$engine/seen" --out "$work/detector-noaudio" --epochs 5 --frame-step 3 --no-audio
 $mov3d train --preset tiny --data "$work/scenes" --extra-data "$work/scenes-more" --out "$work/av" --epochs 1 4 4 \
   --max-items 1000
