@@ -100,3 +100,12 @@ def test_bad_input():
         mode_decays(np.zeros(SR), SR, float("nan"), 1.0)
     with pytest.raises(ParameterError):
         fit_rayleigh([ModeDecay(100.0, 1.0, 0.0)])
+
+
+def test_a_late_onset_still_finds_the_new_ring():
+    # an onset detector reports an impact a few milliseconds late: the window just before the reported
+    # onset already holds the new ring, so the comparison window ends before_gap_s earlier
+    y = _ring("glass", [900.0, 2100.0, 3300.0], [1.0, 0.8, 0.6], 0.1, 0.8)
+    late = 0.1 + 0.015
+    assert len(mode_decays(y, SR, late, 0.8)) == 3
+    assert mode_decays(y, SR, late, 0.8, before_gap_s=0.0) == []  # compared with its own ring: nothing new

@@ -54,9 +54,11 @@ def _spectra_db(y: np.ndarray, n_fft: int, hop: int) -> np.ndarray | None:
 
 def mode_decays(y: np.ndarray, sr: int, onset_s: float, end_s: float, *, n_fft: int = 1024, hop: int = 128,
                 max_modes: int = 25, dynamic_range_db: float = 45.0, new_db: float = 10.0,
-                min_hz: float = 80.0, fall_db: float = 30.0) -> list[ModeDecay]:
+                min_hz: float = 80.0, fall_db: float = 30.0, before_gap_s: float = 0.025) -> list[ModeDecay]:
     """The decaying modes of the sound between ``onset_s`` and ``end_s`` (e.g. the next onset): at
-    most ``max_modes``, loudest first. Fewer than 4 analysis windows in the segment: none."""
+    most ``max_modes``, loudest first. Fewer than 4 analysis windows in the segment: none. "Before the
+    onset" is the window ending ``before_gap_s`` earlier: a detected onset lags the impact by a few
+    milliseconds, and the window just before it would already hold the new ring."""
     y = np.asarray(y, dtype=np.float64)
     if y.ndim != 1 or not isinstance(sr, int | np.integer) or sr <= 0:
         raise ParameterError("mode_decays needs a mono signal and a positive integer sample rate")
@@ -67,7 +69,7 @@ def mode_decays(y: np.ndarray, sr: int, onset_s: float, end_s: float, *, n_fft: 
     if spectra is None or len(spectra) < 4:
         return []
     first = spectra[1]  # window 0 holds the attack; window 1 lies on the ring
-    lead = start - 64  # just before the onset: what was already ringing
+    lead = start - max(64, int(before_gap_s * sr))  # before the onset: what was already ringing
     before = _spectra_db(y[lead - n_fft:lead], n_fft, hop) if lead >= n_fft else None
     before = before[-1] if before is not None else np.full_like(first, -np.inf)
     freqs = np.fft.rfftfreq(n_fft, 1 / sr)
