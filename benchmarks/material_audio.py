@@ -22,7 +22,8 @@ beside it.
 Part 3, on the same objects, needs no training: :mod:`mov3d.acoustics.damping` reads each mode's
 decay rate after the object's 5 strongest impacts that leave time to hear a ring (each segment ending
 at the next audible impact of any object in the scene, at most 0.5 s; audible: 2% of the scene's
-strongest) and names the material whose Rayleigh curve fits them best. An object where fewer than 3
+strongest; the times are exact, so a peak is compared with the spectrum just before the impact) and
+names the material whose Rayleigh curve fits them best. An object where fewer than 3
 modes are found counts as wrong (its share is reported). ``--skip-scenes`` leaves out the first scenes
 (those its settings were chosen on).
 """
@@ -124,7 +125,10 @@ def dataset_features(root: Path, n_impacts: int, max_scenes: int, skip_scenes: i
             strongest = [i["time_s"] for i in sorted(mine, key=lambda i: -i["impulse_ns"])]
             own = sorted(i["time_s"] for i in mine)
             for key, y, onsets in (("physics_source", source, own), ("physics_mix", mix, every)):
-                found = classify_material(impact_decays(y, sr, strongest, all_onsets_s=onsets), OBJECT_MATERIALS)
+                # exact impact times: compare with the spectrum just before them (no allowance for a late
+                # detected onset, which mov3d reconstruct makes)
+                decays = impact_decays(y, sr, strongest, all_onsets_s=onsets, before_gap_s=0.0)
+                found = classify_material(decays, OBJECT_MATERIALS)
                 out[key].append(MATERIAL_NAMES.index(found) if found else -1)
             out["mix"].append(fm)
             out["source"].append(fs)
