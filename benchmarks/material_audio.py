@@ -94,16 +94,15 @@ def impact_features(y: np.ndarray, sr: int, times_s: list[float], filters: np.nd
 def dataset_features(root: Path, n_impacts: int, max_scenes: int, skip_scenes: int = 0) -> dict:
     from tqdm import tqdm
 
+    from mov3d.acoustics.damping import classify_material, impact_decays
     from mov3d.acoustics.materials import MATERIAL_NAMES
     from mov3d.acoustics.spectrogram import mel_filters
     from mov3d.acoustics.wav import read_wav, source_file
     from mov3d.datasets.torch_data import _manifest, _samples, read_meta
+    from mov3d.scenes.sample import OBJECT_MATERIALS
 
     manifest = _manifest(root, "scenes")
     names = _samples(root, manifest, None)[: max_scenes or None][skip_scenes:]
-    from mov3d.acoustics.damping import classify_material, impact_decays
-    from mov3d.scenes.sample import OBJECT_MATERIALS
-
     out = {"mix": [], "source": [], "material": [], "split": [], "physics_source": [], "physics_mix": []}
     filters = None
     for name in tqdm(names, desc="impact features", leave=False):
@@ -184,31 +183,30 @@ def run(argv: list[str]) -> dict:
     figures["majority_class_accuracy"] = round(float((truth == counts.argmax()).mean()), 3)
     figures["chance"] = round(1 / len(OBJECT_MATERIALS), 3)
     for kind in ("source", "mix"):
-        accs, confusion = [], np.zeros((len(MATERIAL_NAMES),) * 2, int)
-        for seed in range(args.seeds):
-            pred = mlp_accuracy(f[kind], f["material"], train, seed)
-            accs.append(float((pred == truth).mean()))
-            np.add.at(confusion, (truth, pred), 1)
-        used = [MATERIAL_NAMES.index(m) for m in OBJECT_MATERIALS]
-        recall = {MATERIAL_NAMES[i]: round(float(confusion[i, i] / max(confusion[i].sum(), 1)), 2) for i in used}
+        preds = [mlp_accuracy(f[kind], f["material"], train, seed) for seed in range(args.seeds)]
+        accs = [float((pred == truth).mean()) for pred in preds]
         figures[kind] = {"accuracy_mean": round(float(np.mean(accs)), 3), "accuracy_seeds": [round(a, 3) for a in accs],
-                         "per_material": recall,
-                         "confusion_rows_true_cols_predicted": {MATERIAL_NAMES[i]: confusion[i, used].tolist()
-                                                                for i in used}}
+                         **_per_material(np.tile(truth, args.seeds), np.concatenate(preds))}
     for kind in ("physics_source", "physics_mix"):
         pred = f[kind][~train]
-        confusion = np.zeros((len(MATERIAL_NAMES),) * 2, int)
-        decided = pred >= 0
-        np.add.at(confusion, (truth[decided], pred[decided]), 1)
-        used = [MATERIAL_NAMES.index(m) for m in OBJECT_MATERIALS]
         figures[kind] = {"accuracy": round(float((pred == truth).mean()), 3),
-                         "undecided_fraction": round(float((~decided).mean()), 3),
-                         "per_material": {MATERIAL_NAMES[i]: round(float(((pred == i) & (truth == i)).sum()
-                                                                         / max((truth == i).sum(), 1)), 2)
-                                          for i in used},
-                         "confusion_rows_true_cols_predicted": {MATERIAL_NAMES[i]: confusion[i, used].tolist()
-                                                                for i in used}}
+                         "undecided_fraction": round(float((pred < 0).mean()), 3), **_per_material(truth, pred)}
     return figures
+
+
+def _per_material(truth: np.ndarray, pred: np.ndarray) -> dict:
+    """Recall per object material (an undecided prediction, -1, counts as wrong) and the confusion
+    matrix of the decided predictions."""
+    from mov3d.acoustics.materials import MATERIAL_NAMES
+    from mov3d.scenes.sample import OBJECT_MATERIALS
+
+    used = [MATERIAL_NAMES.index(m) for m in OBJECT_MATERIALS]
+    decided = pred >= 0
+    confusion = np.zeros((len(MATERIAL_NAMES),) * 2, int)
+    np.add.at(confusion, (truth[decided], pred[decided]), 1)
+    return {"per_material": {MATERIAL_NAMES[i]: round(float(confusion[i, i] / max((truth == i).sum(), 1)), 2)
+                             for i in used},
+            "confusion_rows_true_cols_predicted": {MATERIAL_NAMES[i]: confusion[i, used].tolist() for i in used}}
 
 
 if __name__ == "__main__":
