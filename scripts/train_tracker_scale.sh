@@ -18,6 +18,19 @@ mkdir -p "$runs"
 # (b): the same 40-shape bank, other looks; made once (resumable like every synth)
 $mov3d synth scenes --n 40 --out "$engine/unlike" --seed 77 --floor-images held-out --camera-motion random \
   --bank "$engine/bank40" --protocol seen-shape --workers 2 --quiet
+# table SET OUT ARGS...: the tracking benchmark on (a) 30 random-look val/test scenes of the seen set and its
+# silent videos, or (b) the unlike set; skipped once OUT exists
+table() {
+  local set=$1 out=$2
+  shift 2
+  [ -f "$out" ] && return
+  if [ "$set" = a ]; then
+    .venv/bin/python -m benchmarks tracking --data "$engine/seen" --splits val,test --max-scenes 30 --still "$@" \
+      > "$out"
+  else
+    .venv/bin/python -m benchmarks tracking --data "$engine/unlike" --splits train,val,test "$@" > "$out"
+  fi
+}
 declare -A grid=(
   [det-w16]="--width 16 --epochs 5 --frame-step 3"
   [det-w24]="--width 24 --epochs 5 --frame-step 3"
@@ -25,22 +38,12 @@ declare -A grid=(
 for name in ${ONLY:-${!grid[@]}}; do
   # shellcheck disable=SC2086
   $mov3d train-tracker --data "$engine/seen" --out "$runs/$name" ${grid[$name]} --quiet
-  w="$runs/$name/detector.pt"
-  [ -f "$runs/$name/tracking-a.json" ] || .venv/bin/python -m benchmarks tracking --data "$engine/seen" \
-    --splits val,test --max-scenes 30 --trackers avot,fused --weights "$w" --still > "$runs/$name/tracking-a.json"
-  [ -f "$runs/$name/tracking-b.json" ] || .venv/bin/python -m benchmarks tracking --data "$engine/unlike" \
-    --splits train,val,test --trackers avot,fused --weights "$w" > "$runs/$name/tracking-b.json"
+  for set in a b; do
+    table "$set" "$runs/$name/tracking-$set.json" --trackers avot,fused --weights "$runs/$name/detector.pt"
+  done
 done
 # the shipped detector and the baselines, on the same scenes
 [ "${SHIPPED:-1}" = 1 ] || exit 0
 for set in a b; do
-  out="$runs/shipped-tracking-$set.json"
-  [ -f "$out" ] && continue
-  if [ "$set" = a ]; then
-    .venv/bin/python -m benchmarks tracking --data "$engine/seen" --splits val,test --max-scenes 30 \
-      --trackers gt,avot,motion,fused --still > "$out"
-  else
-    .venv/bin/python -m benchmarks tracking --data "$engine/unlike" --splits train,val,test \
-      --trackers gt,avot,motion,fused > "$out"
-  fi
+  table "$set" "$runs/shipped-tracking-$set.json" --trackers gt,avot,motion,fused
 done
