@@ -19,17 +19,18 @@ mkdir -p "$runs"
 $mov3d synth scenes --n 40 --out "$engine/unlike" --seed 77 --floor-images held-out --camera-motion random \
   --bank "$engine/bank40" --protocol seen-shape --workers 2 --quiet
 # table SET OUT ARGS...: the tracking benchmark on (a) 30 random-look val/test scenes of the seen set and its
-# silent videos, or (b) the unlike set; skipped once OUT exists
+# silent videos, or (b) the unlike set; skipped once OUT exists (written whole: a failed run leaves none)
 table() {
   local set=$1 out=$2
   shift 2
   [ -f "$out" ] && return
   if [ "$set" = a ]; then
     .venv/bin/python -m benchmarks tracking --data "$engine/seen" --splits val,test --max-scenes 30 --still "$@" \
-      > "$out"
+      > "$out.tmp"
   else
-    .venv/bin/python -m benchmarks tracking --data "$engine/unlike" --splits train,val,test "$@" > "$out"
+    .venv/bin/python -m benchmarks tracking --data "$engine/unlike" --splits train,val,test "$@" > "$out.tmp"
   fi
+  mv "$out.tmp" "$out"
 }
 declare -A grid=(
   [det-w16]="--width 16 --epochs 5 --frame-step 3"
