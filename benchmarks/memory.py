@@ -1,6 +1,6 @@
 """Peak memory (resident set size) of the long jobs, each in a fresh process: one training epoch at
 batch 32 over a scene dataset (preprocessed inputs read through the in-memory cache of
-``SceneDataset.cache_samples`` samples), a full pass of the dataset's preprocessing, and one
+``SceneDataset.cache_bytes``, 3 GiB by default), a full pass of the dataset's preprocessing, and one
 generation worker making scenes from a bank. Baseline: the same interpreter after importing mov3d,
 torch and numpy and doing nothing (``idle``), so the ratios say what each job adds.
 

@@ -5,6 +5,9 @@
 # subsets of the training scenes) and seeds. Each run is resumable (rerun this script); RUNS/*/eval holds
 # `mov3d eval` of each finished run, RUNS/baselines.json the trivial baselines.
 # Usage: [ENGINE=DIR] [RUNS=DIR] [ONLY="name ..."] bash scripts/train_scale.sh
+# Two runs at once, one per core (~13 min per 8,000-window epoch of the tiny model each):
+#   OMP_NUM_THREADS=1 ONLY=seen-tiny-e2e-s0 bash scripts/train_scale.sh &
+#   OMP_NUM_THREADS=1 ONLY=seen-tiny-e2e-v-s0 bash scripts/train_scale.sh &
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh > /dev/null
@@ -14,15 +17,20 @@ mov3d=.venv/bin/mov3d
 mkdir -p "$runs"
 data="$engine/seen"
 common=(--data "$data" --window 10 --max-items 8000 --val-items 2000 --quiet)
-[ -f "$runs/baselines.json" ] || .venv/bin/python -m mov3d.evaluate.baselines "$data" > "$runs/baselines.json"
+# every scene decoded into the training cache once, on both cores (checks only, when it is already there)
+.venv/bin/python -m mov3d.datasets.preprocess "$data" --workers "${WORKERS:-2}" --quiet
+if [ ! -f "$runs/baselines.json" ]; then  # written whole or not at all (two runs may start at once)
+  .venv/bin/python -m mov3d.evaluate.baselines "$data" > "$runs/baselines.json.$$"
+  mv "$runs/baselines.json.$$" "$runs/baselines.json"
+fi
 declare -A grid=(
   [seen-tiny-staged-s0]="--preset tiny --epochs 1 3 3 --seed 0"
-  [seen-tiny-e2e-s0]="--preset tiny --epochs 0 0 4 --seed 0"
-  [seen-tiny-e2e-s1]="--preset tiny --epochs 0 0 4 --seed 1"
-  [seen-tiny-e2e-v-s0]="--preset tiny --epochs 0 0 4 --seed 0 --variant v"
-  [seen-tiny-e2e-400-s0]="--preset tiny --epochs 0 0 4 --seed 0 --max-samples 400"
-  [seen-tiny-e2e-800-s0]="--preset tiny --epochs 0 0 4 --seed 0 --max-samples 800"
-  [seen-3dmov-e2e-s0]="--preset 3d-mov --epochs 0 0 4 --seed 0"
+  [seen-tiny-e2e-s0]="--preset tiny --epochs 0 0 9 --seed 0"
+  [seen-tiny-e2e-s1]="--preset tiny --epochs 0 0 9 --seed 1"
+  [seen-tiny-e2e-v-s0]="--preset tiny --epochs 0 0 9 --seed 0 --variant v"
+  [seen-tiny-e2e-400-s0]="--preset tiny --epochs 0 0 9 --seed 0 --max-samples 400"
+  [seen-tiny-e2e-800-s0]="--preset tiny --epochs 0 0 9 --seed 0 --max-samples 800"
+  [seen-3dmov-e2e-s0]="--preset 3d-mov --epochs 0 0 9 --seed 0"
 )
 for name in ${ONLY:-${!grid[@]}}; do
   # shellcheck disable=SC2086

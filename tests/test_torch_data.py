@@ -114,3 +114,69 @@ def test_a_bad_meta_is_one_clear_error(scene_root, tmp_path):
     (copy / "meta.json").mkdir()  # a folder where the file should be
     with pytest.raises(MovError, match="not found"):
         read_meta(copy)
+
+
+def test_epoch_spread_meets_other_items_each_epoch():
+    from mov3d.datasets.build import EpochSpread
+
+    data = list(range(1000))
+    sub = EpochSpread(data, 100, seed=3)
+    met, first = set(), None
+    for epoch in range(10):
+        sub.set_epoch(2, epoch)
+        picks = [sub[i] for i in range(len(sub))]
+        assert len(sub) == 100 and sorted(set(p // 10 for p in picks)) == list(range(100))  # one per run of 10
+        first = first or picks
+        met |= set(picks)
+    assert len(met) >= 850  # ten epochs of a tenth meet nearly all (the same subset again would meet 100)
+    sub.set_epoch(2, 0)
+    assert [sub[i] for i in range(100)] == first  # reproducible: a resumed run draws the same items
+    sub.set_epoch(3, 0)
+    assert [sub[i] for i in range(100)] != first  # another stage, another start
+    with pytest.raises(MovError, match="max_items"):
+        EpochSpread(data, 0)
+
+
+def test_training_cut_changes_by_epoch_validation_cut_does_not(scene_root):
+    from mov3d.datasets.build import EpochSpread, build_dataset
+    from mov3d.train.trainer import set_epoch
+
+    train = build_dataset(scene_root, "train", window=4, max_items=5)
+    fixed = build_dataset(scene_root, "train", window=4, max_items=5, augment=False)
+    assert isinstance(train, EpochSpread) and not isinstance(fixed, EpochSpread) and len(fixed) == 5
+    picks = set()
+    for epoch in range(4):
+        set_epoch(train, 1, epoch)
+        assert train.dataset.epoch_key == (1, epoch)  # the samples' augmentation is keyed too
+        picks.add(tuple(train.indices))
+    assert len(picks) > 1
+
+
+def test_memory_cache_is_bounded_by_bytes(scene_root):
+    data = SceneDataset(scene_root, "train", window=4)
+    names = sorted({name for name, *_ in data.items})
+    one = sum(a.nbytes for a in scene_arrays(scene_root / names[0]).values())
+    data.cache_bytes = one  # room for about one sample
+    for i in range(len(data)):
+        data[i]
+        assert data._cached_bytes <= max(one, max(sum(a.nbytes for a in v.values()) for v in data._cache.values()))
+        assert data._cached_bytes == sum(sum(a.nbytes for a in v.values()) for v in data._cache.values())
+    assert len(data._cache) == 1 < len(names)
+
+
+def test_preprocess_dataset_fills_the_cache(scene_root, tmp_path):
+    import shutil
+
+    from mov3d.datasets.preprocess import main, preprocess_dataset
+
+    root = tmp_path / "copy"
+    shutil.copytree(scene_root, root, ignore=shutil.ignore_patterns(".preprocess"))
+    assert preprocess_dataset(root, workers=2, progress=False) == 2
+    for sample in root.glob("scene_*"):
+        (sample / "video.mp4").unlink()  # every sample is now read from the cache alone
+    assert len(SceneDataset(root, "train", window=4)[0]["frames"]) == 4
+    assert main([str(root), "--quiet"]) == 0
+    with pytest.raises(MovError, match="workers"):
+        preprocess_dataset(root, workers=0)
+    with pytest.raises(SystemExit):
+        main([str(tmp_path / "missing"), "--quiet"])

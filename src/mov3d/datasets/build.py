@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from mov3d.datasets.inputs import InputSpec
-from mov3d.errors import MovError
+from mov3d.errors import MovError, ParameterError
 
 
 def build_dataset(root: str | os.PathLike, split: str, *, window: int, views: int = 1, augment: bool | None = None,
@@ -17,7 +17,9 @@ def build_dataset(root: str | os.PathLike, split: str, *, window: int, views: in
                   max_samples: int = 0):
     """A :class:`~mov3d.datasets.torch_data.SceneDataset` (``window`` frames per item) or
     :class:`~mov3d.datasets.torch_data.SingleViewDataset` (``views`` views per item) over ``root``'s
-    ``split``, cut to ``max_items`` spread evenly over it (0: all).
+    ``split``, cut to ``max_items`` spread evenly over it (0: all). When augmenting (the training
+    split), the cut is an :class:`EpochSpread`: each epoch draws other items, so that the epochs of a
+    run together see the whole split instead of the same ``max_items`` again and again.
 
     Args:
         augment: random crop jitter and view choice; default: on for the training split only.
@@ -45,7 +47,41 @@ def build_dataset(root: str | os.PathLike, split: str, *, window: int, views: in
         if not required and "no finished samples" in str(exc):
             return None
         raise
+    if augment and max_items and len(data) > max_items:
+        return EpochSpread(data, max_items, seed)
     return spread(data, max_items)
+
+
+class EpochSpread:
+    """``max_items`` items of ``data`` spread evenly over it, other ones each epoch.
+
+    The items are cut into ``max_items`` equal runs of consecutive indices (consecutive items are
+    windows of the same scene or views of the same shape) and one item is taken from each run, at
+    the same offset into every run. The offsets of successive epochs (the key's last number) step by
+    the golden ratio from a start drawn from ``seed`` and the key's other numbers (the stage): a
+    low-discrepancy sequence, so that ``len(data) / max_items`` epochs meet nearly every item once
+    (random offsets would meet only ~63% of them). The subset is as spread out as :func:`spread`'s,
+    reproducible, and a resumed run draws what an uninterrupted one draws.
+    """
+
+    def __init__(self, data, max_items: int, seed: int = 0):
+        if not isinstance(max_items, int) or max_items < 1:
+            raise ParameterError(f"max_items must be a positive integer, got {max_items!r}")
+        self.dataset, self.max_items, self.seed = data, min(max_items, len(data)), seed
+        self.indices: list[int] = []
+        self.set_epoch(0)
+
+    def set_epoch(self, *key: int) -> None:
+        *stage, epoch = key
+        offset = (np.random.default_rng([self.seed, 7919, *stage]).random() + epoch * 0.6180339887498949) % 1.0
+        picks = np.floor((np.arange(self.max_items) + offset) * (len(self.dataset) / self.max_items)).astype(int)
+        self.indices = np.minimum(picks, len(self.dataset) - 1).tolist()
+
+    def __len__(self) -> int:
+        return self.max_items
+
+    def __getitem__(self, index: int):
+        return self.dataset[self.indices[index]]
 
 
 def spread(data, max_items: int):

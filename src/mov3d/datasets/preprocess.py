@@ -126,3 +126,65 @@ def scene_arrays(sample: Path, cache_root: Path | None = None, spec: InputSpec |
                 "materials": np.array(materials, np.int64)}
 
     return cached_arrays(sample, {"kind": "scene", "inputs": spec.to_dict()}, cache_root, build)
+
+
+def _scene_job(args: tuple[str, dict]) -> str:
+    sample, spec = args
+    scene_arrays(Path(sample), spec=InputSpec.from_dict(spec))
+    return sample
+
+
+def preprocess_dataset(root: str | Path, spec: InputSpec | None = None, *, workers: int = 1,
+                       progress: bool = True) -> int:
+    """Fill the cache of every finished sample of a scene dataset (all splits) with ``workers``
+    processes, so that training starts with every sample decoded; returns the number of samples.
+    Samples already cached are only checked (their cache file opened)."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    from mov3d.datasets.torch_data import _manifest, _samples
+    from tqdm import tqdm
+
+    root, spec = Path(root), spec or InputSpec()
+    if not isinstance(workers, int) or workers < 1:
+        raise MovError(f"workers must be a positive integer, got {workers!r}")
+    names = _samples(root, _manifest(root, "scenes"), None)
+    jobs = [(str(root / n), spec.to_dict()) for n in names]
+    with tqdm(total=len(jobs), desc="preprocess", unit="scene", disable=not progress) as bar:
+        if workers == 1:
+            for job in jobs:
+                _scene_job(job)
+                bar.update(1)
+        else:
+            # spawn, as synth does: a fork of a process that has started torch's or OpenMP's threads can hang
+            with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+                for _ in pool.map(_scene_job, jobs, chunksize=4):
+                    bar.update(1)
+    return len(jobs)
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m mov3d.datasets.preprocess",
+                                     description="Decode every scene of a dataset into the training cache "
+                                                 "(ROOT/.preprocess/KEY/), in parallel, before training.")
+    parser.add_argument("root", help="a scene dataset folder (mov3d synth scenes)")
+    parser.add_argument("--workers", type=int, default=1, help="processes (default: 1)")
+    parser.add_argument("--inputs", nargs="+", default=[], metavar="KEY=VALUE",
+                        help="input spec fields other than the defaults, as for mov3d train --inputs")
+    parser.add_argument("--quiet", action="store_true")
+    args = parser.parse_args(argv)
+    from mov3d.cli import _key_value
+
+    try:
+        spec = InputSpec.from_dict(dict(_key_value(item) for item in args.inputs))
+        n = preprocess_dataset(args.root, spec, workers=args.workers, progress=not args.quiet)
+    except MovError as exc:
+        parser.exit(2, f"error: {exc}\n")
+    print(f"{n} samples cached under {Path(args.root) / '.preprocess'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

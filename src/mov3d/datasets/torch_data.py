@@ -97,6 +97,13 @@ def read_meta(sample: str | Path, kind: str | None = None) -> dict:
     return meta
 
 
+CACHE_BYTES = 3 << 30
+"""Decoded scene samples a :class:`SceneDataset` keeps in memory (bytes; least recently used out): a 3 s
+object is ~1 MB, so 3 GiB holds the ~1,600 training scenes of a 2,000-scene set, read from disk once
+rather than once per epoch (with 256 samples, as before, an epoch over 1,100 scenes missed ~80% of its
+reads, and a miss costs ~20 ms of decompression: more than the tiny model's step)."""
+
+
 def _manifest(root: Path, kind: str) -> dict:
     manifest = read_manifest(root)
     if manifest.get("kind") != kind:
@@ -138,7 +145,7 @@ class SceneDataset:
         self.manifest = _manifest(self.root, "scenes")
         self.window, self.strides, self.augment, self.seed = window, strides, augment, seed
         self.epoch_key: tuple[int, ...] = (0,)
-        self.cache_samples = 256  # preprocessed samples kept in memory (~1 MB each at 2 s, 3 objects)
+        self.cache_bytes = CACHE_BYTES  # preprocessed samples kept in memory, least recently used out
         self.items: list[tuple[str, int, int, int]] = []  # (sample, object, start, stride)
         self.categories: dict[tuple[str, int], str] = {}
         self.visible: dict[tuple[str, int], np.ndarray] = {}
@@ -155,6 +162,7 @@ class SceneDataset:
                         if visible[start:start + span:stride].mean() >= 0.5:  # mostly in view
                             self.items.append((name, k, start, stride))
         self._cache: dict[str, dict] = {}
+        self._cached_bytes = 0
 
     def __len__(self) -> int:
         return len(self.items)
@@ -167,9 +175,12 @@ class SceneDataset:
         from mov3d.datasets.preprocess import scene_arrays
 
         if name not in self._cache:
-            if len(self._cache) >= self.cache_samples:  # least recently used out
-                self._cache.pop(next(iter(self._cache)))
-            self._cache[name] = scene_arrays(self.root / name, spec=self.spec)
+            arrays = scene_arrays(self.root / name, spec=self.spec)
+            size = sum(a.nbytes for a in arrays.values())
+            while self._cache and self._cached_bytes + size > self.cache_bytes:  # least recently used out
+                self._cached_bytes -= sum(a.nbytes for a in self._cache.pop(next(iter(self._cache))).values())
+            self._cache[name] = arrays
+            self._cached_bytes += size
         else:
             self._cache[name] = self._cache.pop(name)  # most recently used last
         return self._cache[name]

@@ -134,6 +134,20 @@ def _training_set(config: TrainConfig):
     return torch.utils.data.ConcatDataset(parts)
 
 
+def set_epoch(data, *key: int) -> None:
+    """Key the draws of the coming epoch in ``data`` and every dataset it wraps (a subset, a
+    concatenation, an :class:`~mov3d.datasets.build.EpochSpread`, the samples' augmentation)."""
+    import torch
+
+    if hasattr(data, "set_epoch"):
+        data.set_epoch(*key)
+    if isinstance(data, torch.utils.data.ConcatDataset):
+        for part in data.datasets:
+            set_epoch(part, *key)
+    elif hasattr(data, "dataset"):  # torch's Subset, EpochSpread
+        set_epoch(data.dataset, *key)
+
+
 def model_args(config: TrainConfig, res: int) -> dict:
     """The constructor arguments of ``config``'s model for ``res``³ voxels."""
     from mov3d.acoustics.materials import MATERIAL_NAMES
@@ -220,10 +234,7 @@ class Trainer:
     def _loader(self, data, stage: int, epoch: int, shuffle: bool):
         import torch
 
-        base = data.dataset if isinstance(data, torch.utils.data.Subset) else data
-        for part in base.datasets if isinstance(base, torch.utils.data.ConcatDataset) else [base]:
-            if hasattr(part, "set_epoch"):
-                part.set_epoch(stage, epoch)
+        set_epoch(data, stage, epoch)
 
         generator = torch.Generator().manual_seed(self.config.seed * 1000 + stage * 100 + epoch)
         if self.dist.world > 1:
