@@ -6,7 +6,7 @@ accuracy on scenes with 2-3 objects; frames per second of each tracker against t
 frame rate (real-time factor), measured in the same run.
 
     python -m benchmarks tracking --data SCENES [--splits val,test] [--weights W --weights-noaudio W2]
-        [--trackers gt,avot,fused,motion] [--max-scenes N] [--still]
+        [--trackers gt,avot,fused,motion] [--max-scenes N] [--still] [--associator fill_gaps=0]
 
 ``--still`` adds the videos where nothing sounds, made from the first scene's first frame: the frame held
 for 3 s (nothing moves), and the same with a textured square sliding across it (only a distractor
@@ -54,7 +54,12 @@ def run(argv: list[str]) -> dict:
     parser.add_argument("--trackers", default="gt,avot,avot-noaudio,opencv")
     parser.add_argument("--max-scenes", type=int, default=0)
     parser.add_argument("--still", action="store_true", help="also the still and distractor-only videos")
+    parser.add_argument("--associator", nargs="+", default=[], metavar="KEY=VALUE",
+                        help="Associator options other than the defaults, e.g. fill_gaps=0 (the ablation)")
     args = parser.parse_args(argv)
+    from mov3d.cli import _key_value
+
+    options = dict(_key_value(item) for item in args.associator) or None
     root = Path(args.data)
     manifest = read_manifest(root)
     names = [n for n, s in sorted(manifest["splits"].items()) if s in args.splits.split(",")
@@ -84,7 +89,7 @@ def run(argv: list[str]) -> dict:
         onset_times = detect_onsets(y, 44100) if y is not None else np.zeros(0)
         for tracker in trackers:
             clock = time.perf_counter()
-            hyp = track_video(video, tracker, weights=weights[tracker])
+            hyp = track_video(video, tracker, weights=weights[tracker], associator_options=options)
             seconds[tracker] += time.perf_counter() - clock
             for key in keys:
                 groups[tracker][key] = accumulate(gt, hyp, groups[tracker].get(key) or mm.MOTAccumulator(
@@ -138,7 +143,7 @@ def _silent_videos(video: Path, trackers: list[str], weights: dict) -> dict:
             path = Path(tmp) / f"{kind.replace(' ', '_')}.mp4"
             write_video(path, frames, 30, audio=np.zeros(3 * 44100, np.float32))
             for tracker in trackers:
-                tracks = track_video(path, tracker, weights=weights[tracker])
+                tracks = track_video(path, tracker, weights=weights[tracker], associator_options=options)
                 result.setdefault(kind, {})[tracker] = {"tracks": len(tracks.tracks),
                                                         "boxes": sum(len(t) for t in tracks.tracks)}
     return result

@@ -62,12 +62,13 @@ def _frame(boxes_colours, size=(120, 160)):
     return img
 
 
-def test_association_keeps_identities_through_a_crossing_and_an_occlusion():
+@pytest.mark.parametrize("fill", [15, 0])
+def test_association_keeps_identities_through_a_crossing_and_an_occlusion(fill):
     # Two objects cross; the red one is missed for 4 frames (occluded) and must come back as itself.
     n = 30
     red = [[10 + 4 * f, 40, 30 + 4 * f, 60] for f in range(n)]
     blue = [[130 - 4 * f, 44, 150 - 4 * f, 64] for f in range(n)]
-    assoc = Associator()
+    assoc = Associator(fill_gaps=fill)
     for f in range(n):
         dets = [(blue[f], (0, 0, 255))] + ([] if 12 <= f < 16 else [(red[f], (255, 0, 0))])
         img = _frame(dets)
@@ -77,9 +78,39 @@ def test_association_keeps_identities_through_a_crossing_and_an_occlusion():
     assert len(tracks) == 2
     by_start = {round(t.boxes[0][0]): t for t in tracks}
     red_track, blue_track = by_start[10], by_start[130]
-    assert len(blue_track) == n and len(red_track) == n - 4
+    assert len(blue_track) == n and len(red_track) == (n if fill else n - 4)
     assert all(t.boxes[i][0] < 100 for t in (red_track,) for i in range(5))
     assert red_track.box_at(20)[0] == red[20][0]  # re-identified after the gap
+    if fill:  # the gap filled on the line it moves along: exactly where the object was
+        assert red_track.frames == list(range(n))
+        np.testing.assert_allclose([red_track.box_at(f) for f in range(12, 16)], red[12:16], atol=1e-9)
+    else:
+        assert red_track.box_at(13) is None
+
+
+def test_fill_gaps_interpolates_short_gaps_only():
+    from mov3d.tracking.associate import fill_gaps
+
+    t = Track(1)
+    for f, box, score in ((0, [0, 0, 10, 10], 0.9), (1, [2, 0, 12, 10], 0.8), (4, [8, 6, 20, 16], 0.7),
+                          (30, [0, 0, 5, 5], 0.9)):
+        t.add(f, box, score)
+    fill_gaps(t, 15)
+    assert t.frames == [0, 1, 2, 3, 4, 30]  # the 25-frame gap stays empty
+    # hand-worked: a third and two thirds of the way from [2, 0, 12, 10] to [8, 6, 20, 16]
+    np.testing.assert_allclose(t.box_at(2), [4, 2, 14.666666666666666, 12], atol=1e-12)
+    np.testing.assert_allclose(t.box_at(3), [6, 4, 17.333333333333332, 14], atol=1e-12)
+    assert t.scores == [0.9, 0.8, 0.7, 0.7, 0.7, 0.9]
+    with pytest.raises(MovError, match="fill_gaps"):
+        Associator(fill_gaps=-1)
+
+
+def test_finish_drops_short_tracks_before_filling():
+    assoc = Associator(min_hits=1, fill_gaps=15)
+    for f in (0, 10):  # matched twice, 10 frames apart: 11 frames once filled
+        assoc.update(f, [[0, 0, 10, 10]], [0.9], [np.ones(1)])
+    assert [len(t) for t in assoc.finish(min_frames=3)] == [] and assoc.n_short == 1
+    assert [len(t) for t in assoc.finish(min_frames=2)] == [11] and assoc.n_short == 0
 
 
 def test_clear_mot_perfect_and_swapped():

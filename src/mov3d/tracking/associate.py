@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mov3d.errors import ParameterError
 from mov3d.tracking.boxes import iou_matrix
 from mov3d.tracking.tracks import Track
 
@@ -58,13 +59,25 @@ class Associator:
         reid_distance: a missed track may be matched with no overlap when the detection's centre is
             within this many box diagonals of the predicted centre (and appearance agrees).
         birth_score: the least detection score that starts a track.
+        fill_gaps: in :meth:`finish`, a track's frames without a match between two matched ones (a
+            gap of at most this many frames: the detector missed the object, or it was occluded)
+            get the box linearly interpolated between the two, with the lower of their scores
+            (0, the default: leave gaps empty). Offline, like the interpolation of MOT benchmarks'
+            trackers. Off by default because it did not pay here: with ``fill_gaps=15`` the fused
+            tracker on 30 random-look scenes lost 49 fewer object-frames but made 78 more false
+            positives (MOTA 0.514 -> 0.508; ``python -m benchmarks tracking ... --associator
+            fill_gaps=15``): the misses are objects the detector never sees, not gaps in tracks.
     """
 
     def __init__(self, *, min_hits: int = 2, max_age: int = 15, iou_weight: float = 0.6, max_cost: float = 0.75,
-                 reid_distance: float = 1.0, birth_score: float = 0.6, max_appearance: float = 0.35):
+                 reid_distance: float = 1.0, birth_score: float = 0.6, max_appearance: float = 0.35,
+                 fill_gaps: int = 0):
         self.min_hits, self.max_age, self.iou_weight = min_hits, max_age, iou_weight
         self.max_cost, self.reid_distance, self.birth_score = max_cost, reid_distance, birth_score
         self.max_appearance = max_appearance
+        if not isinstance(fill_gaps, int) or fill_gaps < 0:
+            raise ParameterError(f"fill_gaps must be a count of frames >= 0, got {fill_gaps!r}")
+        self.fill_gaps = fill_gaps
         self.live: list[_State] = []
         self.done: list[_State] = []
         self.next_id = 1
@@ -139,12 +152,40 @@ class Associator:
         s.confirmed = s.confirmed or s.hits >= self.min_hits
         s.track.add(frame, box, score)
 
-    def finish(self) -> list[Track]:
+    def finish(self, min_frames: int = 1) -> list[Track]:
+        """The confirmed tracks, ids 1.. in order of appearance; those matched in fewer than
+        ``min_frames`` frames are dropped (counted in ``self.n_short``) before gaps are filled."""
         tracks = [s.track for s in self.done + [s for s in self.live if s.confirmed]]
+        kept = [t for t in tracks if len(t) >= min_frames]
+        self.n_short = len(tracks) - len(kept)
+        tracks = kept
+        if self.fill_gaps:
+            tracks = [fill_gaps(t, self.fill_gaps) for t in tracks]
         tracks.sort(key=lambda t: (t.frames[0], t.id))
         for new_id, t in enumerate(tracks, 1):  # ids 1.. in order of appearance
             t.id = new_id
         return tracks
+
+
+def fill_gaps(track: Track, max_gap: int) -> Track:
+    """``track`` with every gap of 1..``max_gap`` frames between two of its frames filled by boxes
+    linearly interpolated between theirs (score: the lower of the two); longer gaps stay empty."""
+    frames, boxes, scores = [], [], []
+    for i, f in enumerate(track.frames):
+        if i:
+            f0, gap = track.frames[i - 1], f - track.frames[i - 1] - 1
+            if 0 < gap <= max_gap:
+                b0, b1 = np.asarray(track.boxes[i - 1]), np.asarray(track.boxes[i])
+                for g in range(1, gap + 1):
+                    w = g / (gap + 1)
+                    frames.append(f0 + g)
+                    boxes.append(((1 - w) * b0 + w * b1).tolist())
+                    scores.append(min(track.scores[i - 1], track.scores[i]))
+        frames.append(f)
+        boxes.append(list(track.boxes[i]))
+        scores.append(track.scores[i])
+    track.frames, track.boxes, track.scores = frames, boxes, scores
+    return track
 
 
 def _unit(v: np.ndarray) -> np.ndarray:

@@ -223,12 +223,9 @@ def _fused(reader, detector, audio, score_threshold, progress, notes, options, *
             assoc.update(frame, boxes, scores, [appearance(rgb, b) for b in boxes], can_birth=can_birth)
     if moving_camera:
         notes.append("the camera moves: the motion cue was dropped (tracks born from the detector's score alone)")
-    found = assoc.finish()
-    kept = [t for t in found if len(t) >= min_frames]  # a track of a few frames is a flicker, not an object
-    for new_id, t in enumerate(kept, 1):
-        t.id = new_id
-    if len(kept) < len(found):
-        notes.append(f"{len(found) - len(kept)} track(s) shorter than {min_frames} frames were dropped")
+    kept = assoc.finish(min_frames=min_frames)  # a track of a few frames is a flicker, not an object
+    if assoc.n_short:
+        notes.append(f"{assoc.n_short} track(s) shorter than {min_frames} frames were dropped")
     tracks = TrackSet(kept, all_times, size, "fused", notes)
     if require_sound and audio is not None:
         tracks = sounding_tracks(tracks, onsets)
