@@ -4,7 +4,9 @@ video), tracked with ``--tracker``, each reconstructed object matched to a true 
 own match), then per matched object: the material named (``material``: the damping fit where it
 decides, else the network), the network's material alone, whether the damping fit decided, and the
 voxel IoU; plus the true objects never reconstructed. Baselines on the same objects: the majority
-material of the scenes' objects, and chance.
+material of the scenes' objects, chance, and for the IoU the best constant shape (the mean of these
+very objects' true voxels at the threshold best for them: an upper bound on any guess that ignores
+the video).
 
     python -m benchmarks reconstruct_quality --data SCENES [--splits val,test] [--max-scenes 20]
 """
@@ -27,6 +29,7 @@ def run(argv: list[str]) -> dict:
     from mov3d.datasets.torch_data import _manifest, _samples
     from mov3d.errors import MovError
     from mov3d.reconstruct import reconstruct
+    from mov3d.shapes.grid import VoxelGrid
     from mov3d.scenes.sample import OBJECT_MATERIALS
 
     parser = argparse.ArgumentParser(prog="python -m benchmarks reconstruct_quality", description=__doc__)
@@ -34,7 +37,7 @@ def run(argv: list[str]) -> dict:
     parser.add_argument("--splits", default="val,test")
     parser.add_argument("--max-scenes", type=int, default=20)
     parser.add_argument("--tracker", default="fused")
-    parser.add_argument("--model", default=None)
+    parser.add_argument("--model", default=None, help="a 3D-MOV checkpoint (default: the shipped model)")
     args = parser.parse_args(argv)
     root = Path(args.data)
     manifest = _manifest(root, "scenes")
@@ -62,14 +65,29 @@ def run(argv: list[str]) -> dict:
                     continue
                 seen.add(obj["ground_truth_object"])
                 sound = obj.get("material_from_sound") or {}
+                voxels = VoxelGrid.load(scene / "voxels" / f"{obj['ground_truth_object']}.npz").occupancy
                 rows.append({"truth": gt["material"], "material": obj.get("material"),
                              "network": obj.get("material_network"), "sound": sound.get("material"),
-                             "iou": gt.get("iou")})
+                             "iou": gt.get("iou"), "voxels": voxels})
             missed += len(meta["objects"]) - len(seen)
             shutil.rmtree(scene / "out", ignore_errors=True)
     truth = [r["truth"] for r in rows]
     majority = Counter(truth).most_common(1)[0][0] if truth else None
     decided = [r for r in rows if r["sound"]]
+
+    best_constant = None
+    if rows:
+        truths = np.stack([r["voxels"] for r in rows]).astype(bool)
+        mean = truths.mean(0)
+
+        def constant_iou(t: float) -> float:
+            guess = mean >= t
+            inter = (truths & guess).sum((1, 2, 3))
+            union = (truths | guess).sum((1, 2, 3))
+            return float(np.mean(inter / np.maximum(union, 1)))
+
+        t = max(np.arange(0.05, 1.0, 0.05), key=constant_iou)
+        best_constant = {"iou": round(constant_iou(t), 3), "threshold": round(float(t), 2)}
 
     def acc(key, subset):
         return round(float(np.mean([r[key] == r["truth"] for r in subset])), 3) if subset else None
@@ -83,4 +101,5 @@ def run(argv: list[str]) -> dict:
             "network_accuracy_where_damping_decided": acc("network", decided),
             "majority_material_accuracy": acc("majority", [{**r, "majority": majority} for r in rows]),
             "chance": round(1 / len(OBJECT_MATERIALS), 3),
-            "mean_iou": round(float(np.mean([r["iou"] for r in rows if r["iou"] is not None])), 3) if rows else None}
+            "mean_iou": round(float(np.mean([r["iou"] for r in rows if r["iou"] is not None])), 3) if rows else None,
+            "best_constant_shape": best_constant, "model": args.model or "shipped"}
