@@ -25,7 +25,11 @@ at the next audible impact of any object in the scene, at most 0.5 s; audible: 2
 strongest; the times are exact, so a peak is compared with the spectrum just before the impact) and
 names the material whose Rayleigh curve fits them best. An object where fewer than 3
 modes are found counts as wrong (its share is reported). ``--skip-scenes`` leaves out the first scenes
-(those its settings were chosen on).
+(those its settings were chosen on). ``physics_detected``: the same fit from the mix at the onsets
+``mov3d reconstruct`` detects (``tracking.onsets.detect_onsets``, the default 25 ms allowance for a late
+onset), each onset given to the object whose audible impact is nearest within 40 ms — the pipeline
+with a perfect onset-to-track assignment, so that the loss of onset detection and that of assignment
+are told apart.
 """
 
 from __future__ import annotations
@@ -37,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 N_FFT, HOP, SEGMENT_S, N_MELS = 1024, 441, 0.25, 64
+ASSIGN_S = 0.04  # a detected onset belongs to an impact this close
 
 
 def material_table(names: list[str]) -> dict:
@@ -100,10 +105,12 @@ def dataset_features(root: Path, n_impacts: int, max_scenes: int, skip_scenes: i
     from mov3d.acoustics.wav import read_wav, source_file
     from mov3d.datasets.torch_data import _manifest, _samples, read_meta
     from mov3d.scenes.sample import OBJECT_MATERIALS
+    from mov3d.tracking.onsets import detect_onsets
 
     manifest = _manifest(root, "scenes")
     names = _samples(root, manifest, None)[: max_scenes or None][skip_scenes:]
-    out = {"mix": [], "source": [], "material": [], "split": [], "physics_source": [], "physics_mix": []}
+    out = {"mix": [], "source": [], "material": [], "split": [], "physics_source": [], "physics_mix": [],
+           "physics_detected": []}
     filters = None
     for name in tqdm(names, desc="impact features", leave=False):
         meta = read_meta(root / name, kind="scenes")
@@ -114,6 +121,16 @@ def dataset_features(root: Path, n_impacts: int, max_scenes: int, skip_scenes: i
         impacts = [i for o in meta["objects"] for i in o.get("impacts", [])]
         loud = 0.02 * max((i["impulse_ns"] for i in impacts), default=0.0)
         every = sorted(i["time_s"] for i in impacts if i["impulse_ns"] >= loud)
+        # the onsets mov3d reconstruct detects in the mix, each given to the object whose impact is nearest
+        # (within ASSIGN_S; its strongest impact there first): the pipeline with a perfect onset-to-track step
+        detected = detect_onsets(mix, sr)
+        given: dict[int, list[tuple[float, float]]] = {}
+        for t0 in detected:
+            near = [(abs(i["time_s"] - t0), -i["impulse_ns"], k) for k, o in enumerate(meta["objects"])
+                    for i in o.get("impacts", []) if abs(i["time_s"] - t0) <= ASSIGN_S and i["impulse_ns"] >= loud]
+            if near:
+                _, strength, k = min(near)
+                given.setdefault(k, []).append((strength, float(t0)))
         for k, obj in enumerate(meta["objects"]):
             times = [i["time_s"] for i in sorted(obj.get("impacts", []), key=lambda i: -i["impulse_ns"])[:n_impacts]]
             source, _ = read_wav(source_file(root / name, f"obj{k}"))
@@ -129,6 +146,10 @@ def dataset_features(root: Path, n_impacts: int, max_scenes: int, skip_scenes: i
                 decays = impact_decays(y, sr, strongest, all_onsets_s=onsets, before_gap_s=0.0)
                 found = classify_material(decays, OBJECT_MATERIALS)
                 out[key].append(MATERIAL_NAMES.index(found) if found else -1)
+            mine_detected = [t for _, t in sorted(given.get(k, []))]
+            found = classify_material(impact_decays(mix, sr, mine_detected, all_onsets_s=list(detected)),
+                                      OBJECT_MATERIALS) if mine_detected else None
+            out["physics_detected"].append(MATERIAL_NAMES.index(found) if found else -1)
             out["mix"].append(fm)
             out["source"].append(fs)
             out["material"].append(int(obj["material_id"]))
@@ -187,7 +208,7 @@ def run(argv: list[str]) -> dict:
         accs = [float((pred == truth).mean()) for pred in preds]
         figures[kind] = {"accuracy_mean": round(float(np.mean(accs)), 3), "accuracy_seeds": [round(a, 3) for a in accs],
                          **_per_material(np.tile(truth, args.seeds), np.concatenate(preds))}
-    for kind in ("physics_source", "physics_mix"):
+    for kind in ("physics_source", "physics_mix", "physics_detected"):
         pred = f[kind][~train]
         figures[kind] = {"accuracy": round(float((pred == truth).mean()), 3),
                          "undecided_fraction": round(float((pred < 0).mean()), 3), **_per_material(truth, pred)}

@@ -29,8 +29,8 @@ def run(argv: list[str]) -> dict:
     from mov3d.datasets.torch_data import _manifest, _samples
     from mov3d.errors import MovError
     from mov3d.reconstruct import reconstruct
-    from mov3d.shapes.grid import VoxelGrid
     from mov3d.scenes.sample import OBJECT_MATERIALS
+    from mov3d.shapes.grid import VoxelGrid
 
     parser = argparse.ArgumentParser(prog="python -m benchmarks reconstruct_quality", description=__doc__)
     parser.add_argument("--data", required=True)

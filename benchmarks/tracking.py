@@ -116,11 +116,11 @@ def run(argv: list[str]) -> dict:
            "table": table, "onset_association": onsets, "speed": speed}
     if args.still and names:
         out["silent_videos"] = _silent_videos(root / names[0] / "video.mp4", [t for t in trackers if t != "gt"],
-                                              weights)
+                                              weights, options)
     return out
 
 
-def _silent_videos(video: Path, trackers: list[str], weights: dict) -> dict:
+def _silent_videos(video: Path, trackers: list[str], weights: dict, options: dict | None = None) -> dict:
     """Tracks and boxes each tracker finds on a still frame held 3 s and on it with a sliding textured
     square, both with a silent soundtrack (nothing sounds: the right answer is no track)."""
     import tempfile

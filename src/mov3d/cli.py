@@ -132,7 +132,7 @@ def _add_voxelize(sub) -> None:
 
 # -- demo -----------------------------------------------------------------------------------------
 
-# the categories the shipped model was trained on (src/mov3d/weights/MODEL_CARD.md)
+# categories of the shipped model's training shapes (src/mov3d/weights/MODEL_CARD.md) that a 3 s demo shows well
 DEMO_CATEGORIES = ("chair", "table", "mug", "bowl", "bottle", "hollow_box", "monitor", "night_stand", "toilet")
 
 
@@ -147,9 +147,9 @@ def cmd_demo(args) -> int:
     scene = out / "scene"
     if not (scene / "video.mp4").is_file():
         print("1/2 generating a 2 s scene with 3 objects (physics, rendering, modal sounds) ...", flush=True)
-        # the fixed look: the shipped detector and model were trained on it (a random-look scene, the
-        # data engine's default, is footage they have not seen: see MODEL_CARD.md)
-        config = SceneConfig(objects=(3, 3), duration_s=2.0, categories=list(DEMO_CATEGORIES), randomize=False)
+        # a random look (floor, lights, camera, colours), as the shipped detector and model were trained on;
+        # the shapes are new ones, never seen in training (see MODEL_CARD.md)
+        config = SceneConfig(objects=(3, 3), duration_s=2.0, categories=list(DEMO_CATEGORIES))
         write_scene(scene, generate_scene(config, args.seed))
     print(f"2/2 reconstructing {scene / 'video.mp4'} with the shipped model ...", flush=True)
     result = reconstruct(scene / "video.mp4", out / "reconstruction", progress=args.progress)
@@ -709,7 +709,8 @@ def cmd_train_tracker(args) -> int:
     from mov3d.tracking.detector_training import DetectorConfig, train_detector
 
     config = DetectorConfig(data=str(args.data), use_audio=not args.no_audio, width=args.width, epochs=args.epochs,
-                            batch_size=args.batch_size, lr=args.lr, seed=args.seed, frame_step=args.frame_step)
+                            batch_size=args.batch_size, lr=args.lr, seed=args.seed, frame_step=args.frame_step,
+                            input_size=args.input_size)
     metrics = train_detector(config, args.out, progress=not args.quiet)
     shown = ", ".join(f"{k} {v:.3f}" for k, v in metrics.items())
     print(f"trained the detector -> {args.out}/detector.pt; validation {shown or '(no validation split)'}")
@@ -728,6 +729,10 @@ def _add_train_tracker(sub) -> None:
     ttr.add_argument("--lr", type=float, default=2e-3)
     ttr.add_argument("--width", type=int, default=16, help="channels of the first block")
     ttr.add_argument("--frame-step", type=int, default=2, help="train on every k-th frame (default 2)")
+    ttr.add_argument("--input-size", type=int, default=128,
+                     help="frames are resized to this square before detection, a multiple of 32 (default 128: "
+                          "objects under ~48 px of a 256² frame are mostly missed there; "
+                          "benchmarks/detector_misses.py)")
     ttr.add_argument("--seed", type=int, default=0)
     ttr.add_argument("--quiet", action="store_true")
     ttr.set_defaults(func=cmd_train_tracker)

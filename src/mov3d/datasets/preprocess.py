@@ -142,8 +142,9 @@ def preprocess_dataset(root: str | Path, spec: InputSpec | None = None, *, worke
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
-    from mov3d.datasets.torch_data import _manifest, _samples
     from tqdm import tqdm
+
+    from mov3d.datasets.torch_data import _manifest, _samples
 
     root, spec = Path(root), spec or InputSpec()
     if not isinstance(workers, int) or workers < 1:
