@@ -149,3 +149,31 @@ def test_ground_truth_tracks_from_meta():
             "objects": [{"name": "obj0", "boxes": [[0, 0, 5, 5], [0, 0, 0, 0], [1, 1, 6, 6]]}]}
     tracks = from_meta(meta)
     assert tracks.tracks[0].frames == [0, 2] and tracks.size == (64, 48)
+
+
+def _rings(times, amplitudes, sr=44100, duration=2.5, seed=0):
+    """Impacts as a modal model makes them: a few exponentially damped sinusoids from each time."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(int(duration * sr)) / sr
+    y = np.zeros_like(t)
+    for t0, a in zip(times, amplitudes, strict=True):
+        after = t >= t0
+        for f in rng.uniform(800, 6000, 4):
+            y[after] += a * np.exp(-30 * (t[after] - t0)) * np.sin(2 * np.pi * f * (t[after] - t0))
+    return y.astype(np.float32) + 1e-4 * rng.standard_normal(len(t)).astype(np.float32)
+
+
+def test_detect_onsets_finds_impacts_at_their_times():
+    from mov3d.tracking.onsets import detect_onsets
+
+    times = [0.3, 0.8, 1.4, 2.0]
+    found = detect_onsets(_rings(times, [1.0, 0.5, 0.3, 0.2]), 44100)
+    assert len(found) == len(times)
+    # a detected onset lies within two analysis hops (256 samples) of the impact, never well before it
+    lag = found - np.array(times)
+    assert np.all(lag > -0.006) and np.all(lag < 0.02), lag
+    assert len(detect_onsets(np.zeros(44100, np.float32), 44100)) == 0
+    assert len(detect_onsets(np.ones(1000, np.float32), 44100)) == 0  # too short to analyse
+    # a stricter peak picking finds a subset: fewer or as many
+    strict = detect_onsets(_rings(times, [1.0, 0.5, 0.3, 0.2]), 44100, delta=0.5)
+    assert len(strict) <= len(found)

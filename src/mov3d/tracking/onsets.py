@@ -25,8 +25,9 @@ class OnsetAssignment:
     scores: dict[int, float]
 
 
-def detect_onsets(y: np.ndarray, sr: int, *, min_gap_s: float = 0.05) -> np.ndarray:
-    """Onset times (s) of the mix."""
+def detect_onsets(y: np.ndarray, sr: int, *, min_gap_s: float = 0.05, delta: float = 0.1) -> np.ndarray:
+    """Onset times (s) of the mix: peaks of librosa's onset strength at least ``min_gap_s`` apart and
+    ``delta`` above the local mean (of the normalised envelope)."""
     import librosa
 
     y = np.asarray(y, np.float32)
@@ -35,7 +36,7 @@ def detect_onsets(y: np.ndarray, sr: int, *, min_gap_s: float = 0.05) -> np.ndar
     hop = 256
     env = librosa.onset.onset_strength(y=y, sr=sr, hop_length=hop)
     frames = librosa.onset.onset_detect(onset_envelope=env, sr=sr, hop_length=hop, backtrack=False,
-                                        wait=max(1, int(min_gap_s * sr / hop)), delta=0.1)
+                                        wait=max(1, int(min_gap_s * sr / hop)), delta=delta)
     return librosa.frames_to_time(frames, sr=sr, hop_length=hop)
 
 
