@@ -23,6 +23,11 @@ def main() -> None:
     parser.add_argument("--detector-noaudio", type=Path, help="a `mov3d train-tracker --no-audio` run folder")
     parser.add_argument("--data-note", default="", help="what the AV model was trained on (into figures.json)")
     args = parser.parse_args()
+    if not (args.av or args.detector or args.detector_noaudio):
+        parser.error("nothing to export: give --av, --detector or --detector-noaudio")
+    for run in (args.av, args.detector, args.detector_noaudio):
+        if run is not None and not run.is_dir():
+            parser.error(f"{run} is not a run folder")
     dest = Path(__file__).resolve().parent.parent / "src" / "mov3d" / "weights"
     if args.av:
         ckpt = args.av / "checkpoints" / "last.pt"
