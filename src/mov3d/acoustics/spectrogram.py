@@ -200,7 +200,10 @@ def save_spectrogram_png(path: str | os.PathLike, y: np.ndarray, *, sr: int = 44
     mel = librosa.feature.melspectrogram(y=y, sr=sr, n_fft=n_fft, hop_length=512, n_mels=n_mels, window="hann")
     db = librosa.power_to_db(mel, ref=np.max, top_db=80.0)
     fig, ax = pyplot().subplots(figsize=(8, 4), dpi=100)
-    with png_figure(fig, path, tight=True):
+    # fixed margins (room for the labels, the title and the colour bar) instead of tight_layout, which
+    # measures every label again: 0.156 -> 0.12-0.14 s a figure (5 calls each, same process)
+    fig.subplots_adjust(left=0.1, right=0.99, bottom=0.13, top=0.91)
+    with png_figure(fig, path):
         img = librosa.display.specshow(db, sr=sr, hop_length=512, x_axis="s", y_axis="mel", ax=ax, cmap="magma")
         ax.set_xlabel("time (s)")
         ax.set_ylabel("frequency (Hz)")
