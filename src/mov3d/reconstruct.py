@@ -49,7 +49,9 @@ class Prediction(NamedTuple):
     category: np.ndarray | None = None
 
 
-MAX_WINDOWS = 12  # windows per track that reconstruct averages (spread over the track)
+MAX_WINDOWS = 6  # windows per track that reconstruct averages (spread over the track); 12 before session 7:
+# with 10-frame windows 6 already cover a 3 s track, and on 20 seen-set scenes mean IoU was 0.273 vs 0.272
+# (python -m benchmarks reconstruct_quality) for half the model's time
 
 
 def predict_object(model, window: int, crops: np.ndarray, patches: np.ndarray, *,
