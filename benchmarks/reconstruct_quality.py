@@ -28,6 +28,7 @@ def run(argv: list[str]) -> dict:
 
     from mov3d.datasets.torch_data import _manifest, _samples
     from mov3d.errors import MovError
+    from mov3d.evaluate.baselines import best_constant
     from mov3d.reconstruct import reconstruct
     from mov3d.scenes.sample import OBJECT_MATERIALS
     from mov3d.shapes.grid import VoxelGrid
@@ -75,19 +76,10 @@ def run(argv: list[str]) -> dict:
     majority = Counter(truth).most_common(1)[0][0] if truth else None
     decided = [r for r in rows if r["sound"]]
 
-    best_constant = None
+    constant = None
     if rows:
-        truths = np.stack([r["voxels"] for r in rows]).astype(bool)
-        mean = truths.mean(0)
-
-        def constant_iou(t: float) -> float:
-            guess = mean >= t
-            inter = (truths & guess).sum((1, 2, 3))
-            union = (truths | guess).sum((1, 2, 3))
-            return float(np.mean(inter / np.maximum(union, 1)))
-
-        t = max(np.arange(0.05, 1.0, 0.05), key=constant_iou)
-        best_constant = {"iou": round(constant_iou(t), 3), "threshold": round(float(t), 2)}
+        constant = best_constant(np.stack([r["voxels"] for r in rows]).astype(bool))
+        constant["iou"] = round(constant["iou"], 3)
 
     def acc(key, subset):
         return round(float(np.mean([r[key] == r["truth"] for r in subset])), 3) if subset else None
@@ -102,4 +94,4 @@ def run(argv: list[str]) -> dict:
             "majority_material_accuracy": acc("majority", [{**r, "majority": majority} for r in rows]),
             "chance": round(1 / len(OBJECT_MATERIALS), 3),
             "mean_iou": round(float(np.mean([r["iou"] for r in rows if r["iou"] is not None])), 3) if rows else None,
-            "best_constant_shape": best_constant, "model": args.model or "shipped"}
+            "best_constant_shape": constant, "model": args.model or "shipped"}

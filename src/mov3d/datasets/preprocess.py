@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from mov3d.datasets.inputs import InputSpec, crops_to_uint8, object_inputs, to_gray
-from mov3d.errors import MovError
+from mov3d.errors import MovError, ParameterError
 
 PREPROCESS_VERSION = 2  # 2: arrays made by datasets.inputs under an InputSpec (hashed into the key). Kept at 2
 # when silence became 0 (it was 1): only a wholly silent object's patches changed, and generated objects all land
@@ -128,9 +128,9 @@ def scene_arrays(sample: Path, cache_root: Path | None = None, spec: InputSpec |
     return cached_arrays(sample, {"kind": "scene", "inputs": spec.to_dict()}, cache_root, build)
 
 
-def _scene_job(args: tuple[str, dict]) -> str:
+def _scene_job(args: tuple[str, InputSpec]) -> str:
     sample, spec = args
-    scene_arrays(Path(sample), spec=InputSpec.from_dict(spec))
+    scene_arrays(Path(sample), spec=spec)
     return sample
 
 
@@ -148,9 +148,9 @@ def preprocess_dataset(root: str | Path, spec: InputSpec | None = None, *, worke
 
     root, spec = Path(root), spec or InputSpec()
     if not isinstance(workers, int) or workers < 1:
-        raise MovError(f"workers must be a positive integer, got {workers!r}")
+        raise ParameterError(f"workers must be a positive integer, got {workers!r}")
     names = _samples(root, _manifest(root, "scenes"), None)
-    jobs = [(str(root / n), spec.to_dict()) for n in names]
+    jobs = [(str(root / n), spec) for n in names]
     with tqdm(total=len(jobs), desc="preprocess", unit="scene", disable=not progress) as bar:
         if workers == 1:
             for job in jobs:

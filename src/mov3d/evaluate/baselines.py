@@ -59,6 +59,19 @@ def _iou_curve(pred_prob: np.ndarray, targets: np.ndarray, weights: np.ndarray) 
     return np.asarray(out)
 
 
+def _weighted_mean(grids: np.ndarray, w: np.ndarray) -> np.ndarray:
+    return np.tensordot(w / w.sum(), grids.astype(np.float32), axes=1)
+
+
+def best_constant(targets: np.ndarray, weights: np.ndarray | None = None) -> dict:
+    """The best input-blind guess for ``targets`` (n, N, N, N) bool, fitted on them: their (weighted)
+    mean grid at the threshold of THRESHOLDS that scores best; its mean IoU and that threshold."""
+    w = np.ones(len(targets)) if weights is None else np.asarray(weights, float)
+    curve = _iou_curve(_weighted_mean(targets, w), targets, w)
+    k = int(np.argmax(curve))
+    return {"iou": float(curve[k]), "threshold": THRESHOLDS[k]}
+
+
 def constant_baselines(root, *, window: int = 10) -> dict:
     """The baselines above for dataset ``root`` (its train, val and test splits)."""
     from mov3d.datasets.build import build_dataset
@@ -68,21 +81,17 @@ def constant_baselines(root, *, window: int = 10) -> dict:
     (train, w_train, train_c), (val, w_val, val_c), (test, w_test, test_c) = (
         _items(splits[s]) for s in ("train", "val", "test"))
 
-    def weighted_mean(grids, w):
-        return np.tensordot(w / w.sum(), grids.astype(np.float32), axes=1)
-
-    mean = weighted_mean(train, w_train)
+    mean = _weighted_mean(train, w_train)
     t_val = int(np.argmax(_iou_curve(mean, val, w_val)))
     figures = {"protocol": protocol_of(root), "objects": {"train": len(train), "val": len(val), "test": len(test)},
                "items": {"train": int(w_train.sum()), "val": int(w_val.sum()), "test": int(w_test.sum())}}
     figures["mean_shape"] = {"iou": float(_iou_curve(mean, test, w_test)[t_val]), "threshold": THRESHOLDS[t_val]}
-    test_curve = _iou_curve(weighted_mean(test, w_test), test, w_test)
-    figures["best_constant"] = {"iou": float(test_curve.max()), "threshold": THRESHOLDS[int(np.argmax(test_curve))],
+    figures["best_constant"] = {**best_constant(test, w_test),
                                 "note": "fitted on the test items themselves (an upper bound on input-blind guesses)"}
     means = {}
     for c in sorted(set(train_c)):
         pick = [i for i, x in enumerate(train_c) if x == c]
-        means[c] = weighted_mean(train[pick], w_train[pick])
+        means[c] = _weighted_mean(train[pick], w_train[pick])
 
     def per_category(cats):
         return np.stack([means.get(c, mean) for c in cats])

@@ -78,6 +78,7 @@ class Associator:
         if not isinstance(fill_gaps, int) or fill_gaps < 0:
             raise ParameterError(f"fill_gaps must be a count of frames >= 0, got {fill_gaps!r}")
         self.fill_gaps = fill_gaps
+        self.n_short = 0  # tracks the last finish() dropped as too short
         self.live: list[_State] = []
         self.done: list[_State] = []
         self.next_id = 1
