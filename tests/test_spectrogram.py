@@ -101,3 +101,16 @@ def test_silence_is_zero_not_loudest():
     for y in (np.zeros(0, np.float32), np.zeros(44100, np.float32)):  # an empty clip, a silent one
         p = frame_patches(y, np.array([0.0, 0.5]), sr=44100)
         assert p.shape == (2, 64, 25) and not p.any()
+
+
+def test_mel_spectrogram_and_db_are_librosas(rng):
+    """The picture's spectrogram (centred frames, every hop) and dB against librosa's."""
+    from mov3d.acoustics.spectrogram import mel_spectrogram, power_to_db
+
+    y = rng.standard_normal(SR // 3) * np.linspace(0, 1, SR // 3)
+    ref = librosa.feature.melspectrogram(y=y, sr=SR, n_fft=2048, hop_length=512, n_mels=128)
+    ours = mel_spectrogram(y, sr=SR, hop_length=512, n_mels=128, chunk=7)  # chunks join seamlessly
+    assert ours.shape == ref.shape and np.allclose(ours, ref, rtol=1e-6, atol=1e-10 * ref.max())
+    assert np.allclose(power_to_db(ours, ref=ours.max()), librosa.power_to_db(ref, ref=np.max, top_db=80),
+                       atol=1e-6)
+    assert np.allclose(power_to_db(ours, top_db=None), librosa.power_to_db(ref, top_db=None), atol=1e-6)

@@ -177,3 +177,47 @@ def test_detect_onsets_finds_impacts_at_their_times():
     # a stricter peak picking finds a subset: fewer or as many
     strict = detect_onsets(_rings(times, [1.0, 0.5, 0.3, 0.2]), 44100, delta=0.5)
     assert len(strict) <= len(found)
+
+
+def _impacts_in_noise(rng, n_impacts: int, seconds: float = 3.0) -> np.ndarray:
+    """Decaying partials struck at random times and loudness over a quiet noise floor (float32)."""
+    t = np.arange(int(seconds * 44100)) / 44100
+    y = 1e-3 * rng.standard_normal(len(t))
+    for t0, a, f in zip(rng.uniform(0.05, seconds - 0.2, n_impacts), rng.uniform(0.05, 1.0, n_impacts),
+                        rng.uniform(200, 6000, n_impacts), strict=True):
+        s = t >= t0
+        y[s] += a * np.exp(-(t[s] - t0) * rng.uniform(5, 40)) * np.sin(2 * np.pi * f * (t[s] - t0))
+    return y.astype(np.float32)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_onset_strength_and_peaks_are_librosas(seed):
+    """The numpy onset envelope and peak picker against librosa's own (the reference they replace)."""
+    import librosa
+
+    from mov3d.tracking.onsets import detect_onsets, onset_strength, peak_pick
+
+    rng = np.random.default_rng(seed)
+    y = _impacts_in_noise(rng, int(rng.integers(1, 12)))
+    ref = librosa.onset.onset_strength(y=y, sr=44100, hop_length=256)
+    ours = onset_strength(y, 44100, hop_length=256)
+    assert ours.shape == ref.shape
+    # librosa works in float32 here, ours in float64: dB differences of float32 rounding
+    assert np.allclose(ours, ref, rtol=1e-4, atol=1e-4 * ref.max())
+    env = rng.random(300)  # the picker alone, on one envelope, with librosa's onset_detect windows
+    kw = dict(pre_max=5, post_max=1, pre_avg=17, post_avg=18, delta=0.07, wait=int(rng.integers(0, 9)))
+    assert np.array_equal(peak_pick(env, **kw), librosa.util.peak_pick(env, **kw))
+    # the whole detector: librosa's onset_detect on librosa's envelope finds the same onsets (float32
+    # rounding could move a peak that ties within 1e-4; none of these signals has one)
+    frames = librosa.onset.onset_detect(onset_envelope=ref, sr=44100, hop_length=256, wait=8, delta=0.1)
+    assert np.allclose(detect_onsets(y, 44100), frames * 256 / 44100)
+
+
+def test_peak_pick_bad_input():
+    from mov3d.errors import ParameterError
+    from mov3d.tracking.onsets import peak_pick
+
+    with pytest.raises(ParameterError):
+        peak_pick(np.zeros((3, 3)), pre_max=1, post_max=1, pre_avg=1, post_avg=1, delta=0.1, wait=0)
+    with pytest.raises(ParameterError):
+        peak_pick(np.zeros(10), pre_max=1, post_max=0, pre_avg=1, post_avg=1, delta=0.1, wait=0)

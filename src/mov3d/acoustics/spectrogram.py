@@ -186,25 +186,64 @@ def pad_to_image(patch: np.ndarray, size: int = IMAGE_SIZE) -> np.ndarray:
     return np.pad(patch, pad)
 
 
+def mel_spectrogram(y: np.ndarray, *, sr: int = 44100, n_fft: int = 2048, hop_length: int = 512,
+                    n_mels: int = 128, chunk: int = 1024) -> np.ndarray:
+    """Mel power spectrogram of ``n_fft``-sample Hann frames centred every ``hop_length`` samples (the
+    first on sample 0, zeros outside the signal): ``librosa.feature.melspectrogram``'s defaults
+    (``center=True``, constant padding, power 2, Slaney mel) in numpy alone.
+
+    Returns:
+        float64 [shape=(n_mels, 1 + len(y) // hop_length)].
+    """
+    y = _check_signal(y, sr)
+    if hop_length < 1 or n_fft < 2:
+        raise ParameterError(f"hop_length must be >= 1 and n_fft >= 2, got {hop_length}, {n_fft}")
+    centres = np.arange(1 + len(y) // hop_length, dtype=np.float64) * hop_length
+    parts = [_mel_power_at(y, centres[i:i + chunk], sr=sr, win_length=n_fft, n_fft=n_fft, n_mels=n_mels,
+                           fmin=0.0, fmax=None) for i in range(0, len(centres), chunk)]  # bounded memory
+    return np.concatenate(parts, axis=1)
+
+
+def power_to_db(power: np.ndarray, *, ref: float = 1.0, amin: float = 1e-10,
+                top_db: float | None = 80.0) -> np.ndarray:
+    """``10 log10(max(S, amin) / ref)``, floored ``top_db`` below its maximum (librosa's
+    ``power_to_db``; pass ``ref=power.max()`` for its ``ref=np.max``)."""
+    db = 10.0 * np.log10(np.maximum(power, amin)) - 10.0 * np.log10(max(float(ref), amin))
+    if top_db is not None and db.size:
+        db = np.maximum(db, db.max() - top_db)
+    return db
+
+
+def draw_mel(ax, y: np.ndarray, *, sr: int = 44100, n_mels: int = 128, hop_length: int = 512):
+    """Draw a log-mel spectrogram (dB against the loudest bin, 80 dB range) on a matplotlib axis,
+    time in seconds, frequency in Hz on a mel-spaced axis; returns the image for a colour bar."""
+    power = mel_spectrogram(y, sr=sr, hop_length=hop_length, n_mels=n_mels)
+    db = power_to_db(power, ref=power.max() if power.size else 1.0)
+    t_edges = (np.arange(db.shape[1] + 1) - 0.5) * hop_length / sr
+    m_edges = np.linspace(0.0, float(hz_to_mel(sr / 2)), n_mels + 1)  # band edges, evenly in mels
+    img = ax.pcolormesh(t_edges, m_edges, db, cmap="magma", shading="flat", rasterized=True)
+    ax.set_xlim(0.0, len(y) / sr)
+    ticks = np.array([0, 250, 500, 1000, 2000, 4000, 8000, 16000, 32000], float)
+    ticks = ticks[ticks <= sr / 2]
+    ax.set_yticks(hz_to_mel(ticks), [f"{t / 1000:g}k" if t >= 1000 else f"{t:g}" for t in ticks])
+    ax.set_ylim(0.0, m_edges[-1])
+    return img
+
+
 def save_spectrogram_png(path: str | os.PathLike, y: np.ndarray, *, sr: int = 44100, title: str = "",
                          markers_s: list[float] | None = None, n_mels: int = 128) -> Path:
     """A labelled log-mel spectrogram (time in s, frequency in Hz, colour in dB) as PNG, with
-    optional vertical markers (impact times)."""
-    import librosa
-    import librosa.display
-
+    optional vertical markers (impact times). Made without librosa (its import and numba compile
+    were ~2 s of ``mov3d reconstruct``'s cold start)."""
     from mov3d.viz import png_figure, pyplot
 
     y = _check_signal(y, sr)
-    n_fft = 2048
-    mel = librosa.feature.melspectrogram(y=y, sr=sr, n_fft=n_fft, hop_length=512, n_mels=n_mels, window="hann")
-    db = librosa.power_to_db(mel, ref=np.max, top_db=80.0)
     fig, ax = pyplot().subplots(figsize=(8, 4), dpi=100)
     # fixed margins (room for the labels, the title and the colour bar) instead of tight_layout, which
     # measures every label again: 0.156 -> 0.12-0.14 s a figure (5 calls each, same process)
     fig.subplots_adjust(left=0.1, right=0.99, bottom=0.13, top=0.91)
     with png_figure(fig, path):
-        img = librosa.display.specshow(db, sr=sr, hop_length=512, x_axis="s", y_axis="mel", ax=ax, cmap="magma")
+        img = draw_mel(ax, y, sr=sr, n_mels=n_mels)
         ax.set_xlabel("time (s)")
         ax.set_ylabel("frequency (Hz)")
         fig.colorbar(img, ax=ax, format="%+2.0f dB")

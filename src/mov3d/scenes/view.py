@@ -73,13 +73,9 @@ def contact_sheet(sample: str | Path, out: str | Path | None = None, n_frames: i
             ax.set_axis_off()
             ax.set_title(f"view {picks[i]}" if single else f"frame {picks[i]}", fontsize=8)
         ax = fig.add_subplot(2, cols, (cols + 1, cols + 2))
-        import librosa
-        import librosa.display
+        from mov3d.acoustics.spectrogram import draw_mel
 
-        mel = librosa.feature.melspectrogram(y=np.asarray(audio, float), sr=sr, n_fft=2048, hop_length=512,
-                                             n_mels=96)
-        librosa.display.specshow(librosa.power_to_db(mel, ref=np.max, top_db=80), sr=sr, hop_length=512,
-                                 x_axis="s", y_axis="mel", ax=ax, cmap="magma")
+        draw_mel(ax, np.asarray(audio, np.float64), sr=sr, n_mels=96)
         for t in markers:
             ax.axvline(t, color="cyan", lw=0.6, ls="--")
         ax.set_title("mix, impacts dashed" if not single else "hit 0", fontsize=8)

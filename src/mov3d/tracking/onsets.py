@@ -2,10 +2,10 @@
 changes at that moment (beyond the paper, which leaves this to future work).
 
 An impact changes an object's velocity abruptly; in the image that is a kink in its box centre's
-trajectory. For every onset (spectral-flux peaks of the mix, :func:`librosa.onset.onset_detect`) we
-score each track by the largest change of its centre's velocity within ``window_s`` of the onset,
-relative to the box size, and assign the onset to the best-scoring track with confidence
-``best / sum of scores`` (1: only one track moved; 1/K: K tracks changed equally).
+trajectory. For every onset (spectral-flux peaks of the mix, :func:`detect_onsets`: librosa's
+``onset_detect`` in numpy) we score each track by the largest change of its centre's velocity
+within ``window_s`` of the onset, relative to the box size, and assign the onset to the best-scoring
+track with confidence ``best / sum of scores`` (1: only one track moved; 1/K: K tracks changed equally).
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mov3d.errors import ParameterError
 from mov3d.tracking.tracks import TrackSet
 
 
@@ -25,19 +26,66 @@ class OnsetAssignment:
     scores: dict[int, float]
 
 
-def detect_onsets(y: np.ndarray, sr: int, *, min_gap_s: float = 0.05, delta: float = 0.1) -> np.ndarray:
-    """Onset times (s) of the mix: peaks of librosa's onset strength at least ``min_gap_s`` apart and
-    ``delta`` above the local mean (of the normalised envelope)."""
-    import librosa
+def onset_strength(y: np.ndarray, sr: int, *, hop_length: int = 256, n_fft: int = 2048, n_mels: int = 128,
+                   lag: int = 1) -> np.ndarray:
+    """Spectral flux of the log-mel spectrogram: per frame, the mean over mel bands of the positive
+    rise in dB since ``lag`` frames before, shifted so that a value sits at the frame where the rise
+    happens. The numbers of ``librosa.onset.onset_strength`` with its defaults, in numpy (importing
+    librosa cost ~2 s of a cold ``mov3d reconstruct``).
 
+    Returns:
+        float64 [shape=(1 + len(y) // hop_length,)].
+    """
+    from mov3d.acoustics.spectrogram import mel_spectrogram, power_to_db
+
+    if lag < 1:
+        raise ParameterError(f"lag must be >= 1, got {lag}")
+    db = power_to_db(mel_spectrogram(y, sr=sr, n_fft=n_fft, hop_length=hop_length, n_mels=n_mels))
+    n = db.shape[1]
+    rise = np.maximum(0.0, db[:, lag:] - db[:, :-lag]).mean(axis=0)
+    return np.concatenate([np.zeros(lag + n_fft // (2 * hop_length)), rise])[:n]
+
+
+def peak_pick(x: np.ndarray, *, pre_max: int, post_max: int, pre_avg: int, post_avg: int, delta: float,
+              wait: int) -> np.ndarray:
+    """Indices ``n`` where ``x[n]`` is the maximum of ``x[n - pre_max : n + post_max]``, at least
+    ``delta`` above the mean of ``x[n - pre_avg : n + post_avg]``, and more than ``wait`` samples after
+    the previous peak (Böck et al. 2012's picker, as ``librosa.util.peak_pick``; the first sample is
+    compared with what follows it only)."""
+    x = np.asarray(x, np.float64)
+    if x.ndim != 1:
+        raise ParameterError(f"peak_pick needs a 1-D signal, got shape {x.shape}")
+    if min(pre_max, pre_avg, wait) < 0 or min(post_max, post_avg) < 1 or delta < 0:
+        raise ParameterError("peak_pick needs pre_max, pre_avg, wait >= 0, post_max, post_avg >= 1, delta >= 0")
+    peaks = []
+    n = 0
+    while n < len(x):
+        lo_max = 0 if n == 0 else max(0, n - pre_max)
+        lo_avg = 0 if n == 0 else max(0, n - pre_avg)
+        if x[n] >= x[lo_max:n + post_max].max() and x[n] >= x[lo_avg:n + post_avg].mean() + delta:
+            peaks.append(n)
+            n += wait + 1
+        else:
+            n += 1
+    return np.asarray(peaks, np.int64)
+
+
+def detect_onsets(y: np.ndarray, sr: int, *, min_gap_s: float = 0.05, delta: float = 0.1) -> np.ndarray:
+    """Onset times (s) of the mix: peaks of the onset strength (:func:`onset_strength`, normalised to
+    [0, 1]) at least ``min_gap_s`` apart and ``delta`` above the local mean, with librosa's
+    ``onset_detect`` windows (30 ms before for the maximum, 100 ms either side for the mean)."""
     y = np.asarray(y, np.float32)
     if y.size < 2048 or not np.any(y):
         return np.zeros(0)
     hop = 256
-    env = librosa.onset.onset_strength(y=y, sr=sr, hop_length=hop)
-    frames = librosa.onset.onset_detect(onset_envelope=env, sr=sr, hop_length=hop, backtrack=False,
-                                        wait=max(1, int(min_gap_s * sr / hop)), delta=delta)
-    return librosa.frames_to_time(frames, sr=sr, hop_length=hop)
+    env = onset_strength(y, sr, hop_length=hop)
+    env = env - env.min()
+    env = env / (env.max() + np.finfo(np.float64).tiny)
+    if not env.any():
+        return np.zeros(0)
+    frames = peak_pick(env, pre_max=int(0.03 * sr // hop), post_max=1, pre_avg=int(0.10 * sr // hop),
+                       post_avg=int(0.10 * sr // hop) + 1, delta=delta, wait=max(1, int(min_gap_s * sr / hop)))
+    return frames * hop / sr
 
 
 def motion_change(track, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
