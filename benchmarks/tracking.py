@@ -3,10 +3,12 @@
 ``opencv``; by number of objects (1, 2, 3) and by whether the objects' boxes overlap in some frame
 (collisions and occlusions, where the paper says audio helps); onset-to-track association
 accuracy on scenes with 2-3 objects; frames per second of each tracker against the video's own
-frame rate (real-time factor), measured in the same run.
+frame rate (real-time factor), measured in the same run; where the misses lie in each object's time
+(:func:`miss_phases`: never tracked, before its track starts, in gaps, after its track's last frame).
 
     python -m benchmarks tracking --data SCENES [--splits val,test] [--weights W --weights-noaudio W2]
         [--trackers gt,avot,fused,motion] [--max-scenes N] [--still] [--associator fill_gaps=0]
+        [--fused onset_blobs=true] [--score-threshold 0.5]
 
 ``--still`` adds the videos where nothing sounds, made from the first scene's first frame: the frame held
 for 3 s (nothing moves), and the same with a textured square sliding across it (only a distractor
@@ -21,6 +23,30 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+
+def miss_phases(gt, hyp, iou: float = 0.5) -> dict:
+    """Where each object's missed frames lie against the frames some hypothesis box covers it
+    (IoU >= ``iou``, any track): ``never`` (the object is never covered), ``before`` its first covered
+    frame (a late birth), in a ``gap`` between covered frames, ``after`` its last covered frame (the
+    track ended or went astray while the object was still in view). Greedy per frame, so the total
+    can differ a little from CLEAR-MOT's one-to-one misses."""
+    from mov3d.tracking.boxes import iou_matrix
+
+    by_frame: dict[int, list] = {}
+    for t in hyp.tracks:
+        for f, b in zip(t.frames, t.boxes, strict=True):
+            by_frame.setdefault(f, []).append(b)
+    out = {"never": 0, "before": 0, "gap": 0, "after": 0}
+    for g in gt.tracks:
+        covered = [f for f, b in zip(g.frames, g.boxes, strict=True) if f in by_frame
+                   and iou_matrix(np.asarray([b], float), np.asarray(by_frame[f], float))[0].max() >= iou]
+        lo, hi = (min(covered), max(covered)) if covered else (None, None)
+        hits = set(covered)
+        for f in g.frames:
+            if f not in hits:
+                out["never" if lo is None else "before" if f < lo else "after" if f > hi else "gap"] += 1
+    return out
 
 
 def _occluded(meta: dict) -> bool:
@@ -56,10 +82,15 @@ def run(argv: list[str]) -> dict:
     parser.add_argument("--still", action="store_true", help="also the still and distractor-only videos")
     parser.add_argument("--associator", nargs="+", default=[], metavar="KEY=VALUE",
                         help="Associator options other than the defaults, e.g. fill_gaps=0 (the ablation)")
+    parser.add_argument("--fused", nargs="+", default=[], metavar="KEY=VALUE",
+                        help="fused tracker rules other than the defaults, e.g. onset_blobs=true or min_frames=3")
+    parser.add_argument("--score-threshold", type=float, default=0.5,
+                        help="the detector score a box needs (fused: to continue a live track; births need 0.6)")
     args = parser.parse_args(argv)
     from mov3d.cli import _key_value
 
     options = dict(_key_value(item) for item in args.associator) or None
+    fused = dict(_key_value(item) for item in args.fused) or None
     root = Path(args.data)
     manifest = read_manifest(root)
     names = [n for n, s in sorted(manifest["splits"].items()) if s in args.splits.split(",")
@@ -74,6 +105,7 @@ def run(argv: list[str]) -> dict:
     seconds = {t: 0.0 for t in trackers}
     frames = 0
     onsets = {t: {"matched": 0, "correct": 0, "onsets": 0} for t in trackers}
+    phases = {t: {"never": 0, "before": 0, "gap": 0, "after": 0} for t in trackers}
     decode_s = 0.0
     for name in names:
         video = root / name / "video.mp4"
@@ -89,11 +121,14 @@ def run(argv: list[str]) -> dict:
         onset_times = detect_onsets(y, 44100) if y is not None else np.zeros(0)
         for tracker in trackers:
             clock = time.perf_counter()
-            hyp = track_video(video, tracker, weights=weights[tracker], associator_options=options)
+            hyp = track_video(video, tracker, weights=weights[tracker], associator_options=options,
+                              score_threshold=args.score_threshold, fused_options=fused)
             seconds[tracker] += time.perf_counter() - clock
             for key in keys:
                 groups[tracker][key] = accumulate(gt, hyp, groups[tracker].get(key) or mm.MOTAccumulator(
                     auto_id=True))
+            for k, v in miss_phases(gt, hyp).items():
+                phases[tracker][k] += v
             if len(meta["objects"]) >= 2:
                 acc = onset_accuracy(assign_onsets(hyp, onset_times), meta, match_tracks(gt, hyp))
                 for k in ("matched", "correct", "onsets"):
@@ -112,8 +147,9 @@ def run(argv: list[str]) -> dict:
         o = onsets[t]
         o["accuracy"] = round(o["correct"] / o["matched"], 4) if o["matched"] else None
     out = {"benchmark": "tracking", "data": str(root), "scenes": len(names), "frames": frames,
+           "score_threshold": args.score_threshold, "fused_options": fused or {},
            "size": list(meta["config"]["width"] for _ in [0]) + [meta["config"]["height"]] if names else None,
-           "table": table, "onset_association": onsets, "speed": speed}
+           "table": table, "onset_association": onsets, "misses_by_phase": phases, "speed": speed}
     if args.still and names:
         out["silent_videos"] = _silent_videos(root / names[0] / "video.mp4", [t for t in trackers if t != "gt"],
                                               weights, options)

@@ -221,3 +221,16 @@ def test_peak_pick_bad_input():
         peak_pick(np.zeros((3, 3)), pre_max=1, post_max=1, pre_avg=1, post_avg=1, delta=0.1, wait=0)
     with pytest.raises(ParameterError):
         peak_pick(np.zeros(10), pre_max=1, post_max=0, pre_avg=1, post_avg=1, delta=0.1, wait=0)
+
+
+def test_miss_phases_by_hand():
+    """An object in frames 0-9 covered in 2-4 and 6-7 (and a box elsewhere in 8): 2 missed before,
+    1 in the gap, 2 after; a second object never covered: 3 never."""
+    from benchmarks.tracking import miss_phases
+
+    a = Track(1, list(range(10)), [[0, 0, 10, 10]] * 10)
+    b = Track(2, [0, 1, 2], [[50, 50, 60, 60]] * 3)
+    hyp = Track(1, [2, 3, 4, 6, 7, 8], [[0, 0, 10, 10]] * 5 + [[30, 30, 40, 40]])
+    times = [i / 30 for i in range(10)]
+    phases = miss_phases(TrackSet([a, b], times, (64, 64)), TrackSet([hyp], times, (64, 64)))
+    assert phases == {"never": 3, "before": 2, "gap": 1, "after": 2}

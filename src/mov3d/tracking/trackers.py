@@ -57,8 +57,11 @@ def find_meta(video: Path) -> dict | None:
 def track_video(video: str | os.PathLike, tracker: str = DEFAULT_TRACKER, *, weights: str | os.PathLike | None = None,
                 use_audio: bool = True, max_side: int = 1024, score_threshold: float = 0.5,
                 progress: bool = False, associator_options: dict | None = None,
-                audio: np.ndarray | None = None) -> TrackSet:
+                audio: np.ndarray | None = None, fused_options: dict | None = None) -> TrackSet:
     """Find and follow the objects of ``video``. See the module docstring for the trackers.
+
+    ``fused_options``: keyword arguments of the fused tracker's rules other than the defaults (e.g.
+    ``onset_blobs=True``; see :func:`_fused`).
 
     ``audio``: the soundtrack as mono float at 44.1 kHz when the caller has already decoded it
     (None: read it from the video)."""
@@ -91,7 +94,8 @@ def track_video(video: str | os.PathLike, tracker: str = DEFAULT_TRACKER, *, wei
     if tracker == "opencv":
         return _opencv(reader, detector, audio, score_threshold, progress, notes)
     if tracker == "fused":
-        return _fused(reader, detector, audio, score_threshold, progress, notes, associator_options or {})
+        return _fused(reader, detector, audio, score_threshold, progress, notes, associator_options or {},
+                      **(fused_options or {}))
     return _avot(reader, detector, audio, score_threshold, progress, notes, associator_options or {})
 
 
