@@ -51,9 +51,10 @@ def test_anchor_matching_marks_each_box_best_anchor():
     assert np.all(iou.max(1)[neg] < 0.4) and np.all(targets[~(labels == 1)] == 0)
 
 
-def test_detector_shapes_and_gradients():
+@pytest.mark.parametrize("neck", ["none", "fpn"])
+def test_detector_shapes_and_gradients(neck):
     for use_audio in (True, False):
-        det = AVOTDetector(use_audio=use_audio, width=4)
+        det = AVOTDetector(use_audio=use_audio, width=4, neck=neck)
         out = det(torch.rand(2, 3, 128, 128), torch.rand(2, 64, 25))
         assert out["scores"].shape == (2, len(det.anchors)) and out["deltas"].shape == (2, len(det.anchors), 4)
         labels = torch.zeros(2, len(det.anchors), dtype=torch.long)
@@ -65,6 +66,26 @@ def test_detector_shapes_and_gradients():
     det = AVOTDetector(width=4).eval()
     image = torch.rand(1, 3, 128, 128)
     assert not torch.allclose(det(image, torch.zeros(1, 64, 25))["scores"], det(image, torch.ones(1, 64, 25))["scores"])
+
+
+def test_fpn_carries_deep_features_to_the_finest_map():
+    """With the pyramid, an input change seen only by the deepest (stride-32) block's receptive field
+    reaches the stride-8 head's scores at a far-away cell; without it, that cell's scores cannot move
+    (their receptive field does not reach the change)."""
+    torch.manual_seed(0)
+    image = torch.rand(1, 3, 128, 128)
+    changed = image.clone()
+    changed[:, :, 64:, 64:] = 0.0  # the bottom-right quarter
+    n8 = 128 // 8
+    for neck, moves in (("none", False), ("fpn", True)):
+        det = AVOTDetector(width=4, neck=neck).eval()
+        with torch.no_grad():
+            a, b = det(image)["scores"], det(changed)["scores"]
+        per_cell = det.per_cell
+        cell = 0  # the top-left cell of the stride-8 map: its own receptive field (39 px) ends ~24 px in
+        first = slice(cell * per_cell, (cell + 1) * per_cell)
+        assert bool((a[0, first] - b[0, first]).abs().max() > 0) is moves, neck  # exactly 0 without
+        assert len(det.anchors) == n8 * n8 * per_cell + (128 // 16) ** 2 * per_cell + (128 // 32) ** 2 * per_cell
 
 
 def test_training_reduces_the_loss_and_weights_load(weights):

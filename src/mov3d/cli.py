@@ -710,7 +710,7 @@ def cmd_train_tracker(args) -> int:
 
     config = DetectorConfig(data=str(args.data), use_audio=not args.no_audio, width=args.width, epochs=args.epochs,
                             batch_size=args.batch_size, lr=args.lr, seed=args.seed, frame_step=args.frame_step,
-                            input_size=args.input_size)
+                            input_size=args.input_size, neck=args.neck)
     metrics = train_detector(config, args.out, progress=not args.quiet)
     shown = ", ".join(f"{k} {v:.3f}" for k, v in metrics.items())
     print(f"trained the detector -> {args.out}/detector.pt; validation {shown or '(no validation split)'}")
@@ -733,6 +733,9 @@ def _add_train_tracker(sub) -> None:
                      help="frames are resized to this square before detection, a multiple of 32 (default 128: "
                           "objects under ~48 px of a 256² frame are mostly missed there; "
                           "benchmarks/detector_misses.py)")
+    ttr.add_argument("--neck", choices=("none", "fpn"), default="none",
+                     help="fpn: merge the three detection maps top-down (a feature pyramid) so the finest, which "
+                          "finds small objects, carries deep features too (default none: the paper's SSD)")
     ttr.add_argument("--seed", type=int, default=0)
     ttr.add_argument("--quiet", action="store_true")
     ttr.set_defaults(func=cmd_train_tracker)

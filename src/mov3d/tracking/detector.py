@@ -1,7 +1,10 @@
 """AVOT-style detector (Wilson & Lin's audio-visual object tracker, in the spirit of SSD): a small
 convolutional base over the frame, the frame's log-mel patch encoded and added to the visual
 features *before* the base network, class-agnostic objectness and box regression on anchors at
-three scales, non-maximum suppression.
+three scales, non-maximum suppression. ``neck="fpn"`` (an option beyond the paper's SSD): the three
+maps the heads read are merged top-down as in a feature pyramid network (Lin et al. 2017: each
+coarser map upsampled and added to the next finer one's 1x1 projection, then a 3x3 convolution), so
+the stride-8 map that finds the small objects also carries the deepest features.
 
 Input: ``image`` (B, 3, S, S) RGB in [0, 1] (the frame resized to S = 128, aspect not kept: boxes
 are scaled back per axis) and ``audio`` (B, 64, 25) log-mel patches of the mix at the frame's time.
@@ -22,6 +25,7 @@ INPUT_SIZE = 128
 STRIDES = (8, 16, 32)
 SIZES = ((0.08, 0.14), (0.22, 0.32), (0.45, 0.65))
 ASPECTS = (1.0, 0.5, 2.0)
+NECKS = ("none", "fpn")
 
 
 def _block(c_in: int, c_out: int) -> nn.Sequential:
@@ -34,9 +38,10 @@ class AVOTDetector(nn.Module):
         use_audio: fuse the audio patch (False: the visual-only ablation, same architecture less
             the audio branch).
         width: channels of the first block (doubled, then x1.5, ... in later blocks).
+        neck: ``"none"`` (SSD: each head reads its own block's output) or ``"fpn"`` (top-down merge).
     """
 
-    def __init__(self, use_audio: bool = True, width: int = 16, input_size: int = INPUT_SIZE):
+    def __init__(self, use_audio: bool = True, width: int = 16, input_size: int = INPUT_SIZE, neck: str = "none"):
         super().__init__()
         if not isinstance(use_audio, bool):
             raise ParameterError(f"use_audio must be true or false, got {use_audio!r}")
@@ -45,7 +50,9 @@ class AVOTDetector(nn.Module):
         if isinstance(input_size, bool) or not isinstance(input_size, int) or not 64 <= input_size <= 2048 \
                 or input_size % 32:
             raise ParameterError(f"input_size must be a multiple of 32 in [64, 2048], got {input_size!r}")
-        self.use_audio, self.width, self.input_size = use_audio, width, input_size
+        if neck not in NECKS:
+            raise ParameterError(f"neck must be one of {', '.join(NECKS)}, got {neck!r}")
+        self.use_audio, self.width, self.input_size, self.neck = use_audio, width, input_size, neck
         w = width
         self.stem = nn.Sequential(nn.Conv2d(3, w, 3, stride=2, padding=1), nn.BatchNorm2d(w), nn.ReLU())  # S/2
         self.audio_net = nn.Sequential(nn.Flatten(), nn.Linear(64 * 25, 64), nn.ReLU(), nn.Linear(64, w)) \
@@ -53,7 +60,15 @@ class AVOTDetector(nn.Module):
         chans = (w, 2 * w, 4 * w, 6 * w, 8 * w)
         self.blocks = nn.ModuleList(_block(chans[i], chans[i + 1]) for i in range(4))  # S/4, S/8, S/16, S/32
         self.per_cell = len(ASPECTS) * len(SIZES[0])
-        self.heads = nn.ModuleList(nn.Conv2d(c, self.per_cell * 5, 3, padding=1) for c in chans[2:])
+        if neck == "fpn":
+            c = chans[2]  # the finest map's width
+            self.lateral = nn.ModuleList(nn.Conv2d(k, c, 1) for k in chans[2:])
+            self.smooth = nn.ModuleList(nn.Sequential(nn.Conv2d(c, c, 3, padding=1), nn.BatchNorm2d(c), nn.ReLU())
+                                        for _ in chans[2:])
+            head_chans = (c,) * 3
+        else:
+            head_chans = chans[2:]
+        self.heads = nn.ModuleList(nn.Conv2d(k, self.per_cell * 5, 3, padding=1) for k in head_chans)
         self.register_buffer("anchors", torch.from_numpy(make_anchors(input_size, STRIDES, SIZES, ASPECTS)),
                              persistent=False)
 
@@ -63,18 +78,29 @@ class AVOTDetector(nn.Module):
             if audio is None:
                 audio = image.new_zeros(image.shape[0], 64, 25)
             x = x + self.audio_net(audio)[:, :, None, None]  # audio fused before the base network
-        outs = []
+        maps = []
         for i, block in enumerate(self.blocks):
             x = block(x)
             if i >= 1:
-                h = self.heads[i - 1](x)  # (B, per_cell*5, n, n)
-                b, _, n, _ = h.shape
-                outs.append(h.view(b, self.per_cell, 5, n, n).permute(0, 3, 4, 1, 2).reshape(b, -1, 5))
+                maps.append(x)  # strides 8, 16, 32
+        if self.neck == "fpn":
+            merged = [None] * len(maps)
+            top = None
+            for k in range(len(maps) - 1, -1, -1):
+                lat = self.lateral[k](maps[k])
+                top = lat if top is None else lat + F.interpolate(top, size=lat.shape[-2:], mode="nearest")
+                merged[k] = self.smooth[k](top)
+            maps = merged
+        outs = []
+        for head, m in zip(self.heads, maps, strict=True):
+            h = head(m)  # (B, per_cell*5, n, n)
+            b, _, n, _ = h.shape
+            outs.append(h.view(b, self.per_cell, 5, n, n).permute(0, 3, 4, 1, 2).reshape(b, -1, 5))
         out = torch.cat(outs, 1)
         return {"scores": out[..., 0], "deltas": out[..., 1:]}
 
     def constructor_args(self) -> dict:
-        return {"use_audio": self.use_audio, "width": self.width, "input_size": self.input_size}
+        return {"use_audio": self.use_audio, "width": self.width, "input_size": self.input_size, "neck": self.neck}
 
     @torch.no_grad()
     def detect(self, images: np.ndarray, audio: np.ndarray | None, sizes: list[tuple[int, int]] | tuple[int, int],

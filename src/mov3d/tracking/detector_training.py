@@ -26,6 +26,7 @@ class DetectorConfig:
     use_audio: bool = True
     width: int = 16
     input_size: int = 128
+    neck: str = "none"
     epochs: int = 6
     batch_size: int = 32
     lr: float = 2e-3
@@ -93,7 +94,7 @@ def train_detector(config: DetectorConfig, out: str | os.PathLike, *, progress: 
         val = DetectionDataset(config.data, "val", size=config.input_size)
     except MovError:
         val = None
-    model = AVOTDetector(config.use_audio, config.width, config.input_size)
+    model = AVOTDetector(config.use_audio, config.width, config.input_size, config.neck)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
     steps = config.epochs * -(-len(train) // config.batch_size)
     schedule = torch.optim.lr_scheduler.OneCycleLR(optimizer, config.lr, total_steps=steps, pct_start=0.15)
@@ -128,7 +129,10 @@ def _resume(path: Path, config: DetectorConfig, model, optimizer, schedule) -> t
     from mov3d.fileio import load_torch_file
 
     ckpt = load_torch_file(path, "detector checkpoint")
-    if ckpt.get("config") != asdict(config):
+    from dataclasses import fields
+
+    defaults = {f.name: f.default for f in fields(DetectorConfig)}  # a field added since keeps its default
+    if {**defaults, **(ckpt.get("config") or {})} != asdict(config):
         raise MovError(f"{path} belongs to a run with another config ({ckpt.get('config')}); use a new --out")
     model.load_state_dict(ckpt["state_dict"])
     optimizer.load_state_dict(ckpt["optimizer"])
