@@ -180,3 +180,39 @@ def test_preprocess_dataset_fills_the_cache(scene_root, tmp_path):
         preprocess_dataset(root, workers=0)
     with pytest.raises(SystemExit):
         main([str(tmp_path / "missing"), "--quiet"])
+
+
+def test_strong_augment_zooms_about_the_centre_and_keeps_order():
+    """A centred bright square zoomed by 1.2 (no shift) covers 1.2² of its area, stays centred, and
+    the look change is monotonic (bright stays above dark) for any draw; values stay in [0, 1]."""
+    from mov3d.datasets.torch_data import strong_augment
+
+    crops = np.full((3, 84, 84), 0.2, np.float32)
+    crops[:, 32:52, 32:52] = 0.8  # 20 x 20, centred on (41.5, 41.5)
+    for seed in range(8):
+        out = strong_augment(crops, np.random.default_rng(seed), zoom=(1.2, 1.2), max_shift=0.0)
+        assert out.shape == crops.shape and out.dtype == np.float32 and 0 <= out.min() and out.max() <= 1
+        inside, outside = out[:, 40:44, 40:44].mean(), out[:, :10, :10].mean()
+        assert inside > outside + 0.1, seed
+        bright = out[0] > (inside + outside) / 2
+        assert abs(bright.sum() / 400 - 1.44) < 0.12, bright.sum()
+        ys, xs = np.nonzero(bright)
+        assert abs(ys.mean() - 41.5) < 0.6 and abs(xs.mean() - 41.5) < 0.6
+    # the same draw for every frame of a window: equal frames stay equal but for the pixel noise
+    out = strong_augment(crops, np.random.default_rng(0))
+    assert np.abs(out[0] - out[1]).mean() < 0.05
+
+
+def test_augment_modes(scene_root):
+    from mov3d.datasets.torch_data import augment_mode
+    from mov3d.errors import ParameterError
+
+    assert augment_mode(True) == "shift" and augment_mode(False) == "none" and augment_mode("strong") == "strong"
+    with pytest.raises(ParameterError):
+        augment_mode("heavy")
+    plain = SceneDataset(scene_root, "train", window=4)[0]["frames"]
+    strong = SceneDataset(scene_root, "train", window=4, augment="strong", seed=3)
+    a, b = strong[0]["frames"], strong[0]["frames"]
+    assert torch.equal(a, b) and not torch.equal(a, plain)  # seeded per item and epoch, and changed
+    strong.set_epoch(0, 1)
+    assert not torch.equal(strong[0]["frames"], a)

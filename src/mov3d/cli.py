@@ -549,7 +549,9 @@ def _add_train(sub) -> None:
             ("category_weight", "3D-MOV: weight of an auxiliary shape-category head on the fused code (0: none)",
              {}),
             ("material_weight", "weight of the material cross-entropy", {}),
-            ("recon_weight", "weight of the reconstruction MSE in the joint stage", {})):
+            ("recon_weight", "weight of the reconstruction MSE in the joint stage", {}),
+            ("augment", "training crops: none, shift (up to 4 px), strong (shift, zoom, gain, gamma, noise)",
+             {"choices": ["none", "shift", "strong"]})):
         _field_flag(tr, TrainConfig, name, help_text, **extra)
     tr.add_argument("--extra-data", nargs="+", default=[], metavar="DIR",
                     help="more datasets whose training splits join the training items (e.g. a single-view set "

@@ -12,7 +12,8 @@ from mov3d.datasets.inputs import InputSpec
 from mov3d.errors import MovError, ParameterError
 
 
-def build_dataset(root: str | os.PathLike, split: str, *, window: int, views: int = 1, augment: bool | None = None,
+def build_dataset(root: str | os.PathLike, split: str, *, window: int, views: int = 1,
+                  augment: bool | str | None = None,
                   seed: int = 0, max_items: int = 0, spec: InputSpec | None = None, required: bool | None = None,
                   max_samples: int = 0):
     """A :class:`~mov3d.datasets.torch_data.SceneDataset` (``window`` frames per item) or
@@ -22,7 +23,9 @@ def build_dataset(root: str | os.PathLike, split: str, *, window: int, views: in
     run together see the whole split instead of the same ``max_items`` again and again.
 
     Args:
-        augment: random crop jitter and view choice; default: on for the training split only.
+        augment: random crop jitter and view choice (``True``, ``"shift"``; ``"strong"`` also zooms and
+            changes the look; see :data:`~mov3d.datasets.torch_data.AUGMENTS`); default: ``"shift"`` for the
+            training split only.
         required: a split without finished samples is an error; default: only for ``"train"``
             (otherwise None is returned).
         max_samples: only the split's first this many samples (scenes or shapes; 0: all), before
@@ -47,7 +50,7 @@ def build_dataset(root: str | os.PathLike, split: str, *, window: int, views: in
         if not required and "no finished samples" in str(exc):
             return None
         raise
-    if augment and max_items and len(data) > max_items:
+    if data.augment != "none" and max_items and len(data) > max_items:
         return EpochSpread(data, max_items, seed)
     return spread(data, max_items)
 

@@ -8,7 +8,8 @@ frame of the window).
 
 - :class:`SceneDataset`: per tracked object, windows of ``window`` frames (default 10) taken with
   frame strides 1, 2 and 3 (the paper's augmentation), from ground-truth boxes; optional crop jitter
-  (random shift/zoom of the crop) when ``augment`` is on.
+  (random shift of the crop) when ``augment`` is on, and with ``augment="strong"`` also a random zoom
+  and the look of the picture changed (gain, offset, gamma, noise; :func:`strong_augment`).
 - :class:`SingleViewDataset`: per shape, ``views`` views (1..V) each with the impact sound paired
   with it in the sample's meta; with ``augment`` on, the views are a random ordered choice of the
   sample's V views (and their paired hits), shifted by the same crop jitter.
@@ -24,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from mov3d.datasets.inputs import InputSpec, crops_from_uint8
-from mov3d.errors import MovError
+from mov3d.errors import MovError, ParameterError
 
 
 def read_manifest(root: str | Path) -> dict:
@@ -120,6 +121,56 @@ def _samples(root: Path, manifest: dict, split: str | None, max_samples: int = 0
     return names[:max_samples] if max_samples > 0 else names
 
 
+AUGMENTS = ("none", "shift", "strong")
+"""Training augmentation of the crops: none; ``shift`` (``True``): up to 4 px, the same for every frame of an
+item; ``strong``: that, a zoom of 0.85-1.15 and a random look (:func:`strong_augment`)."""
+
+
+def augment_mode(augment: bool | str) -> str:
+    """``augment`` (a bool, as before, or one of :data:`AUGMENTS`) as one of :data:`AUGMENTS`."""
+    if augment is True or augment is False:
+        return "shift" if augment else "none"
+    if augment not in AUGMENTS:
+        raise ParameterError(f"augment must be one of {', '.join(AUGMENTS)}, got {augment!r}")
+    return augment
+
+
+def strong_augment(crops: np.ndarray, rng: np.random.Generator, *, zoom: tuple[float, float] = (0.85, 1.15),
+                   max_shift: float = 6.0) -> np.ndarray:
+    """(T, H, W) crops in [0, 1], one draw for the whole window (the same object seen through the same
+    camera): zoomed about the centre by a factor in ``zoom`` and shifted by up to ``max_shift`` px
+    (bilinear; zeros come in, as where a crop leaves the frame), then the look changed: ``gain *
+    x^gamma + offset`` with gain 0.6-1.4, gamma 0.67-1.5 (log-uniform), offset ±0.15, plus Gaussian
+    noise of σ up to 0.03 per pixel, clipped to [0, 1]. Colour no longer tells the material, so why
+    should brightness: the network has to read shape."""
+    from scipy.ndimage import affine_transform
+
+    crops = np.asarray(crops, np.float32)
+    t, h, w = crops.shape
+    scale = rng.uniform(*zoom)
+    shift = rng.uniform(-max_shift, max_shift, size=2)
+    centre = np.array([(h - 1) / 2, (w - 1) / 2])
+    # output pixel p samples input (p - centre - shift) / scale + centre
+    offset = centre - (centre + shift) / scale
+    out = np.empty_like(crops)
+    for c, o in zip(crops, out, strict=True):
+        affine_transform(c, np.full(2, 1 / scale), offset=offset, output=o, order=1, mode="constant", cval=0.0)
+    gain, offset_v = np.float32(rng.uniform(0.6, 1.4)), np.float32(rng.uniform(-0.15, 0.15))
+    gamma = np.float32(np.exp(rng.uniform(np.log(0.67), np.log(1.5))))
+    np.clip(out, 0.0, 1.0, out=out)
+    np.power(out, gamma, out=out)
+    out *= gain
+    out += offset_v
+    out += rng.standard_normal(out.shape, dtype=np.float32) * np.float32(rng.uniform(0.0, 0.03))
+    return np.clip(out, 0.0, 1.0, out=out)
+
+
+def _augmented(crops: np.ndarray, mode: str, rng: np.random.Generator) -> np.ndarray:
+    if mode == "strong":
+        return strong_augment(crops, rng)
+    return _jitter(crops, rng) if mode == "shift" else crops
+
+
 def _item_rng(seed: int, epoch_key: tuple[int, ...], index: int) -> np.random.Generator:
     return np.random.default_rng([seed, *epoch_key, index])
 
@@ -138,12 +189,13 @@ class SceneDataset:
     """Object-track windows of a scene dataset (a torch ``Dataset``: ``len`` and ``[i]``)."""
 
     def __init__(self, root: str | Path, split: str | None = "train", *, window: int = 10,
-                 strides: tuple[int, ...] = (1, 2, 3), augment: bool = False, seed: int = 0,
+                 strides: tuple[int, ...] = (1, 2, 3), augment: bool | str = False, seed: int = 0,
                  spec: InputSpec | None = None, max_samples: int = 0):
         self.root = Path(root)
         self.spec = spec or InputSpec()
         self.manifest = _manifest(self.root, "scenes")
-        self.window, self.strides, self.augment, self.seed = window, strides, augment, seed
+        self.augment = augment_mode(augment)
+        self.window, self.strides, self.seed = window, strides, seed
         self.epoch_key: tuple[int, ...] = (0,)
         self.cache_bytes = CACHE_BYTES  # preprocessed samples kept in memory, least recently used out
         self.items: list[tuple[str, int, int, int]] = []  # (sample, object, start, stride)
@@ -194,8 +246,8 @@ class SceneDataset:
         arrays = self._arrays(name)
         idx = np.arange(start, start + self.window * stride, stride)
         crops = crops_from_uint8(arrays["crops"][k, idx])
-        if self.augment:
-            crops = _jitter(crops, _item_rng(self.seed, self.epoch_key, index))
+        if self.augment != "none":
+            crops = _augmented(crops, self.augment, _item_rng(self.seed, self.epoch_key, index))
         audio = pad_to_image(arrays["patches"][k, idx].astype(np.float32), self.spec.crop_size)
         return {"frames": torch.from_numpy(crops[:, None]), "audio": torch.from_numpy(audio[:, None]),
                 "voxels": torch.from_numpy(arrays["voxels"][k].astype(np.float32)),
@@ -208,12 +260,12 @@ class SingleViewDataset:
     """Views of a single-view dataset with their paired impact sounds (preprocessed once per sample,
     :func:`mov3d.datasets.preprocess.single_arrays`)."""
 
-    def __init__(self, root: str | Path, split: str | None = "train", *, views: int = 1, augment: bool = False,
+    def __init__(self, root: str | Path, split: str | None = "train", *, views: int = 1, augment: bool | str = False,
                  seed: int = 0, spec: InputSpec | None = None, max_samples: int = 0):
         self.root = Path(root)
         self.spec = spec or InputSpec()
         self.manifest = _manifest(self.root, "single")
-        self.views, self.augment, self.seed = views, augment, seed
+        self.views, self.augment, self.seed = views, augment_mode(augment), seed
         self.epoch_key: tuple[int, ...] = (0,)
         self.names = _samples(self.root, self.manifest, split, max_samples)
         self.categories = {}
@@ -239,10 +291,10 @@ class SingleViewDataset:
 
         name = self.names[index]
         arrays = single_arrays(self.root / name, spec=self.spec)
-        if self.augment:
+        if self.augment != "none":
             rng = _item_rng(self.seed, self.epoch_key, index)
             chosen = rng.permutation(len(arrays["views"]))[: self.views]
-            frames = _jitter(crops_from_uint8(arrays["views"][chosen]), rng)
+            frames = _augmented(crops_from_uint8(arrays["views"][chosen]), self.augment, rng)
         else:
             chosen = np.arange(self.views)
             frames = crops_from_uint8(arrays["views"][chosen])

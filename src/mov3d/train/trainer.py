@@ -61,6 +61,7 @@ class TrainConfig:
     # limits each); a single-view set mixed into scene training gives ``window`` views per item
     extra_data: tuple[str, ...] = ()
     inputs: dict = field(default_factory=dict)  # InputSpec fields that differ from its defaults
+    augment: str = "shift"  # training crops: none | shift | strong (datasets.torch_data.AUGMENTS)
 
     def validate(self) -> TrainConfig:
         from mov3d.datasets.inputs import InputSpec
@@ -71,6 +72,9 @@ class TrainConfig:
         get_preset(self.preset)
         model_class(self.model)
         InputSpec.from_dict(self.inputs)
+        from mov3d.datasets.torch_data import augment_mode
+
+        augment_mode(self.augment)
         if any(t not in THRESHOLDS for t in self.thresholds):
             raise ParameterError(f"thresholds must lie on the evaluation grid {THRESHOLDS[0]}..{THRESHOLDS[-1]} "
                                  f"in steps of 0.05, got {self.thresholds}")
@@ -106,7 +110,7 @@ def _dataset(config: TrainConfig, split: str, *, views: int | None = None):
 
     train = split == "train"
     return build_dataset(config.data, split, window=frames_per_window(config.preset, config.window),
-                         views=views or config.views, seed=config.seed,
+                         views=views or config.views, seed=config.seed, augment=config.augment if train else False,
                          max_items=config.max_items if train or not config.val_items else config.val_items,
                          spec=config.input_spec, max_samples=config.max_samples if train else 0)
 
