@@ -109,3 +109,22 @@ def test_a_late_onset_still_finds_the_new_ring():
     late = 0.1 + 0.015
     assert len(mode_decays(y, SR, late, 0.8)) == 3
     assert mode_decays(y, SR, late, 0.8, before_gap_s=0.0) == []  # compared with its own ring: nothing new
+
+
+def test_nnls_two_is_scipys():
+    """The two-variable non-negative least squares against scipy's NNLS on random problems, some
+    with the unconstrained optimum outside the quadrant."""
+    from scipy.optimize import nnls
+
+    from mov3d.acoustics.damping import nnls_two
+
+    rng = np.random.default_rng(0)
+    for _ in range(500):
+        n = int(rng.integers(2, 9))
+        a = rng.standard_normal((n, 2)) * rng.uniform(0.1, 10, 2)
+        b = rng.standard_normal(n)
+        ref, _ = nnls(a, b)
+        ours = nnls_two(a, b)
+        assert np.all(ours >= 0)
+        assert np.linalg.norm(a @ ours - b) <= np.linalg.norm(a @ ref - b) + 1e-9
+        assert np.allclose(ours, ref, atol=1e-7)

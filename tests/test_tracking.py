@@ -234,3 +234,28 @@ def test_miss_phases_by_hand():
     times = [i / 30 for i in range(10)]
     phases = miss_phases(TrackSet([a, b], times, (64, 64)), TrackSet([hyp], times, (64, 64)))
     assert phases == {"never": 3, "before": 2, "gap": 1, "after": 2}
+
+
+def test_min_cost_assignment_is_scipys():
+    """The association's own Hungarian method against scipy's on random rectangular matrices, with
+    forbidden pairs and ties: the same number of pairs and the same total cost, each row and column once."""
+    from scipy.optimize import linear_sum_assignment
+
+    from mov3d.errors import ParameterError
+    from mov3d.tracking.associate import INVALID, min_cost_assignment
+
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        r, c = (int(v) for v in rng.integers(0, 9, 2))
+        cost = rng.random((r, c))
+        if rng.random() < 0.3:
+            cost = np.where(rng.random((r, c)) < 0.3, INVALID, cost)
+        if rng.random() < 0.3:
+            cost = np.round(cost * 3)  # ties
+        ref, ours = linear_sum_assignment(cost), min_cost_assignment(cost)
+        assert len(ours[0]) == len(ref[0]) == min(r, c)
+        assert np.isclose(cost[ours].sum(), cost[ref].sum())
+        assert len(set(ours[0].tolist())) == len(ours[0]) and len(set(ours[1].tolist())) == len(ours[1])
+        assert np.all(np.diff(ours[0]) > 0)
+    with pytest.raises(ParameterError):
+        min_cost_assignment(np.array([[0.0, np.inf]]))

@@ -150,6 +150,32 @@ def test_occupancy_mesh_round_trip(rng):
     assert np.array_equal(voxelize_mesh(mesh, 16, supersample=1, min_fraction=1.0), solid)
 
 
+def test_occupancy_surface_volume_and_ply_round_trip(tmp_path, rng):
+    """A 5x4x3-voxel block's surface encloses a positive volume (outward faces) between the block
+    shrunk by half a voxel on every side and the block itself, the same as trimesh's; trimesh reads
+    the PLY back to the same arrays; bad faces write nothing."""
+    from mov3d.shapes.io import write_ply
+    from mov3d.shapes.voxelize import occupancy_surface, signed_volume
+
+    occ = np.zeros((16, 16, 16), bool)
+    occ[2:7, 3:7, 4:7] = True
+    vertices, faces = occupancy_surface(occ)
+    voxel = (1 / 16) ** 3  # marching cubes at 0.5 chamfers the block's edges and corners
+    assert 4 * 3 * 2 * voxel < signed_volume(vertices, faces) < 60 * voxel
+    mesh = occupancy_to_mesh(occ)
+    assert np.isclose(signed_volume(vertices, faces), mesh.volume, rtol=1e-9)
+    path = write_ply(tmp_path / "block.ply", vertices, faces)
+    back = trimesh.load(path, process=False)
+    assert np.allclose(back.vertices, vertices, atol=1e-6) and np.array_equal(back.faces, faces)
+    # a random grid: the surface is closed and outward whatever the grid
+    occ = rng.random((10, 10, 10)) < 0.4
+    vertices, faces = occupancy_surface(occ)
+    assert signed_volume(vertices, faces) > 0
+    with pytest.raises(ParameterError):
+        write_ply(tmp_path / "bad.ply", vertices, faces + len(vertices))
+    assert not (tmp_path / "bad.ply").exists()
+
+
 def test_normalize_mesh_centres_and_scales():
     mesh = trimesh.creation.box((2.0, 1.0, 0.5))
     mesh.apply_translation((5, -3, 1))

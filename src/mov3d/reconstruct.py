@@ -109,9 +109,9 @@ def _object_audio(video: Path, tracks, meta: dict | None):
     return sources, labels
 
 
-def _mesh_json(mesh, color) -> str:
-    v = np.round(np.asarray(mesh.vertices, float), 4).ravel().tolist()
-    return json.dumps({"v": v, "f": np.asarray(mesh.faces).ravel().tolist(), "color": list(color)})
+def _mesh_json(vertices, faces, color) -> str:
+    v = np.round(np.asarray(vertices, float), 4).ravel().tolist()
+    return json.dumps({"v": v, "f": np.asarray(faces).ravel().tolist(), "color": list(color)})
 
 
 def reconstruct(video: str | os.PathLike, out: str | os.PathLike, *, model: str | os.PathLike | None = None,
@@ -201,7 +201,8 @@ def _write_object(folder: Path, k: int, obj, pred: Prediction, head_labels: dict
     """``head_labels``: the checkpoint's label lists; ``mix``: (signal or None, sr)."""
     from mov3d.acoustics.spectrogram import save_spectrogram_png
     from mov3d.shapes.grid import write_npz
-    from mov3d.shapes.voxelize import occupancy_to_mesh
+    from mov3d.shapes.io import write_ply
+    from mov3d.shapes.voxelize import occupancy_surface
     from mov3d.viz import save_voxel_views
 
     occ, mat = pred.occupancy, pred.material
@@ -210,11 +211,11 @@ def _write_object(folder: Path, k: int, obj, pred: Prediction, head_labels: dict
     entry = {"name": name, "track": obj.track_id, "frames": len(obj.frames), "audio": obj.audio_source,
              "occupied_voxels": int((occ >= level).sum())}
     if (occ >= level).any():
-        mesh = occupancy_to_mesh(occ, level=level)
-        mesh.export(folder / f"{name}.ply")
+        vertices, faces = occupancy_surface(occ, level=level)
+        write_ply(folder / f"{name}.ply", vertices, faces)
         save_voxel_views(folder / f"{name}_views.png", occ >= level)
-        (folder / f"{name}_mesh.json").write_text(_mesh_json(mesh, (176, 184, 205)))
-        entry.update(mesh=f"{name}.ply", views=f"{name}_views.png", triangles=int(len(mesh.faces)))
+        (folder / f"{name}_mesh.json").write_text(_mesh_json(vertices, faces, (176, 184, 205)))
+        entry.update(mesh=f"{name}.ply", views=f"{name}_views.png", triangles=int(len(faces)))
     else:
         entry["mesh"] = None
     for key, probabilities, names in (("material", mat, head_labels["materials"]),
@@ -256,7 +257,7 @@ def _material_from_sound(y, sr: int, track_id: int, onsets) -> dict:
     onsets (:mod:`mov3d.acoustics.damping`; the most confident onsets first, each segment ending at
     the next onset of any track), the fitted α and β, and each material's misfit."""
     from mov3d.acoustics.damping import classify_material, fit_rayleigh, impact_decays, material_misfits
-    from mov3d.scenes.sample import OBJECT_MATERIALS
+    from mov3d.acoustics.materials import OBJECT_MATERIALS
 
     mine = [a.time_s for a in sorted((a for a in onsets if a.track_id == track_id), key=lambda a: -a.confidence)]
     if y is None or not len(y) or not mine:

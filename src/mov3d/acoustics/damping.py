@@ -134,17 +134,39 @@ def classify_material(decays: list[ModeDecay], materials, *, min_modes: int = 3)
     return min(misfits, key=misfits.get)
 
 
+def nnls_two(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """argmin ||a x - b|| over x >= 0 for a two-column ``a`` (what :func:`scipy.optimize.nnls`
+    returns, without importing scipy.optimize, ~0.3 s of a cold ``mov3d reconstruct``): the
+    unconstrained least squares when it is non-negative, else the better of the two one-variable
+    solutions clipped at 0 (the optimum of a convex problem on the quadrant lies on an edge then)."""
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    if a.ndim != 2 or a.shape[1] != 2 or len(a) != len(b):
+        raise ParameterError(f"nnls_two needs a (n, 2) matrix and (n,) values, got {a.shape}, {b.shape}")
+    x, *_ = np.linalg.lstsq(a, b, rcond=None)
+    if np.all(x >= 0):
+        return x
+    best, best_r = np.zeros(2), float(b @ b)
+    for k in range(2):
+        col = a[:, k]
+        norm = float(col @ col)
+        if norm > 0:
+            trial = np.zeros(2)
+            trial[k] = max(float(col @ b) / norm, 0.0)
+            r = float(np.sum((a @ trial - b) ** 2))
+            if r < best_r:
+                best, best_r = trial, r
+    return best
+
+
 def fit_rayleigh(decays: list[ModeDecay]) -> tuple[float, float]:
     """(α 1/s, β s) ≥ 0 minimising Σ (d_i - (α + β ω_i²)/2)² / d_i² (relative errors: every mode
     counts, fast or slow)."""
-    from scipy.optimize import nnls
-
     if len(decays) < 2:
         raise ParameterError("fitting α and β needs at least two mode decays")
     omega = 2 * np.pi * np.array([d.frequency_hz for d in decays])
     d = np.array([d.decay_per_s for d in decays])
     design = np.stack([0.5 * np.ones_like(omega), 0.5 * omega**2], 1) / d[:, None]
     scale = np.abs(design).max(0)
-    coef, _ = nnls(design / scale, np.ones_like(d))
+    coef = nnls_two(design / scale, np.ones_like(d))
     alpha, beta = coef / scale
     return float(alpha), float(beta)

@@ -90,6 +90,8 @@ MATERIALS: dict[str, Material] = {m.name: m for m in [
 ]}
 
 MATERIAL_NAMES: list[str] = list(MATERIALS)
+OBJECT_MATERIALS: list[str] = ["ceramic", "glass", "wood", "plastic", "iron", "polycarbonate", "steel"]
+"""What sounding objects are made of in generated scenes (Sound20K-like; the floor may be another)."""
 
 
 def get_material(name: str | Material) -> Material:

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from mov3d import __version__
-from mov3d.acoustics.materials import MATERIAL_NAMES, get_material
+from mov3d.acoustics.materials import MATERIAL_NAMES, OBJECT_MATERIALS, get_material  # noqa: F401 (re-exported)
 from mov3d.acoustics.modal import modal_model
 from mov3d.acoustics.synthesis import Hit, synthesize
 from mov3d.config import config_from_dict
@@ -44,7 +44,6 @@ from mov3d.shapes.grid import VoxelGrid
 GENERATOR_VERSION = 6  # 2: category seed streams keyed by the whole name, random looks; 3: image floors,
 # sensor effects, the third object drawn; 4: distractors; 5: sources as 24-bit FLAC; 6: frames without
 # multisample anti-aliasing (scenes/build.py OFFSCREEN_SAMPLES)
-OBJECT_MATERIALS = ["ceramic", "glass", "wood", "plastic", "iron", "polycarbonate", "steel"]  # Sound20K-like
 SPLITS = ("train", "val", "test")
 
 

@@ -145,6 +145,24 @@ def load_mesh(path: str | os.PathLike, *, up: str = "z"):
     return mesh
 
 
+def write_ply(path: str | os.PathLike, vertices: np.ndarray, faces: np.ndarray) -> Path:
+    """A triangle mesh as binary little-endian PLY (float32 ``x y z``, ``vertex_indices`` as uchar-counted
+    int32 lists: what MeshLab, Blender and trimesh read), written atomically, in numpy alone."""
+    v = np.ascontiguousarray(vertices, "<f4").reshape(-1, 3)
+    f = np.asarray(faces).reshape(-1, 3)
+    if len(f) and (f.min() < 0 or f.max() >= len(v)):
+        raise ParameterError(f"face indices must lie in [0, {len(v)}), got {f.min()}..{f.max()}")
+    header = (f"ply\nformat binary_little_endian 1.0\nelement vertex {len(v)}\nproperty float x\n"
+              f"property float y\nproperty float z\nelement face {len(f)}\n"
+              "property list uchar int vertex_indices\nend_header\n").encode("ascii")
+    rows = np.zeros(len(f), dtype=[("n", "u1"), ("i", "<i4", (3,))])
+    rows["n"], rows["i"] = 3, f
+    path = Path(path)
+    with atomic_file(path) as tmp:
+        tmp.write_bytes(header + v.tobytes() + rows.tobytes())
+    return path
+
+
 def save_mesh(path: str | os.PathLike, mesh) -> Path:
     """Write a mesh (format from the suffix: .ply, .obj, .off, .stl) atomically."""
     path = Path(path)

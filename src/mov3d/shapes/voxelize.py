@@ -173,16 +173,18 @@ def sdf_to_mesh(sdf: SDF, res: int = 64):
     return mesh
 
 
-def occupancy_to_mesh(occupancy: np.ndarray, *, level: float = 0.5, smooth_sigma: float = 0.0):
-    """A closed mesh around an occupancy (or probability) grid, in grid units.
+def occupancy_surface(occupancy: np.ndarray, *, level: float = 0.5,
+                      smooth_sigma: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """The closed surface around an occupancy (or probability) grid, in grid units, as arrays:
+    ``vertices`` (V, 3) float64 and ``faces`` (F, 3) int64 wound so that normals point outward
+    (positive enclosed volume). The arrays of :func:`occupancy_to_mesh` without trimesh (whose
+    import is a few tenths of a second of ``mov3d reconstruct``'s cold start).
 
     Args:
         occupancy: array of shape (N, N, N), bool or probabilities in [0, 1].
         level: iso-level for probabilities (0.5 for a bool grid).
         smooth_sigma: Gaussian smoothing in voxels before meshing (0: blocky-but-exact).
     """
-    import trimesh
-    from scipy.ndimage import gaussian_filter
     from skimage.measure import marching_cubes
 
     grid = np.asarray(occupancy, dtype=np.float64)
@@ -191,12 +193,33 @@ def occupancy_to_mesh(occupancy: np.ndarray, *, level: float = 0.5, smooth_sigma
     res = grid.shape[0]
     grid = np.pad(grid, 1)
     if smooth_sigma > 0:
+        from scipy.ndimage import gaussian_filter
+
         grid = gaussian_filter(grid, smooth_sigma)
     if grid.max() <= level:
         raise ParameterError("the grid has no voxel above the iso-level; nothing to mesh")
     spacing = 1.0 / res
     verts, faces, _, _ = marching_cubes(grid, level=level, spacing=(spacing,) * 3, method="lewiner")
-    verts = verts - 0.5 - 0.5 * spacing  # padded index 1 is voxel 0, centred at -0.5 + spacing/2
+    verts = verts.astype(np.float64) - 0.5 - 0.5 * spacing  # padded index 1 is voxel 0, centred at -0.5 + spacing/2
+    faces = faces.astype(np.int64)
+    if signed_volume(verts, faces) < 0:
+        faces = faces[:, ::-1].copy()
+    return verts, faces
+
+
+def signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
+    """The volume a closed triangle mesh encloses (divergence theorem: the sum of the signed
+    tetrahedra from the origin), positive when its faces are wound counter-clockwise seen from outside."""
+    v = np.asarray(vertices, np.float64)[np.asarray(faces)]
+    return float(np.einsum("ij,ij->i", v[:, 0], np.cross(v[:, 1], v[:, 2])).sum() / 6.0)
+
+
+def occupancy_to_mesh(occupancy: np.ndarray, *, level: float = 0.5, smooth_sigma: float = 0.0):
+    """A closed ``trimesh.Trimesh`` around an occupancy (or probability) grid, in grid units
+    (:func:`occupancy_surface`'s arrays)."""
+    import trimesh
+
+    verts, faces = occupancy_surface(occupancy, level=level, smooth_sigma=smooth_sigma)
     mesh = trimesh.Trimesh(verts, faces, process=True)
     if mesh.volume < 0:
         mesh.invert()

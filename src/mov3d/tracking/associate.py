@@ -1,7 +1,8 @@
 """Frame-to-frame association of detections into tracks (tracking by detection).
 
 Each frame, the live tracks' boxes are predicted with a constant-velocity model, and detections are
-assigned to tracks by the Hungarian method (:func:`scipy.optimize.linear_sum_assignment`) on a cost
+assigned to tracks by the Hungarian method (:func:`min_cost_assignment`, the result of
+:func:`scipy.optimize.linear_sum_assignment` without importing scipy.optimize) on a cost
 mixing box overlap and appearance (a colour histogram of the box, compared by the Hellinger
 distance). Birth: an unmatched detection starts a tentative track, confirmed after ``min_hits``
 consecutive matches. Death: a track unmatched for ``max_age`` frames ends. Re-identification: a
@@ -20,6 +21,58 @@ from mov3d.tracking.boxes import iou_matrix
 from mov3d.tracking.tracks import Track
 
 INVALID = 1e6
+
+
+def min_cost_assignment(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A minimum-cost one-to-one assignment of the rows and columns of a finite (R, C) cost matrix,
+    ``min(R, C)`` pairs as ``(rows, cols)`` with rows increasing: the Hungarian method with
+    potentials and shortest augmenting paths (Kuhn-Munkres, O(n² m)). The same total cost as
+    :func:`scipy.optimize.linear_sum_assignment` (tested); written out because importing
+    scipy.optimize costs ~0.3 s of a cold ``mov3d reconstruct``, and per-frame matrices are small."""
+    cost = np.asarray(cost, np.float64)
+    if cost.ndim != 2:
+        raise ParameterError(f"cost must be a 2-D matrix, got shape {cost.shape}")
+    if not np.all(np.isfinite(cost)):
+        raise ParameterError("cost must be finite (use a large number for forbidden pairs)")
+    transposed = cost.shape[0] > cost.shape[1]
+    a = cost.T if transposed else cost  # n rows <= m columns
+    n, m = a.shape
+    if n == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    u, v = np.zeros(n + 1), np.zeros(m + 1)
+    owner = np.zeros(m + 1, np.int64)  # owner[j]: the row (1-based) holding column j; column 0 is virtual
+    way = np.zeros(m + 1, np.int64)
+    for i in range(1, n + 1):
+        owner[0], j0 = i, 0
+        minv = np.full(m + 1, np.inf)
+        used = np.zeros(m + 1, bool)
+        while True:
+            used[j0] = True
+            i0 = owner[j0]
+            free = ~used[1:]
+            reduced = a[i0 - 1] - u[i0] - v[1:]
+            better = free & (reduced < minv[1:])
+            minv[1:][better] = reduced[better]
+            way[1:][better] = j0
+            candidates = np.where(free, minv[1:], np.inf)
+            j1 = int(np.argmin(candidates)) + 1
+            delta = candidates[j1 - 1]
+            u[owner[used]] += delta
+            v[used] -= delta
+            minv[1:][free] -= delta
+            j0 = j1
+            if owner[j0] == 0:
+                break
+        while j0:  # augment along the path
+            j1 = way[j0]
+            owner[j0] = owner[j1]
+            j0 = j1
+    cols = np.flatnonzero(owner[1:])
+    rows = owner[1:][cols] - 1
+    if transposed:
+        rows, cols = cols, rows
+    order = np.argsort(rows)
+    return rows[order].astype(np.int64), cols[order].astype(np.int64)
 
 
 def appearance(rgb: np.ndarray, box, bins: int = 8) -> np.ndarray:
@@ -109,8 +162,6 @@ class Associator:
                can_birth=None) -> None:
         """One frame's detections. ``can_birth``: per detection, whether it may start a track (None:
         all may, given ``birth_score``); the others can only continue live tracks."""
-        from scipy.optimize import linear_sum_assignment
-
         boxes = np.asarray(boxes, np.float64).reshape(-1, 4)
         scores = np.asarray(scores, np.float64).reshape(-1)
         can_birth = np.ones(len(boxes), bool) if can_birth is None else np.asarray(can_birth, bool).reshape(-1)
@@ -118,7 +169,7 @@ class Associator:
         cost = self.cost_matrix(frame, boxes, features)
         matched_t, matched_d = set(), set()
         if cost.size:
-            rows, cols = linear_sum_assignment(cost)
+            rows, cols = min_cost_assignment(cost)
             for r, c in zip(rows, cols, strict=True):
                 if cost[r, c] <= self.max_cost:
                     self._match(self.live[r], frame, boxes[c], scores[c], features[c])
