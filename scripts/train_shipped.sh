@@ -10,7 +10,8 @@ bash scripts/setup.sh
 work=${1:-data/shipped}
 mov3d=.venv/bin/mov3d
 engine=${ENGINE:-data/engine}
-$mov3d train-tracker --data "$engine/seen" --out "$work/detector" --width 24 --epochs 5 --frame-step 3
+# the detector at 192² (det-w24-i192 of scripts/train_tracker_scale.sh, ~17 min an epoch on one core)
+$mov3d train-tracker --data "$engine/seen" --out "$work/detector" --width 24 --epochs 5 --frame-step 3 --input-size 192
 $mov3d train-tracker --data "$engine/seen" --out "$work/detector-noaudio" --epochs 5 --frame-step 3 --no-audio
 # the AV model end to end (scripts/train_scale.sh's seen-tiny-e2e-s0: 9 epochs of 8,000 ten-frame windows, ~64 min
 # on one core beside another run)

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The detector at scale (#14): AVOT-style detectors trained on every finished scene of the seen-shape set
 # of scripts/make_data.sh (random looks) with the shipped detector's recipe (5 epochs, every 3rd frame), a
-# width ablation, a larger input (192²: small objects, see benchmarks/detector_misses.py), a feature-pyramid neck, and the tracking tables of issue #14 for each:
+# width ablation, a larger input (192²: small objects, see benchmarks/detector_misses.py; shipped since
+# session 8), a feature-pyramid neck, and the tracking tables of issue #14 for each:
 # (a) 30 random-look val/test scenes of that set, (b) 40 scenes made unlike training (pictures never used
 # in training on the floor, a panning or hand-held camera in two scenes of three), (c) the silent videos.
 # Resumable: each training resumes from its last epoch, each benchmark is skipped once its JSON exists.
