@@ -71,7 +71,9 @@ def test_reconstruct_writes_every_object(setup, tmp_path):
         # the material: the damping fit of the object's own sound where it decides, else the network's
         assert obj["material_network"] == max(obj["material_probabilities"], key=obj["material_probabilities"].get)
         sound = obj["material_from_sound"]
-        assert obj["material"] == (sound["material"] or obj["material_network"])
+        by_ring = bool(sound["material"]) and obj["audio"] == "source"
+        assert obj["material"] == (sound["material"] if by_ring else obj["material_network"])
+        assert obj["material_by"] == ("ring" if by_ring else "network")
         if sound["material"]:
             assert sound["modes"] >= 3 and min(sound["misfit"], key=sound["misfit"].get) == sound["material"]
         truth = VoxelGrid.load(video.parent / "voxels" / f"{truth_name}.npz").occupancy
@@ -141,6 +143,22 @@ def test_reconstruct_a_video_it_did_not_make(setup, tmp_path):
     assert any("no audio" in n for n in result["notes"])
     assert all(o["audio"] == "none" and "ground_truth" not in o for o in result["objects"])
     assert (tmp_path / "out" / "report.html").is_file()
+
+
+def test_material_of_a_video_alone_is_the_networks(setup, tmp_path):
+    """A generated video copied away from its per-object sources (its meta.json beside it, for the
+    ground-truth tracks): every object hears the mix, where the damping fit is measured worse than the
+    network (benchmarks/reconstruct_quality), so the network names the material and the fit stays in
+    ``material_from_sound``."""
+    video = sorted((setup / "ds").glob("scene_*/video.mp4"))[0]
+    shutil.copy(video, tmp_path / "video.mp4")
+    shutil.copy(video.parent / "meta.json", tmp_path / "meta.json")
+    result = reconstruct(tmp_path / "video.mp4", tmp_path / "out", model=setup / "run" / "checkpoints" / "last.pt",
+                         tracker="gt", progress=False)
+    assert result["audio"] and result["objects"]
+    for obj in result["objects"]:
+        assert obj["audio"] == "mix" and "material_from_sound" in obj
+        assert obj["material"] == obj["material_network"] and obj["material_by"] == "network"
 
 
 def test_cli_reports_a_bad_video_in_one_line(tmp_path, capsys):

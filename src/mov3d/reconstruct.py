@@ -226,11 +226,18 @@ def _write_object(folder: Path, k: int, obj, pred: Prediction, head_labels: dict
             entry[f"{key}_probabilities"] = top
     if mat is not None:
         entry["material_network"] = entry["material"]
+    own = obj.track_id in sources
     y, sr = sources.get(obj.track_id, mix)
     sound = _material_from_sound(y, sr, obj.track_id, onsets)
     entry["material_from_sound"] = sound
-    if sound.get("material"):  # the damping fit, where it decides, names the material (measured better)
-        entry["material"] = sound["material"]
+    # who names the material, as measured: the damping fit of the object's *own* sound where it decides
+    # (0.93 over 7 materials, benchmarks/material_audio), else the network; from the mix the fit is worse
+    # than the network (matched objects of 90 scenes, benchmarks/reconstruct_quality: 0.34-0.48 against
+    # 0.43-0.54 where the fit decides)
+    if sound.get("material") and (own or mat is None):
+        entry["material"], entry["material_by"] = sound["material"], "ring"
+    elif mat is not None:
+        entry["material_by"] = "network"
     if obj.track_id in labels:
         entry["ground_truth_object"] = labels[obj.track_id]
         if meta is not None:

@@ -41,11 +41,14 @@ def write_report(folder: str | Path, result: dict) -> Path:
                            (("material", "material (network)"), ("category", "category"))
                            if f"{key}_probabilities" in obj)
         sound = obj.get("material_from_sound") or {}
-        if sound.get("material"):
-            how = (f" (from its ring: {sound['modes']} modes, Rayleigh α {sound['rayleigh_alpha_per_s']:.3g} 1/s, "
-                   f"β {sound['rayleigh_beta_s']:.3g} s; the network says {obj.get('material_network', '-')})")
+        ring = (f"{sound['modes']} modes, Rayleigh α {sound['rayleigh_alpha_per_s']:.3g} 1/s, "
+                f"β {sound['rayleigh_beta_s']:.3g} s") if sound.get("material") else ""
+        if obj.get("material_by", "ring" if sound.get("material") else "") == "ring":
+            how = f" (from its ring: {ring}; the network says {obj.get('material_network', '-')})"
         elif "material_network" in obj:
-            how = f" (network; from the ring: {sound.get('why', 'not measured')})"
+            heard = (f"the ring of the mix says {sound['material']} ({ring})" if sound.get("material")
+                     else f"from the ring: {sound.get('why', 'not measured')}")
+            how = f" (network; {heard})"
         else:
             how = ""
         how = html.escape(how)
