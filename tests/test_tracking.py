@@ -259,3 +259,29 @@ def test_min_cost_assignment_is_scipys():
         assert np.all(np.diff(ours[0]) > 0)
     with pytest.raises(ParameterError):
         min_cost_assignment(np.array([[0.0, np.inf]]))
+
+
+def test_stitch_joins_a_broken_track_and_nothing_else():
+    """A box falling 10 px a frame, lost for 2 frames (track 1 ends at frame 4, track 2 starts at 7 where
+    the fall puts it): joined into one. A track far away, and one that starts before the first ends,
+    stay apart."""
+    from mov3d.tracking.associate import stitch_tracks
+
+    def falling(frames):
+        return [[50, 10 * f, 70, 10 * f + 20] for f in frames]
+
+    first = Track(1, [0, 1, 2, 3, 4], falling(range(5)), [0.9] * 5)
+    second = Track(2, [7, 8, 9], falling([7, 8, 9]), [0.8] * 3)
+    far = Track(3, [6, 7, 8], [[200, 0, 220, 20]] * 3, [0.9] * 3)
+    parallel = Track(4, [2, 3, 4, 5, 6], [[120, 40, 140, 60]] * 5, [0.9] * 5)
+    out = stitch_tracks([first, second, far, parallel])
+    assert len(out) == 3
+    joined = next(t for t in out if t.frames[0] == 0)
+    assert joined.frames == [0, 1, 2, 3, 4, 7, 8, 9] and joined.boxes[-1] == [50, 90, 70, 110]
+    assert joined.scores == [0.9] * 5 + [0.8] * 3
+    assert sorted(len(t) for t in out) == [3, 5, 8]
+    # too long a gap: apart
+    late = Track(2, [12, 13], falling([12, 13]), [0.8] * 2)
+    assert len(stitch_tracks([first, late])) == 2
+    # the inputs are not changed
+    assert first.frames == [0, 1, 2, 3, 4]

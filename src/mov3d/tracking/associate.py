@@ -219,6 +219,49 @@ class Associator:
         return tracks
 
 
+def stitch_tracks(tracks: list[Track], *, max_gap: int = 3, max_overlap: int = 2, reach: float = 1.0) -> list[Track]:
+    """Join the pieces of one object's track broken where the association lost it (a fast fall, a
+    bounce): track ``b`` continues track ``a`` when it starts at most ``max_gap`` frames after ``a``
+    ends (or overlaps ``a``'s last ``max_overlap`` frames) and its first box's centre lies within
+    ``reach`` box diagonals of where ``a``'s last velocity puts it. Closest pairs first; ``b``'s boxes
+    win where the two overlap. Returns the tracks, ids 1.. in order of appearance."""
+    out = [Track(t.id, list(t.frames), [list(b) for b in t.boxes], list(t.scores), t.label) for t in tracks]
+    while True:
+        best = None
+        for a in out:
+            if len(a) < 2:
+                continue
+            fa = a.frames[-1]
+            ba, bp = np.asarray(a.boxes[-1], float), np.asarray(a.boxes[-2], float)
+            v = (ba - bp) / max(a.frames[-1] - a.frames[-2], 1)
+            diag = max(float(np.linalg.norm(ba[2:] - ba[:2])), 1.0)
+            for b in out:
+                if b is a or not len(b):
+                    continue
+                fb = b.frames[0]
+                if not -max_overlap <= fb - fa <= max_gap or b.frames[-1] <= fa:
+                    continue
+                if fb <= a.frames[0] or any(f in a.frames for f in b.frames if f > fa):
+                    continue
+                pred = ba + v * (fb - fa)
+                dist = float(np.linalg.norm((pred[:2] + pred[2:]) / 2 - (np.asarray(b.boxes[0][:2]) +
+                                                                         np.asarray(b.boxes[0][2:])) / 2)) / diag
+                if dist <= reach and (best is None or dist < best[0]):
+                    best = (dist, a, b)
+        if best is None:
+            break
+        _, a, b = best
+        keep = [i for i, f in enumerate(a.frames) if f < b.frames[0]]
+        a.frames = [a.frames[i] for i in keep] + b.frames
+        a.boxes = [a.boxes[i] for i in keep] + b.boxes
+        a.scores = [a.scores[i] for i in keep] + b.scores
+        out.remove(b)
+    out.sort(key=lambda t: (t.frames[0], t.id))
+    for new_id, t in enumerate(out, 1):
+        t.id = new_id
+    return out
+
+
 def fill_gaps(track: Track, max_gap: int) -> Track:
     """``track`` with every gap of 1..``max_gap`` frames between two of its frames filled by boxes
     linearly interpolated between theirs (score: the lower of the two); longer gaps stay empty."""

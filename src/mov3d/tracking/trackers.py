@@ -167,7 +167,7 @@ def _motion(reader, progress, notes, options) -> TrackSet:
 def _fused(reader, detector, audio, score_threshold, progress, notes, options, *, low_score: float = 0.5,
            onset_frames: int = 2, min_overlap: float = 0.05, require_sound: bool = False,
            min_frames: int = 5, max_foreground: float = 0.25,
-           onset_blobs: bool = False) -> TrackSet:
+           onset_blobs: bool = False, stitch: bool = True) -> TrackSet:
     """Detector, motion and sound together: avot's tracks, less those that never move. Every detection
     down to ``low_score`` may continue a live track (objects at rest stay tracked), but a track is
     born only from a detection avot would start (score >= ``AVOT_BIRTH``) that is *moving*: it holds
@@ -179,8 +179,10 @@ def _fused(reader, detector, audio, score_threshold, progress, notes, options, *
     started dozens of tracks on background blobs): also start a track from a blob no detection covers
     within ``onset_frames`` of an audio onset, unless more than ``max_foreground`` of the frame is
     foreground. Tracks shorter than ``min_frames`` are dropped. ``require_sound`` (with a
-    soundtrack): keep only :func:`sounding_tracks`."""
-    from mov3d.tracking.associate import Associator, appearance
+    soundtrack): keep only :func:`sounding_tracks`. ``stitch``: join the pieces of a track broken where the
+    association lost its object for a moment (:func:`~mov3d.tracking.associate.stitch_tracks`), before
+    short tracks are dropped."""
+    from mov3d.tracking.associate import Associator, appearance, stitch_tracks
     from mov3d.tracking.boxes import box_area, intersection_matrix, iou_matrix
     from mov3d.tracking.motion import MotionProposer, camera_moves
     from mov3d.tracking.onsets import detect_onsets
@@ -227,9 +229,18 @@ def _fused(reader, detector, audio, score_threshold, progress, notes, options, *
             assoc.update(frame, boxes, scores, [appearance(rgb, b) for b in boxes], can_birth=can_birth)
     if moving_camera:
         notes.append("the camera moves: the motion cue was dropped (tracks born from the detector's score alone)")
-    kept = assoc.finish(min_frames=min_frames)  # a track of a few frames is a flicker, not an object
-    if assoc.n_short:
-        notes.append(f"{assoc.n_short} track(s) shorter than {min_frames} frames were dropped")
+    kept = assoc.finish()
+    if stitch:
+        joined = len(kept)
+        kept = stitch_tracks(kept)
+        if joined > len(kept):
+            notes.append(f"{joined - len(kept)} broken track(s) joined to the track they continue")
+    n_short = sum(len(t) < min_frames for t in kept)
+    kept = [t for t in kept if len(t) >= min_frames]  # a track of a few frames is a flicker, not an object
+    for new_id, t in enumerate(kept, 1):
+        t.id = new_id
+    if n_short:
+        notes.append(f"{n_short} track(s) shorter than {min_frames} frames were dropped")
     tracks = TrackSet(kept, all_times, size, "fused", notes)
     if require_sound and audio is not None:
         tracks = sounding_tracks(tracks, onsets)
