@@ -154,7 +154,10 @@ def cmd_demo(args) -> int:
     print(f"2/2 reconstructing {scene / 'video.mp4'} with the shipped model ...", flush=True)
     result = reconstruct(scene / "video.mp4", out / "reconstruction", progress=args.progress)
     for obj in result["objects"]:
-        truth = obj.get("ground_truth", {})
+        truth = obj.get("ground_truth")
+        if truth is None:  # a track that matches no object of the scene
+            print(f"  {obj['name']}: {obj.get('material', '?')} (no object of the scene there: a false track)")
+            continue
         print(f"  {obj['name']}: {obj.get('material', '?')} (truth: {truth.get('category', '?')}, "
               f"{truth.get('material', '?')}), voxel IoU {truth.get('iou', float('nan')):.2f}")
     print(f"done in {time.perf_counter() - start:.0f} s; open {out / 'reconstruction' / 'report.html'}")
