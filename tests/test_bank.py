@@ -158,3 +158,30 @@ def test_each_ratio_banks_solve_every_material_exactly(tmp_path):
     exact = modal_model(VoxelGrid(occ, 0.2), "steel", use_cache=False)  # steel's own ν = 0.29
     k = min(one.n_modes, exact.n_modes)
     assert 0 < np.median(np.abs(one.frequencies_hz[:k] / exact.frequencies_hz[:k] - 1)) < 0.01
+
+
+def test_a_dataset_follows_its_bank_to_another_folder(bank, tmp_path):
+    """A scene set extended with its bank copied elsewhere continues (the bank's content, not its path,
+    names it); another bank at that path is refused, and the old path's bank still counts for a set
+    made before banks were fingerprinted."""
+    from mov3d.datasets.synth import bank_identity
+
+    out = tmp_path / "scenes"
+    synth("scenes", out, n=1, seed=2, config=SceneConfig(**SCENE, bank=str(bank)), progress=False)
+    moved = tmp_path / "moved" / "bank"
+    shutil.copytree(bank, moved)
+    assert bank_identity(moved) == bank_identity(bank)
+    summary = synth("scenes", out, n=2, seed=2, config=SceneConfig(**SCENE, bank=str(moved)), progress=False)
+    assert summary["made"] == 1
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["config"]["bank"] == str(moved) and manifest["bank_id"] == bank_identity(bank)
+    other = tmp_path / "other"
+    synth("bank", other, n=8, seed=1, config=BankConfig(**BANK), progress=False)
+    with pytest.raises(MovError, match="another dataset"):
+        synth("scenes", out, n=3, seed=2, config=SceneConfig(**SCENE, bank=str(other)), progress=False)
+    # a manifest without the fingerprint (made before): the bank at its recorded path is compared
+    del manifest["bank_id"]
+    manifest["config"]["bank"] = str(bank)
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    assert synth("scenes", out, n=2, seed=2, config=SceneConfig(**SCENE, bank=str(moved)),
+                 progress=False)["made"] == 0

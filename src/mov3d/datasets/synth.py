@@ -63,6 +63,37 @@ def parse_shard(text: str) -> tuple[int, int]:
     return i, n
 
 
+def bank_identity(bank: str | Path) -> str:
+    """A fingerprint of a shape bank's content (its manifest's kind, version, seed, size, config and
+    splits), the same wherever the bank's folder lies."""
+    import hashlib
+
+    from mov3d.datasets.torch_data import read_manifest
+
+    m = read_manifest(Path(bank))
+    core = {k: m.get(k) for k in ("kind", "generator_version", "seed", "n", "splits")}
+    core["config"] = {k: v for k, v in (m.get("config") or {}).items() if k != "meshes"}
+    core["meshes"] = [Path(p).name for p in (m.get("config") or {}).get("meshes", [])]
+    return hashlib.sha256(json.dumps(core, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _moved_bank(old: dict, new: dict) -> bool:
+    """Whether two manifests differ in their bank's path alone, the bank's content being the same (a
+    dataset made before banks were fingerprinted: the old path's bank, where it still exists)."""
+    a, b = dict(old.get("config") or {}), dict(new.get("config") or {})
+    if not a.get("bank") or not b.get("bank") or a["bank"] == b["bank"]:
+        return False
+    if {k: v for k, v in a.items() if k != "bank"} != json.loads(json.dumps({k: v for k, v in b.items()
+                                                                              if k != "bank"})):
+        return False
+    if old.get("bank_id"):
+        return old["bank_id"] == new.get("bank_id")
+    try:
+        return bank_identity(a["bank"]) == new.get("bank_id")
+    except MovError:  # the old path holds no bank any more: nothing to compare with
+        return False
+
+
 def prepare(out: Path, kind: str, n: int, seed: int, config) -> dict:
     """Create or check the dataset folder and its manifest; returns the manifest."""
     if kind not in KINDS:
@@ -75,6 +106,8 @@ def prepare(out: Path, kind: str, n: int, seed: int, config) -> dict:
     version = BANK_VERSION if kind == "bank" else GENERATOR_VERSION
     manifest = {"kind": kind, "generator_version": version, "seed": int(seed), "n": int(n),
                 "config": config.to_dict(), "splits": splits}
+    if getattr(config, "bank", ""):
+        manifest["bank_id"] = bank_identity(config.bank)
     path = out / "manifest.json"
     if out.exists() and not out.is_dir():
         raise MovError(f"{out} is a file, not a dataset folder")
@@ -87,6 +120,8 @@ def prepare(out: Path, kind: str, n: int, seed: int, config) -> dict:
             raise MovError(f"{exc}; move the folder away or repair the manifest") from None
         same = {k: old.get(k) for k in ("kind", "generator_version", "seed", "config")}
         want = json.loads(json.dumps({k: manifest[k] for k in same}))
+        if _moved_bank(old, manifest):  # the same bank at another path: the dataset follows it
+            same["config"] = {**same["config"], "bank": want["config"]["bank"]}
         if same != want:
             diff = [k for k in same if same[k] != want[k]]
             raise MovError(f"{out} holds another dataset (its {', '.join(diff)} differ); choose another --out, "
