@@ -132,6 +132,7 @@ class Associator:
             raise ParameterError(f"fill_gaps must be a count of frames >= 0, got {fill_gaps!r}")
         self.fill_gaps = fill_gaps
         self.n_short = 0  # tracks the last finish() dropped as too short
+        self.n_joined = 0  # broken tracks the last finish() joined to the track they continue
         self.live: list[_State] = []
         self.done: list[_State] = []
         self.next_id = 1
@@ -204,10 +205,14 @@ class Associator:
         s.confirmed = s.confirmed or s.hits >= self.min_hits
         s.track.add(frame, box, score)
 
-    def finish(self, min_frames: int = 1) -> list[Track]:
-        """The confirmed tracks, ids 1.. in order of appearance; those matched in fewer than
+    def finish(self, min_frames: int = 1, stitch: bool = False) -> list[Track]:
+        """The confirmed tracks, ids 1.. in order of appearance; with ``stitch``, broken pieces are first
+        joined (:func:`stitch_tracks`, counted in ``self.n_joined``); those matched in fewer than
         ``min_frames`` frames are dropped (counted in ``self.n_short``) before gaps are filled."""
         tracks = [s.track for s in self.done + [s for s in self.live if s.confirmed]]
+        if stitch:
+            joined = stitch_tracks(tracks)
+            self.n_joined, tracks = len(tracks) - len(joined), joined
         kept = [t for t in tracks if len(t) >= min_frames]
         self.n_short = len(tracks) - len(kept)
         tracks = kept
@@ -241,7 +246,7 @@ def stitch_tracks(tracks: list[Track], *, max_gap: int = 3, max_overlap: int = 2
                 fb = b.frames[0]
                 if not -max_overlap <= fb - fa <= max_gap or b.frames[-1] <= fa:
                     continue
-                if fb <= a.frames[0] or any(f in a.frames for f in b.frames if f > fa):
+                if fb <= a.frames[0]:
                     continue
                 pred = ba + v * (fb - fa)
                 dist = float(np.linalg.norm((pred[:2] + pred[2:]) / 2 - (np.asarray(b.boxes[0][:2]) +

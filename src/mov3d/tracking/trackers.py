@@ -182,7 +182,7 @@ def _fused(reader, detector, audio, score_threshold, progress, notes, options, *
     soundtrack): keep only :func:`sounding_tracks`. ``stitch``: join the pieces of a track broken where the
     association lost its object for a moment (:func:`~mov3d.tracking.associate.stitch_tracks`), before
     short tracks are dropped."""
-    from mov3d.tracking.associate import Associator, appearance, stitch_tracks
+    from mov3d.tracking.associate import Associator, appearance
     from mov3d.tracking.boxes import box_area, intersection_matrix, iou_matrix
     from mov3d.tracking.motion import MotionProposer, camera_moves
     from mov3d.tracking.onsets import detect_onsets
@@ -229,18 +229,11 @@ def _fused(reader, detector, audio, score_threshold, progress, notes, options, *
             assoc.update(frame, boxes, scores, [appearance(rgb, b) for b in boxes], can_birth=can_birth)
     if moving_camera:
         notes.append("the camera moves: the motion cue was dropped (tracks born from the detector's score alone)")
-    kept = assoc.finish()
-    if stitch:
-        joined = len(kept)
-        kept = stitch_tracks(kept)
-        if joined > len(kept):
-            notes.append(f"{joined - len(kept)} broken track(s) joined to the track they continue")
-    n_short = sum(len(t) < min_frames for t in kept)
-    kept = [t for t in kept if len(t) >= min_frames]  # a track of a few frames is a flicker, not an object
-    for new_id, t in enumerate(kept, 1):
-        t.id = new_id
-    if n_short:
-        notes.append(f"{n_short} track(s) shorter than {min_frames} frames were dropped")
+    kept = assoc.finish(min_frames=min_frames, stitch=stitch)  # a track of a few frames is a flicker
+    if assoc.n_joined:
+        notes.append(f"{assoc.n_joined} broken track(s) joined to the track they continue")
+    if assoc.n_short:
+        notes.append(f"{assoc.n_short} track(s) shorter than {min_frames} frames were dropped")
     tracks = TrackSet(kept, all_times, size, "fused", notes)
     if require_sound and audio is not None:
         tracks = sounding_tracks(tracks, onsets)
