@@ -83,6 +83,10 @@ def test_sensor_effects(rng):
     assert abs(brighter.mean() / frames.mean() - 1.2) < 0.01  # a gain, nothing clips at these levels
     blurred = apply_sensor(frames, replace(neutral, blur_px=1.0), rng)
     assert blurred.std() < 0.8 * frames.std() and abs(blurred.mean() - frames.mean()) < 1.0
+    from scipy.ndimage import gaussian_filter  # the reference: the same Gaussian, per frame, in the plane
+
+    reference = np.round(gaussian_filter(frames.astype(np.float64), sigma=(0, 1.0, 1.0, 0)))
+    assert np.abs(blurred.astype(float) - reference).max() <= 1
     noisy = replace(neutral, noise=0.02)
     a = apply_sensor(frames, noisy, np.random.default_rng(1))
     assert np.array_equal(a, apply_sensor(frames, noisy, np.random.default_rng(1)))  # seeded

@@ -276,3 +276,38 @@ def test_single_view_sample(tmp_path):
     assert [v["hit"] for v in meta["views"]] == [0, 1, 0]
     assert all(25 <= v["elevation_deg"] <= 30 for v in meta["views"])
     assert VoxelGrid.load(tmp_path / "s" / "voxels.npz").res == 16
+
+
+def _cube_body(name, pos, material="steel", half=0.04):
+    occ = np.ones((8, 8, 8), bool)
+    size = 2 * half
+    mat = get_material(material)
+    mass, com, inertia = mass_properties(occ, size, mat.density_kg_m3)
+    corners = np.array([[x, y, z] for x in (-half, half) for y in (-half, half) for z in (-half, half)])
+    faces = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1], [2, 3, 7], [2, 7, 6],
+                      [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+    return BodySpec(name, mat, corners, faces, box_decomposition(occ[::2, ::2, ::2]), 4, size, mass, com, inertia,
+                    np.asarray(pos, float), np.array([1.0, 0, 0, 0]), np.zeros(3), np.zeros(3))
+
+
+@pytest.mark.parametrize("which", ["random", "occluding"])
+def test_amodal_masks_from_the_segmentation_equal_rendering_each_object_alone(scene, which):
+    """Where nothing covers an object its amodal mask is taken from the segmentation instead of a
+    render of it alone: the masks must be the very pixels those renders give, occluded or not."""
+    if which == "random":
+        xml, n = scene[1].xml, 3
+    else:  # the camera (0, -0.85, 0.5) looks at obj0 through obj1 as obj1 falls past
+        xml, n = scene_xml([_cube_body("obj0", (0, 0.1, 0.05)), _cube_body("obj1", (0, -0.2, 0.2))],
+                           floor=get_material("wood"), width=64, height=64), 2
+    kw = dict(duration_s=0.5, fps=20, width=64, height=64)
+    fast, exact = simulate(xml, n, **kw), simulate(xml, n, exact_masks=True, **kw)
+    assert exact.timings["alone_renders"] == 10 * n
+    assert np.array_equal(fast.segmentation, exact.segmentation)
+    assert np.array_equal(fast.solo_masks, exact.solo_masks)
+    assert np.array_equal(fast.frames, exact.frames)
+    for k in range(n):  # amodal ⊇ visible
+        assert not (fast.segmentation == k)[~fast.solo_masks[:, k]].any()
+    if which == "occluding":
+        assert 0 < fast.timings["alone_renders"] < 10 * n  # both branches ran
+        hidden = fast.solo_masks[:, 0].sum() - (fast.segmentation == 0).sum()
+        assert hidden > 20  # obj1 does hide part of obj0

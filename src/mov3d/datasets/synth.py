@@ -11,7 +11,9 @@ sample, and running the same command again only makes what is missing.
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import time
 from pathlib import Path
 
@@ -197,7 +199,7 @@ def synth(kind: str, out: str | Path, *, n: int, seed: int = 0, config=None, wor
         if workers > 1 and len(jobs) > 1:
             import multiprocessing as mp
 
-            with mp.get_context("spawn").Pool(workers) as pool:
+            with _one_thread_each(), mp.get_context("spawn").Pool(workers) as pool:
                 for timings in pool.imap_unordered(_make_one, jobs):
                     _add(totals, timings, skipped)
                     bar.update()
@@ -213,6 +215,23 @@ def synth(kind: str, out: str | Path, *, n: int, seed: int = 0, config=None, wor
     return {"made": len(jobs) - len(skipped), "already_there": done_before, "skipped": skipped,
             "modal_solves": solves, "seconds": time.perf_counter() - start,
             "stage_seconds": {k: round(v, 3) for k, v in sorted(totals.items())}}
+
+
+@contextlib.contextmanager
+def _one_thread_each():
+    """Workers started inside get one BLAS/OpenMP thread and one llvmpipe (CPU OpenGL) thread each
+    unless the user's environment says otherwise: with a thread per core each already, more only
+    oversubscribe the cores (the environment is what a spawned process starts with)."""
+    names = ("OMP_NUM_THREADS", "LP_NUM_THREADS")
+    before = {name: os.environ.get(name) for name in names}
+    for name in names:
+        os.environ.setdefault(name, "1")
+    try:
+        yield
+    finally:
+        for name, value in before.items():
+            if value is None:
+                os.environ.pop(name, None)
 
 
 def _add(totals: dict, timings: dict, skipped: dict) -> None:

@@ -110,15 +110,20 @@ class BodySpec:
     angular_velocity: np.ndarray
 
 
-def object_body(name: str, grid, mesh, material: Material, pos, quat, linear_velocity, angular_velocity) -> BodySpec:
+def object_body(name: str, grid, mesh, material: Material, pos, quat, linear_velocity, angular_velocity, *,
+                max_faces: int = 0) -> BodySpec:
     """A :class:`BodySpec` from an object's voxel grid (mass properties; collision boxes on the grid
-    max-pooled 2×2×2) and its mesh in grid units (drawn scaled to ``grid.size_m``)."""
+    max-pooled 2×2×2) and its mesh in grid units (drawn scaled to ``grid.size_m``, decimated to at
+    most ``max_faces`` triangles; 0: all of them)."""
+    from mov3d.shapes.decimate import decimate
+
     res = grid.res
     if res % 2:
         raise ParameterError(f"scene objects need an even grid resolution, got {res}")
     coarse = grid.occupancy.reshape(res // 2, 2, res // 2, 2, res // 2, 2).any(axis=(1, 3, 5))
     mass, com, inertia = mass_properties(grid.occupancy, grid.size_m, material.density_kg_m3)
-    return BodySpec(name, material, np.asarray(mesh.vertices) * grid.size_m, np.asarray(mesh.faces),
+    vertices, faces = decimate(mesh.vertices, mesh.faces, max_faces)
+    return BodySpec(name, material, vertices * grid.size_m, faces,
                     box_decomposition(coarse), res // 2, grid.size_m, mass, com, inertia, np.asarray(pos, float),
                     np.asarray(quat, float), np.asarray(linear_velocity, float), np.asarray(angular_velocity, float))
 

@@ -228,15 +228,20 @@ def apply_sensor(frames: np.ndarray, look: SceneLook, rng: np.random.Generator) 
     (the ground truth — boxes, masks — is the renderer's, unaffected)."""
     if look.blur_px == 0 and look.exposure == 1 and look.noise == 0:
         return frames
-    from scipy.ndimage import gaussian_filter
+    import cv2
 
-    out = frames.astype(np.float32) / 255.0
-    if look.blur_px > 0:
-        out = gaussian_filter(out, sigma=(0, look.blur_px, look.blur_px, 0))
+    out = frames.astype(np.float32)  # in 0-255 units throughout
+    if look.blur_px > 0:  # per frame, in the image plane only (scipy.ndimage's "reflect" border)
+        for f in range(len(out)):
+            out[f] = cv2.GaussianBlur(out[f], (0, 0), sigmaX=look.blur_px, sigmaY=look.blur_px,
+                                      borderType=cv2.BORDER_REFLECT)
     out *= look.exposure
     if look.noise > 0:
-        out += rng.normal(0.0, look.noise, out.shape).astype(np.float32)
-    return np.round(np.clip(out, 0.0, 1.0) * 255).astype(np.uint8)
+        noise = rng.standard_normal(out.shape, dtype=np.float32)
+        noise *= look.noise * 255.0
+        out += noise
+    np.clip(out, 0.0, 255.0, out=out)
+    return np.rint(out, out=out).astype(np.uint8)
 
 
 def floor_image_file(name: str) -> str:

@@ -41,9 +41,10 @@ from mov3d.scenes.simulate import Impact, boxes_from_masks, simulate
 from mov3d.shapes.categories import category_names, get_category, make_shape
 from mov3d.shapes.grid import VoxelGrid
 
-GENERATOR_VERSION = 6  # 2: category seed streams keyed by the whole name, random looks; 3: image floors,
+GENERATOR_VERSION = 7  # 2: category seed streams keyed by the whole name, random looks; 3: image floors,
 # sensor effects, the third object drawn; 4: distractors; 5: sources as 24-bit FLAC; 6: frames without
-# multisample anti-aliasing (scenes/build.py OFFSCREEN_SAMPLES)
+# multisample anti-aliasing (scenes/build.py OFFSCREEN_SAMPLES); 7: objects drawn with ≤ 2,000 triangles
+# (render_faces), float32 sensor noise and OpenCV's blur, masks without the floor as an occluder
 SPLITS = ("train", "val", "test")
 
 
@@ -65,6 +66,7 @@ class SceneConfig:
     floor_material: str = "wood"
     timestep_s: float = 0.002
     mesh_res: int = 40
+    render_faces: int = 2000  # triangles an object is drawn with at most (mov3d.shapes.decimate); 0: all
     split_fractions: tuple[float, float, float] = (0.8, 0.1, 0.1)
     meshes: list[str] = field(default_factory=list)  # mesh files drawn alongside the categories
     randomize: bool = True  # a random look per scene (floor, backdrop, lights, camera, object colours, sensor)
@@ -86,6 +88,8 @@ class SceneConfig:
                 known = ", ".join(TRAIN_IMAGES + HELD_OUT_IMAGES)
                 raise ParameterError(f"unknown floor image {name!r}; known: {known}")
         get_material(self.floor_material)
+        if not isinstance(self.render_faces, int) or self.render_faces < 0 or 0 < self.render_faces < 12:
+            raise ParameterError(f"render_faces must be 0 (every triangle) or at least 12, got {self.render_faces}")
         if self.camera_motion not in CAMERA_MOTIONS:
             raise ParameterError(f"camera_motion must be one of {', '.join(CAMERA_MOTIONS)}, "
                                  f"got {self.camera_motion!r}")
@@ -282,7 +286,7 @@ def generate_scene(config: SceneConfig, seed: int) -> SceneResult:
         elif mode == "tip":
             w = rng.normal(0, 8.0, 3)
         quat = _random_quat(rng) if mode != "drop" or rng.random() < 0.7 else np.array([1.0, 0, 0, 0])
-        body = object_body(f"obj{k}", grid, mesh, material, pos, quat, v, w)
+        body = object_body(f"obj{k}", grid, mesh, material, pos, quat, v, w, max_faces=config.render_faces)
         bodies.append(body)
         grids.append(grid)
         objects.append({"name": f"obj{k}", "category": category, "shape_seed": shape_seed,

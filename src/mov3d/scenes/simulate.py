@@ -73,13 +73,15 @@ def simulate(xml: str, n_objects: int, *, duration_s: float, fps: int, width: in
              jump_ratio: float = 3.0, window_s: float = 0.01, cooldown_s: float = 0.03,
              min_impulse_ns: float = 1e-5, render: bool = True,
              velocities: list[tuple[np.ndarray, np.ndarray]] | None = None,
-             camera_path: np.ndarray | None = None) -> Simulation:
+             camera_path: np.ndarray | None = None, exact_masks: bool = False) -> Simulation:
     """Step the scene for ``duration_s`` and render ``fps`` frames per second.
 
     ``velocities``: per object, the initial linear (m/s, world) and angular (rad/s, body frame)
     velocity of its free joint (MJCF has no attribute for them). ``camera_path``: (n_frames, 2, 3)
     camera position and target per frame (a moving camera; None: MJCF's camera ``cam`` stays put);
-    the camera of every frame is then in ``Simulation.camera["path"]``.
+    the camera of every frame is then in ``Simulation.camera["path"]``. ``exact_masks``: render every
+    object alone for its amodal mask in every frame, even where nothing occludes it (the default
+    takes an unoccluded object's mask from the segmentation: the same pixels, ~3 renders a frame fewer).
     """
     import time
 
@@ -108,11 +110,12 @@ def simulate(xml: str, n_objects: int, *, duration_s: float, fps: int, width: in
         raise MovError(f"MuJoCo cannot render offscreen ({exc}); set MUJOCO_GL=egl (or osmesa, after "
                        "`apt-get install libosmesa6`) before anything imports mujoco") from None
     cam_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "cam")
+    draw = _FrameRenderer(mujoco, model, renderer, geom_obj, n_objects, exact=exact_masks) if render else None
     frames = np.zeros((n_frames, height, width, 3), np.uint8)
     seg = np.full((n_frames, height, width), -1, np.int8)
     solo = np.zeros((n_frames, n_objects, height, width), bool)
     poses = np.zeros((n_frames, n_objects, 7))
-    timings = {"simulate_s": 0.0, "render_s": 0.0}
+    timings = {"simulate_s": 0.0, "render_s": 0.0, "alone_renders": 0}
     impacts: list[Impact] = []
     prev: dict[tuple[int, int], float] = {}
     open_events: dict[tuple[int, int], dict] = {}
@@ -169,8 +172,8 @@ def simulate(xml: str, n_objects: int, *, duration_s: float, fps: int, width: in
             if camera_path is not None:
                 _place_camera(data, cam_id, *camera_path[next_frame])
                 path.append(camera_parameters(model, data, cam_id, width, height))
-            if renderer is not None:
-                _render_frame(mujoco, renderer, data, cam_id, geom_obj, n_objects, frames, seg, solo, next_frame)
+            if draw is not None:
+                draw(data, cam_id, frames, seg, solo, next_frame)
             timings["render_s"] += time.perf_counter() - clock
             next_frame += 1
     for ev in open_events.values():
@@ -181,6 +184,7 @@ def simulate(xml: str, n_objects: int, *, duration_s: float, fps: int, width: in
         camera = {**path[0], "path": [{"position": np.round(c["position"], 6).tolist(),
                                        "R_world_to_cam": np.round(c["R_world_to_cam"], 6).tolist()} for c in path]}
     if renderer is not None:
+        timings["alone_renders"] = draw.n_alone_renders
         renderer.close()
     return Simulation(frames, np.arange(n_frames) / fps, seg, solo, poses, impacts, camera, timings)
 
@@ -199,30 +203,98 @@ def _emit(impacts: list[Impact], ev: dict) -> None:
                               p_obj, n_obj))
 
 
-def _render_frame(mujoco, renderer, data, cam_id, geom_obj, n_objects, frames, seg, solo, f) -> None:
-    from mov3d.scenes.build import COLLISION_GROUP
+class _FrameRenderer:
+    """Renders one frame's picture, segmentation and amodal masks.
 
-    option = mujoco.MjvOption()
-    # every group but the collision boxes: the floor (0), the objects (1-3) and distractors (4). MuJoCo
-    # shows only groups 0-2 by default, which hid every scene's third object.
-    option.geomgroup[:] = 0
-    option.geomgroup[:COLLISION_GROUP] = 1
-    renderer.update_scene(data, camera=cam_id, scene_option=option)
-    frames[f] = renderer.render()
-    renderer.enable_segmentation_rendering()
-    renderer.update_scene(data, camera=cam_id, scene_option=option)
-    ids = renderer.render()
-    geom = ids[..., 0]
-    is_geom = ids[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)
-    seg[f] = np.where(is_geom & (geom >= 0), geom_obj[np.clip(geom, 0, len(geom_obj) - 1)], -1)
-    for k in range(n_objects):  # each object alone: its amodal mask
-        only = mujoco.MjvOption()
-        only.geomgroup[:] = 0
-        only.geomgroup[1 + k] = 1
-        renderer.update_scene(data, camera=cam_id, scene_option=only)
+    The picture shows every group but the collision boxes. The segmentation leaves the floor out:
+    nothing an object does puts part of it under the floor but contact penetration (< 1 mm), so
+    a floor pixel is background either way, and the pass is 2-3× cheaper without the full-frame
+    plane. An object's amodal mask is its pixels in a render of it alone — but where no other
+    geom's pixel lies inside the box around its mesh's projected vertices, nothing occludes it and
+    that render would equal its pixels in the segmentation exactly (same geometry, same camera),
+    so it is taken from there (``exact=True`` renders every object alone anyway; the two agree —
+    tests/test_scenes.py)."""
+
+    def __init__(self, mujoco, model, renderer, geom_obj: np.ndarray, n_objects: int, *, exact: bool = False):
+        from mov3d.scenes.build import COLLISION_GROUP
+
+        self.mujoco, self.model, self.renderer = mujoco, model, renderer
+        self.geom_obj, self.n_objects, self.exact = geom_obj, n_objects, exact
+        self.picture = mujoco.MjvOption()
+        # every group but the collision boxes: the floor (0), the objects (1-3) and distractors (4). MuJoCo
+        # shows only groups 0-2 by default, which hid every scene's third object.
+        self.picture.geomgroup[:] = 0
+        self.picture.geomgroup[:COLLISION_GROUP] = 1
+        self.segment = mujoco.MjvOption()
+        self.segment.geomgroup[:] = 0
+        self.segment.geomgroup[1:COLLISION_GROUP] = 1
+        self.alone = []
+        for k in range(n_objects):
+            only = mujoco.MjvOption()
+            only.geomgroup[:] = 0
+            only.geomgroup[1 + k] = 1
+            self.alone.append(only)
+        # each object's drawn mesh geoms and their vertices (MuJoCo stores them in the geom's frame)
+        self.vertices = []
+        for k in range(n_objects):
+            ids = [g for g in range(model.ngeom) if geom_obj[g] == k and model.geom_group[g] == 1 + k]
+            if all(model.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH for g in ids):
+                verts = []
+                for g in ids:
+                    m = model.geom_dataid[g]
+                    start, count = model.mesh_vertadr[m], model.mesh_vertnum[m]
+                    verts.append((g, np.asarray(model.mesh_vert[start:start + count], float)))
+                self.vertices.append(verts)
+            else:  # another kind of geom: always rendered alone
+                self.vertices.append([])
+        self.n_alone_renders = 0
+
+    def _extent(self, data, cam_id: int, k: int, width: int, height: int):
+        """Pixel rows and columns (y0, y1, x0, x1, clipped, padded) that contain object ``k``'s
+        silhouette, or None where a vertex lies behind the camera."""
+        fovy = np.deg2rad(self.model.cam_fovy[cam_id])
+        f = 0.5 * height / np.tan(fovy / 2)
+        pos = np.asarray(data.cam_xpos[cam_id])
+        r = np.asarray(data.cam_xmat[cam_id]).reshape(3, 3)  # columns: camera x, y, z in world
+        pts = np.concatenate([np.asarray(data.geom_xpos[g]) + v @ np.asarray(data.geom_xmat[g]).reshape(3, 3).T
+                              for g, v in self.vertices[k]])
+        cam = (pts - pos) @ r  # camera frame: x right, y up, looking along -z
+        depth = -cam[:, 2]
+        if (depth <= 1e-6).any():
+            return None
+        u = width / 2 + f * cam[:, 0] / depth
+        v = height / 2 - f * cam[:, 1] / depth
+        pad = 2
+        x0, x1 = int(np.floor(u.min())) - pad, int(np.ceil(u.max())) + pad
+        y0, y1 = int(np.floor(v.min())) - pad, int(np.ceil(v.max())) + pad
+        return max(y0, 0), min(y1, height), max(x0, 0), min(x1, width)
+
+    def __call__(self, data, cam_id: int, frames, seg, solo, f: int) -> None:
+        mujoco, renderer = self.mujoco, self.renderer
+        renderer.update_scene(data, camera=cam_id, scene_option=self.picture)
+        frames[f] = renderer.render()
+        renderer.enable_segmentation_rendering()
+        renderer.update_scene(data, camera=cam_id, scene_option=self.segment)
         ids = renderer.render()
-        solo[f, k] = (ids[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)) & (ids[..., 0] >= 0)
-    renderer.disable_segmentation_rendering()
+        geom = ids[..., 0]
+        is_geom = (ids[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)) & (geom >= 0)
+        owner = np.where(is_geom, self.geom_obj[np.clip(geom, 0, len(self.geom_obj) - 1)], -1)
+        seg[f] = owner
+        height, width = owner.shape
+        for k in range(self.n_objects):
+            extent = None if self.exact or not self.vertices[k] else self._extent(data, cam_id, k, width, height)
+            if extent is not None:
+                y0, y1, x0, x1 = extent
+                inside = owner[y0:y1, x0:x1]
+                others = is_geom[y0:y1, x0:x1] & (inside != k)
+                if not others.any():  # nothing in front of it: alone it would look the same
+                    solo[f, k] = owner == k
+                    continue
+            renderer.update_scene(data, camera=cam_id, scene_option=self.alone[k])
+            ids = renderer.render()
+            solo[f, k] = (ids[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)) & (ids[..., 0] >= 0)
+            self.n_alone_renders += 1
+        renderer.disable_segmentation_rendering()
 
 
 def _place_camera(data, cam_id: int, position, target) -> None:
