@@ -44,6 +44,27 @@ def test_single_mode_peak_and_decay(slab):
     assert abs(-slope - d) / d < 0.01
 
 
+def test_waveform_is_the_sum_of_damped_sines_written_out(slab):
+    """Against the formula evaluated directly: per hit and mode, a e^{-d t} sin(w t) from the
+    first sample at or after the hit until the envelope falls under the threshold."""
+    _, model = slab
+    sr, threshold = 44100, 1e-3
+    hits = [Hit(0.01234, TOP, (0, 0, -1), 0.01), Hit(0.2, (0.0, 0.04, 0.0), (0, 1, 0), 0.03)]
+    y = synthesize(model, hits, sr=sr, duration_s=0.5, threshold=threshold)
+    n = int(round(0.5 * sr))
+    ref = np.zeros(n)
+    ok = model.frequencies_hz < sr / 2
+    for hit in hits:
+        gains = mode_gains(model, hit.point_m, hit.direction)[ok] * hit.impulse_ns
+        first = int(np.ceil(hit.time_s * sr - 1e-9))
+        for a, d, f in zip(gains, model.damping[ok], model.frequencies_hz[ok], strict=True):
+            last = min(n, int(np.floor((hit.time_s + np.log(1 / threshold) / d) * sr)) + 1)
+            t = np.arange(first, last) / sr - hit.time_s
+            ref[first:last] += a * np.exp(-d * t) * np.sin(2 * np.pi * f * t)
+    assert np.abs(ref).max() > 0
+    assert np.abs(y - ref).max() <= 1e-6 * np.abs(ref).max()  # float32 output: its rounding, no more
+
+
 def test_hits_add_linearly_and_scale_with_impulse(slab):
     _, model = slab
     a = Hit(0.1, TOP, (0, 0, -1), 0.01)

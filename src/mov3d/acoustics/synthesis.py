@@ -144,6 +144,21 @@ def mode_gains(model: ModalModel, point_m, direction, *, snap_distance: float = 
     return n @ phi
 
 
+_BLOCK = 256
+
+
+def _damped_sine(a: float, d: float, w: float, offset_s: float, n: int, sr: int) -> np.ndarray:
+    """``a e^{-d t} sin(w t)`` at ``t = offset_s + k / sr``, k = 0..n-1: the imaginary part of
+    ``a e^{s t}``, s = -d + iw, with ``e^{s k/sr}`` the product of one of 256 powers within a block
+    and the block's own power (n complex products and ~n/128 complex exponentials instead of n
+    exponentials and n sines; the error is a few ulp of ``a``)."""
+    s = complex(-d, w)
+    blocks = -(-n // _BLOCK)
+    within = np.exp(s * (np.arange(_BLOCK) / sr))
+    starts = (a * np.exp(s * offset_s)) * np.exp(s * (np.arange(blocks) * (_BLOCK / sr)))
+    return (starts[:, None] * within[None, :]).imag.ravel()[:n]
+
+
 def synthesize(model: ModalModel, hits: Sequence[Hit], *, sr: int = DEFAULT_SR, duration_s: float | None = None,
                radiation: str = "none", normalize: bool = False, threshold: float = ENVELOPE_THRESHOLD,
                snap_distance: float = 2.0) -> np.ndarray:
@@ -188,12 +203,12 @@ def synthesize(model: ModalModel, hits: Sequence[Hit], *, sr: int = DEFAULT_SR, 
         if radiation == "acceleration":
             amp = amp * model.omega[nyquist_ok]
         start = int(np.ceil(hit.time_s * sr - 1e-9))
+        offset = start / sr - hit.time_s  # the first sample's time after the hit, in [0, 1/sr)
         for a, d, w, ring in zip(amp, damping, omega_d, ring_s, strict=True):
             stop = min(n_samples, int(np.floor((hit.time_s + ring) * sr)) + 1)
             if stop <= start or a == 0:
                 continue
-            t = np.arange(start, stop) / sr - hit.time_s
-            out[start:stop] += a * np.exp(-d * t) * np.sin(w * t)
+            out[start:stop] += _damped_sine(a, d, w, offset, stop - start, sr)
     if normalize:
         peak = np.abs(out).max()
         if peak > 0:
