@@ -32,21 +32,34 @@ def _square_video(n=40, step=2, rng=None):
     return np.stack(frames), np.asarray(boxes, float)
 
 
-def test_a_moving_square_is_proposed_and_the_background_is_not(rng):
+@pytest.mark.parametrize("zoom", [1, 3])
+def test_a_moving_square_is_proposed_and_the_background_is_not(rng, zoom):
+    """At 96×128 the subtraction runs at full size; at 288×384 (zoom 3) on a frame scaled down 2×
+    (``work_side`` 128): the boxes must come back in the frame's own pixels either way."""
     frames, truth = _square_video(rng=rng)
+    frames = frames.repeat(zoom, axis=1).repeat(zoom, axis=2)
+    truth = truth * zoom
     propose = MotionProposer()
     hits = 0
     for frame, box in zip(frames, truth, strict=True):
         boxes = propose(frame)
         if len(boxes) and iou_matrix(boxes, box[None]).max() > 0.5:
             hits += 1
+        assert np.all(boxes[:, 2:] <= [frame.shape[1], frame.shape[0]])
     assert hits >= len(frames) - 6  # all but the warm-up frames
     still = MotionProposer()
-    background = _background()
+    background = _background().repeat(zoom, axis=0).repeat(zoom, axis=1)
     proposals = [still(np.clip(background + rng.normal(0, 2, background.shape), 0, 255).astype(np.uint8))
                  for _ in range(40)]
     assert sum(len(p) for p in proposals) == 0
     assert not camera_moves(still.foreground_fraction)
+
+
+def test_work_side_must_be_a_size():
+    from mov3d.errors import ParameterError
+
+    with pytest.raises(ParameterError, match="work_side"):
+        MotionProposer(work_side=-1)
 
 
 @pytest.mark.parametrize("kind", ["square", "still", "pan"])

@@ -70,6 +70,28 @@ def test_png(tmp_path, rng):
     assert img.size[0] >= 600 and np.asarray(img.convert("L")).std() > 5
 
 
+def test_png_puts_a_tone_at_its_frequency_and_a_marker_at_its_time(tmp_path):
+    """A 2 kHz tone from 1 s on: the brightest row of the plot lies at 2 kHz on the mel axis, the
+    left part (silence) is dark, and the marker's cyan column is at 1 s."""
+    from PIL import Image
+
+    from mov3d.acoustics.spectrogram import hz_to_mel
+
+    t = np.arange(2 * SR) / SR
+    y = np.sin(2 * np.pi * 2000 * t) * (t >= 1.0)
+    img = np.asarray(Image.open(save_spectrogram_png(tmp_path / "t.png", y, sr=SR, markers_s=[1.0],
+                                                     size=(800, 400))).convert("RGB")).astype(int)
+    left, top, pw, ph = 64, 12, 800 - 64 - 78, 400 - 12 - 44  # the plot's margins (no title)
+    plot = img[top:top + ph, left:left + pw]
+    late = plot[:, int(0.75 * pw)].sum(axis=1)  # a column at 1.5 s
+    row = int(np.argmax(late))
+    expected = ph - 1 - hz_to_mel(2000.0) / hz_to_mel(SR / 2) * (ph - 1)
+    assert abs(row - expected) <= 3
+    assert plot[:, : int(0.4 * pw)].mean() < 30  # silence: the darkest colour
+    cyan = np.flatnonzero(((plot[..., 0] < 50) & (plot[..., 1] > 200) & (plot[..., 2] > 200)).any(axis=0))
+    assert len(cyan) and abs(np.median(cyan) - 0.5 * (pw - 1)) <= 2
+
+
 @pytest.mark.parametrize("sr,n_fft,n_mels,fmin,fmax", [(44100, 2048, 64, 0.0, None), (44100, 1323, 64, 0.0, None),
                                                         (22050, 512, 40, 50.0, 8000.0), (16000, 400, 80, 0.0, 7600.0)])
 def test_mel_filters_are_librosas(sr, n_fft, n_mels, fmin, fmax):

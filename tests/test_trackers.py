@@ -68,6 +68,30 @@ def test_detector_shapes_and_gradients(neck):
     assert not torch.allclose(det(image, torch.zeros(1, 64, 25))["scores"], det(image, torch.ones(1, 64, 25))["scores"])
 
 
+@pytest.mark.parametrize("neck", ["none", "fpn"])
+def test_fused_detector_is_the_same_function(neck):
+    """Batch norms folded into their convolutions: the eval-mode outputs agree to float32 rounding,
+    no batch norm is left, and the original model is untouched."""
+    torch.manual_seed(0)
+    det = AVOTDetector(width=4, neck=neck)
+    for m in det.modules():  # running statistics and affine terms far from the identity
+        if isinstance(m, torch.nn.BatchNorm2d):
+            m.running_mean.uniform_(-1, 1)
+            m.running_var.uniform_(0.2, 3)
+            m.weight.data.uniform_(0.5, 2)
+            m.bias.data.uniform_(-1, 1)
+    det.eval()
+    fused = det.fused()
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in fused.modules())
+    assert any(isinstance(m, torch.nn.BatchNorm2d) for m in det.modules())
+    image, audio = torch.rand(3, 3, 128, 128), torch.rand(3, 64, 25)
+    with torch.no_grad():
+        a, b = det(image, audio), fused(image, audio)
+    for key in ("scores", "deltas"):
+        scale = a[key].abs().max()
+        assert (a[key] - b[key]).abs().max() <= 1e-4 * scale
+
+
 def test_fpn_carries_deep_features_to_the_finest_map():
     """With the pyramid, an input change seen only by the deepest (stride-32) block's receptive field
     reaches the stride-8 head's scores at a far-away cell; without it, that cell's scores cannot move

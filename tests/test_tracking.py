@@ -285,3 +285,18 @@ def test_stitch_joins_a_broken_track_and_nothing_else():
     assert len(stitch_tracks([first, late])) == 2
     # the inputs are not changed
     assert first.frames == [0, 1, 2, 3, 4]
+
+
+def test_tracks_of_every_other_frame_come_back_on_every_frame():
+    from mov3d.tracking.trackers import _every_frame
+
+    a = Track(1, [0, 1, 2, 4], [[0, 0, 10, 10], [2, 0, 12, 10], [4, 0, 14, 10], [8, 0, 18, 10]], [0.9, 0.8, 0.7, 0.6])
+    b = Track(2, [1, 2], [[0, 0, 4, 4], [2, 2, 6, 6]], [0.5, 0.5])
+    # kept frames 0, 2, 4, 6, 8 of a 10-frame video: a's kept frames 0, 1, 2, 4 are video frames 0, 2, 4, 8
+    out = _every_frame([a, b], 2, 10)
+    assert out[0].frames == [0, 1, 2, 3, 4, 8, 9]  # 1 and 3 interpolated; 5-7 a gap (kept frame 3 missing)
+    assert out[0].boxes[1] == [1, 0, 11, 10] and out[0].boxes[3] == [3, 0, 13, 10]
+    assert out[0].boxes[-1] == out[0].boxes[-2] == [8, 0, 18, 10]  # alive at the end: held to frame 9
+    assert out[1].frames == [2, 3, 4] and out[1].boxes[1] == [1, 1, 5, 5]  # ends before the end: no hold
+    same = Track(3, [0, 1], [[0, 0, 1, 1]] * 2, [1, 1])
+    assert _every_frame([same], 1, 2)[0].frames == [0, 1]

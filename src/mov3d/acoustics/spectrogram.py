@@ -230,25 +230,78 @@ def draw_mel(ax, y: np.ndarray, *, sr: int = 44100, n_mels: int = 128, hop_lengt
     return img
 
 
+# a perceptual dark-to-light ramp like matplotlib's "magma" (anchors at 0, 1/4, 1/2, 3/4, 1)
+_RAMP = np.array([[0, 0, 4], [81, 18, 124], [183, 55, 121], [252, 137, 97], [252, 253, 191]], float)
+
+
+def colour_ramp(values: np.ndarray) -> np.ndarray:
+    """Values in [0, 1] (clipped) -> uint8 RGB along a dark purple-orange-light yellow ramp."""
+    v = np.clip(np.asarray(values, float), 0.0, 1.0) * (len(_RAMP) - 1)
+    lo = np.minimum(np.floor(v).astype(int), len(_RAMP) - 2)
+    w = (v - lo)[..., None]
+    return np.round((1 - w) * _RAMP[lo] + w * _RAMP[lo + 1]).astype(np.uint8)
+
+
 def save_spectrogram_png(path: str | os.PathLike, y: np.ndarray, *, sr: int = 44100, title: str = "",
-                         markers_s: list[float] | None = None, n_mels: int = 128) -> Path:
-    """A labelled log-mel spectrogram (time in s, frequency in Hz, colour in dB) as PNG, with
-    optional vertical markers (impact times). Made without librosa (its import and numba compile
-    were ~2 s of ``mov3d reconstruct``'s cold start)."""
-    from mov3d.viz import png_figure, pyplot
+                         markers_s: list[float] | None = None, n_mels: int = 128, hop_length: int = 512,
+                         size: tuple[int, int] = (800, 400)) -> Path:
+    """A labelled log-mel spectrogram as PNG: time in s along the bottom, frequency in Hz on a
+    mel-spaced axis, colour in dB against the loudest bin (80 dB range, with its scale on the right),
+    optional dashed vertical markers (impact times). Drawn with Pillow: importing matplotlib and
+    drawing a figure cost ~0.7 s of ``mov3d reconstruct``'s cold start and ~0.13 s a picture."""
+    from PIL import Image, ImageDraw
+
+    from mov3d.fileio import atomic_file
 
     y = _check_signal(y, sr)
-    fig, ax = pyplot().subplots(figsize=(8, 4), dpi=100)
-    # fixed margins (room for the labels, the title and the colour bar) instead of tight_layout, which
-    # measures every label again: 0.156 -> 0.12-0.14 s a figure (5 calls each, same process)
-    fig.subplots_adjust(left=0.1, right=0.99, bottom=0.13, top=0.91)
-    with png_figure(fig, path):
-        img = draw_mel(ax, y, sr=sr, n_mels=n_mels)
-        ax.set_xlabel("time (s)")
-        ax.set_ylabel("frequency (Hz)")
-        fig.colorbar(img, ax=ax, format="%+2.0f dB")
-        for t in markers_s or []:
-            ax.axvline(t, color="cyan", lw=1, ls="--")
-        if title:
-            ax.set_title(title)
-    return Path(path)
+    width, height = size
+    left, right, top, bottom = 64, 78, 30 if title else 12, 44
+    pw, ph = width - left - right, height - top - bottom
+    if pw < 16 or ph < 16:
+        raise ParameterError(f"size {size} leaves no room for the spectrogram")
+    power = mel_spectrogram(y, sr=sr, hop_length=hop_length, n_mels=n_mels)
+    db = power_to_db(power, ref=power.max() if power.size else 1.0)  # 0 at the loudest, down to -80
+    duration = len(y) / sr
+    # each plot column at its time, each row at its mel band (low frequencies at the bottom)
+    col_t = (np.arange(pw) + 0.5) / pw * duration
+    frames = np.clip(np.round(col_t * sr / hop_length).astype(int), 0, max(db.shape[1] - 1, 0))
+    rows = np.clip(((ph - 1 - np.arange(ph)) + 0.5) / ph * n_mels, 0, n_mels - 1).astype(int)
+    image = Image.new("RGB", size, "white")
+    if db.size:
+        image.paste(Image.fromarray(colour_ramp((db[rows][:, frames] + 80.0) / 80.0)), (left, top))
+    draw = ImageDraw.Draw(image)
+    draw.rectangle([left - 1, top - 1, left + pw, top + ph], outline="black")
+    mel_top = float(hz_to_mel(sr / 2))
+    for hz in (0, 250, 500, 1000, 2000, 4000, 8000, 16000):
+        if hz > sr / 2:
+            break
+        yy = top + ph - 1 - float(hz_to_mel(hz)) / mel_top * (ph - 1)
+        draw.line([left - 5, yy, left - 1, yy], fill="black")
+        label = f"{hz / 1000:g}k" if hz >= 1000 else f"{hz}"
+        draw.text((left - 8, yy), label, fill="black", anchor="rm")
+    step = next(s for s in (0.1, 0.2, 0.25, 0.5, 1, 2, 5, 10, 30, 60, 300) if duration / s <= 10)
+    for k in range(int(duration / step + 1e-9) + 1):
+        xx = left + k * step / max(duration, 1e-9) * (pw - 1)
+        draw.line([xx, top + ph, xx, top + ph + 4], fill="black")
+        draw.text((xx, top + ph + 6), f"{k * step:g}", fill="black", anchor="mt")
+    draw.text((left + pw / 2, height - 6), "time (s)", fill="black", anchor="md")
+    draw.text((4, top + ph / 2), "Hz", fill="black", anchor="lm")
+    for t in markers_s or []:
+        if 0 <= t <= duration:
+            xx = left + t / max(duration, 1e-9) * (pw - 1)
+            for y0 in range(top, top + ph, 8):
+                draw.line([xx, y0, xx, min(y0 + 4, top + ph - 1)], fill=(0, 255, 255))
+    # the colour scale: 0 dB at the top, -80 dB at the bottom
+    bx = left + pw + 12
+    ramp = colour_ramp(np.linspace(1, 0, ph))[:, None, :].repeat(12, axis=1)
+    image.paste(Image.fromarray(ramp), (bx, top))
+    draw.rectangle([bx - 1, top - 1, bx + 12, top + ph], outline="black")
+    for dbv in (0, -20, -40, -60, -80):
+        yy = top + (-dbv / 80.0) * (ph - 1)
+        draw.text((bx + 16, yy), f"{dbv:+d} dB", fill="black", anchor="lm")
+    if title:
+        draw.text((left + pw / 2, 8), title, fill="black", anchor="mt")
+    path = Path(path)
+    with atomic_file(path) as tmp:
+        image.save(tmp, format="PNG")
+    return path

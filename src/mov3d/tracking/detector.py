@@ -99,6 +99,37 @@ class AVOTDetector(nn.Module):
         out = torch.cat(outs, 1)
         return {"scores": out[..., 0], "deltas": out[..., 1:]}
 
+    def fused(self) -> AVOTDetector:
+        """A copy for inference with every batch norm folded into the convolution before it (the
+        same function in eval mode, one pass over each feature map fewer: ~20% faster on a CPU).
+        It has no batch norms left to train: keep training the original."""
+        import copy
+
+        from torch.nn.utils.fusion import fuse_conv_bn_eval
+
+        model = copy.deepcopy(self).eval()
+
+        def fold(module: nn.Module) -> None:
+            for name, child in module.named_children():
+                if isinstance(child, nn.Sequential):
+                    layers, i = [], 0
+                    while i < len(child):
+                        if (isinstance(child[i], nn.Conv2d) and i + 1 < len(child)
+                                and isinstance(child[i + 1], nn.BatchNorm2d)):
+                            layers.append(fuse_conv_bn_eval(child[i], child[i + 1]))
+                            i += 2
+                        else:
+                            fold(child[i])
+                            layers.append(child[i])
+                            i += 1
+                    setattr(module, name, nn.Sequential(*layers))
+                else:
+                    fold(child)
+
+        with torch.no_grad():
+            fold(model)
+        return model
+
     def constructor_args(self) -> dict:
         return {"use_audio": self.use_audio, "width": self.width, "input_size": self.input_size, "neck": self.neck}
 

@@ -26,12 +26,21 @@ class MotionProposer:
         var_threshold: MOG2's squared Mahalanobis distance for "foreground".
         min_area: the least blob area, as a fraction of the frame.
         warmup: frames the model learns before it proposes (the very first frames are all "new").
+        work_side: frames whose shorter side is at least twice this are subtracted at 1/k of their
+            size (k the largest integer keeping that side >= ``work_side``; area averaging) and the
+            boxes scaled back: a blob of the least area is still ~25 pixels there, and the subtraction
+            costs 1/k² (0 or a side larger than the frame: full size).
     """
 
     def __init__(self, *, history: int = 120, var_threshold: float = 25.0, min_area: float = 0.0015,
-                 warmup: int = 3):
+                 warmup: int = 3, work_side: int = 128):
         import cv2
 
+        if isinstance(work_side, bool) or not isinstance(work_side, int) or work_side < 0:
+            from mov3d.errors import ParameterError
+
+            raise ParameterError(f"work_side must be a whole number of pixels >= 0, got {work_side!r}")
+        self.work_side = work_side
         self.cv2 = cv2
         self.subtractor = cv2.createBackgroundSubtractorMOG2(history=history, varThreshold=var_threshold,
                                                              detectShadows=False)
@@ -41,7 +50,13 @@ class MotionProposer:
     def __call__(self, rgb: np.ndarray) -> np.ndarray:
         """Boxes (k, 4) float in pixels of the moving blobs of this frame (H, W, 3) uint8."""
         cv2 = self.cv2
-        mask = self.subtractor.apply(np.ascontiguousarray(rgb[..., ::-1]))  # OpenCV wants BGR
+        full_h, full_w = rgb.shape[:2]
+        k = max(1, min(full_h, full_w) // self.work_side) if self.work_side else 1
+        if k > 1:
+            rgb = cv2.resize(np.ascontiguousarray(rgb), (full_w // k, full_h // k), interpolation=cv2.INTER_AREA)
+        # RGB as it is: MOG2 treats the channels alike (one variance per Gaussian), so their order does
+        # not matter, and the BGR copy cost a third as much as the subtraction itself
+        mask = self.subtractor.apply(np.ascontiguousarray(rgb))
         self.frames += 1
         h, w = mask.shape
         side = max(3, int(round(min(h, w) / 100)) | 1)  # odd kernel, ~1% of the frame
@@ -54,7 +69,10 @@ class MotionProposer:
         count, _, stats, _ = cv2.connectedComponentsWithStats((mask > 0).astype(np.uint8), connectivity=8)
         boxes = [[x, y, x + bw, y + bh] for x, y, bw, bh, area in stats[1:count]
                  if area >= self.min_area * h * w]
-        return np.asarray(boxes, np.float64).reshape(-1, 4)
+        boxes = np.asarray(boxes, np.float64).reshape(-1, 4)
+        if k > 1:  # back to the frame's pixels (the scaled frame may have lost a last row or column)
+            boxes = np.minimum(boxes * k, [full_w, full_h, full_w, full_h])
+        return boxes
 
 
 def camera_moves(foreground_fraction: list[float], *, threshold: float = 0.4, share: float = 0.3) -> bool:

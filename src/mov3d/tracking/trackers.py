@@ -18,13 +18,14 @@ most ``max_side`` pixels and boxes refer to the downscaled frames).
 
 from __future__ import annotations
 
+import functools
 import os
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
-from mov3d.errors import MovError, UnknownNameError
+from mov3d.errors import MovError, ParameterError, UnknownNameError
 from mov3d.tracking.tracks import TrackSet, from_meta
 
 TRACKERS = ("avot", "avot-noaudio", "opencv", "gt", "motion", "fused")
@@ -88,9 +89,8 @@ def track_video(video: str | os.PathLike, tracker: str = DEFAULT_TRACKER, *, wei
         notes.append("the video has no audio track: visual-only tracking")
     if tracker == "avot-noaudio":
         use_audio = False
-    from mov3d.tracking.detector_training import load_detector
 
-    detector = load_detector(weights or default_weights(use_audio and tracker != "avot-noaudio"))
+    detector = _inference_detector(weights or default_weights(use_audio and tracker != "avot-noaudio"))
     if tracker == "opencv":
         return _opencv(reader, detector, audio, score_threshold, progress, notes)
     if tracker == "fused":
@@ -99,8 +99,33 @@ def track_video(video: str | os.PathLike, tracker: str = DEFAULT_TRACKER, *, wei
     return _avot(reader, detector, audio, score_threshold, progress, notes, associator_options or {})
 
 
-def _frames_with_audio(reader, audio, size: int, progress: bool):
-    """Yield chunks ``(times, rgbs, inputs (n, S, S, 3), patches (n, 64, 25))``."""
+def _inference_detector(path):
+    """The detector of weights file ``path``, batch norms folded (:meth:`AVOTDetector.fused`), loaded
+    once per process and file version (path, size, modification time): a video after the first
+    skips ~0.06 s of loading and copying."""
+    path = Path(path)
+    try:
+        stat = path.stat()
+        key = (str(path.resolve()), stat.st_size, stat.st_mtime_ns)
+    except OSError:  # load_detector says what is wrong
+        key = None
+    return _cached_detector(key, str(path)) if key else _load_fused(str(path))
+
+
+def _load_fused(path: str):
+    from mov3d.tracking.detector_training import load_detector
+
+    return load_detector(path).fused()
+
+
+@functools.lru_cache(maxsize=4)
+def _cached_detector(key, path: str):
+    return _load_fused(path)
+
+
+def _frames_with_audio(reader, audio, size: int, progress: bool, step: int = 1, all_times: list | None = None):
+    """Yield chunks ``(times, rgbs, inputs (n, S, S, 3), patches (n, 64, 25))`` of every ``step``-th
+    frame (0, step, 2 step...); ``all_times`` gathers the time of every frame, kept or not."""
     from tqdm import tqdm
 
     from mov3d.tracking.audio import clip_reference, patches_at
@@ -113,10 +138,14 @@ def _frames_with_audio(reader, audio, size: int, progress: bool):
     def flush():
         inputs = np.stack([prepare_frame(f, size) for f in rgbs])
         patches = patches_at(audio, 44100, times, ref)
-        bar.update(len(rgbs))
+        bar.update(len(rgbs) * step)
         return list(times), list(rgbs), inputs, patches
 
-    for t, rgb in reader.frames():
+    for i, (t, rgb) in enumerate(reader.frames()):
+        if all_times is not None:
+            all_times.append(t)
+        if i % step:
+            continue
         times.append(t)
         rgbs.append(rgb)
         if len(rgbs) == CHUNK:
@@ -127,15 +156,58 @@ def _frames_with_audio(reader, audio, size: int, progress: bool):
     bar.close()
 
 
+def _detected(chunks, detector, audio, size, score_threshold: float):
+    """``(times, rgbs, detections)`` per chunk of :func:`_frames_with_audio`, the detector running
+    on the next chunk in a second thread while the caller works on this one (background
+    subtraction, association) and the next frames decode: torch's convolutions release the GIL, so
+    on two cores the detector's time and the rest overlap instead of adding up. The order and
+    the detections are those of a plain loop."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    def detect(chunk):
+        times, rgbs, inputs, patches = chunk
+        return detector.detect(inputs, patches if audio is not None else None, size, score_threshold=score_threshold)
+
+    with ThreadPoolExecutor(1, thread_name_prefix="mov3d-detect") as pool:
+        pending = None
+        for chunk in chunks:
+            job = pool.submit(detect, chunk)
+            if pending is not None:
+                yield pending[0][0], pending[0][1], pending[1].result()
+            pending = (chunk, job)
+        if pending is not None:
+            yield pending[0][0], pending[0][1], pending[1].result()
+
+
+def _every_frame(tracks: list, step: int, n_frames: int) -> list:
+    """Tracks found on every ``step``-th frame (track frame j = video frame j·step) back on every
+    frame: boxes interpolated between consecutive kept frames, the last box held to the end of the
+    video where the track is alive in the last kept frame; a longer gap stays a gap."""
+    from mov3d.tracking.associate import fill_gaps
+
+    if step == 1:
+        return tracks
+    last_kept = (n_frames - 1) // step
+    for t in tracks:
+        alive_at_end = t.frames[-1] == last_kept
+        t.frames = [f * step for f in t.frames]
+        fill_gaps(t, step - 1)
+        if alive_at_end:
+            for f in range(t.frames[-1] + 1, n_frames):
+                t.frames.append(f)
+                t.boxes.append(list(t.boxes[-1]))
+                t.scores.append(t.scores[-1])
+    return tracks
+
+
 def _avot(reader, detector, audio, score_threshold, progress, notes, options) -> TrackSet:
     from mov3d.tracking.associate import Associator, appearance
 
     assoc = Associator(**options)
     all_times: list[float] = []
     size = tuple(reader.out_size)
-    for times, rgbs, inputs, patches in _frames_with_audio(reader, audio, detector.input_size, progress):
-        dets = detector.detect(inputs, patches if audio is not None else None, size,
-                               score_threshold=score_threshold)
+    chunks = _frames_with_audio(reader, audio, detector.input_size, progress)
+    for times, rgbs, dets in _detected(chunks, detector, audio, size, score_threshold):
         for t, rgb, (boxes, scores) in zip(times, rgbs, dets, strict=True):
             frame = len(all_times)
             all_times.append(t)
@@ -167,7 +239,7 @@ def _motion(reader, progress, notes, options) -> TrackSet:
 def _fused(reader, detector, audio, score_threshold, progress, notes, options, *, low_score: float = 0.5,
            onset_frames: int = 2, min_overlap: float = 0.05, require_sound: bool = False,
            min_frames: int = 5, max_foreground: float = 0.25,
-           onset_blobs: bool = False, stitch: bool = True) -> TrackSet:
+           onset_blobs: bool = False, stitch: bool = True, frame_step: int = 1) -> TrackSet:
     """Detector, motion and sound together: avot's tracks, less those that never move. Every detection
     down to ``low_score`` may continue a live track (objects at rest stay tracked), but a track is
     born only from a detection avot would start (score >= ``AVOT_BIRTH``) that is *moving*: it holds
@@ -181,7 +253,9 @@ def _fused(reader, detector, audio, score_threshold, progress, notes, options, *
     foreground. Tracks shorter than ``min_frames`` are dropped. ``require_sound`` (with a
     soundtrack): keep only :func:`sounding_tracks`. ``stitch``: join the pieces of a track broken where the
     association lost its object for a moment (:func:`~mov3d.tracking.associate.stitch_tracks`), before
-    short tracks are dropped."""
+    short tracks are dropped. ``frame_step``: detect, subtract background and associate on every k-th
+    frame only, then interpolate the tracks' boxes in between (:func:`_every_frame`); the associator's
+    frame counts (``max_age``...) are then in kept frames, ``min_frames`` stays in video frames."""
     from mov3d.tracking.associate import Associator, appearance
     from mov3d.tracking.boxes import box_area, intersection_matrix, iou_matrix
     from mov3d.tracking.motion import MotionProposer, camera_moves
@@ -191,16 +265,18 @@ def _fused(reader, detector, audio, score_threshold, progress, notes, options, *
     assoc = Associator(**{"birth_score": low_score, **options})
     propose = MotionProposer()
     onsets = detect_onsets(audio, 44100) if audio is not None else np.zeros(0)
+    if isinstance(frame_step, bool) or not isinstance(frame_step, int) or not 1 <= frame_step <= 10:
+        raise ParameterError(f"frame_step must be an integer in 1-10, got {frame_step!r}")
     all_times: list[float] = []
     size = tuple(reader.out_size)
     moving_camera = False
-    for times, rgbs, inputs, patches in _frames_with_audio(reader, audio, detector.input_size, progress):
-        dets = detector.detect(inputs, patches if audio is not None else None, size, score_threshold=low_score)
+    frame = -1
+    chunks = _frames_with_audio(reader, audio, detector.input_size, progress, frame_step, all_times)
+    for times, rgbs, dets in _detected(chunks, detector, audio, size, low_score):
         for t, rgb, (boxes, scores) in zip(times, rgbs, dets, strict=True):
-            frame = len(all_times)
-            all_times.append(t)
+            frame += 1
             blobs = propose(rgb)
-            if len(all_times) > 4 and not moving_camera and camera_moves(propose.foreground_fraction):
+            if frame >= 4 and not moving_camera and camera_moves(propose.foreground_fraction):
                 moving_camera = True
             # in a frame where much of the picture changes (the camera moved, the light flickered) a
             # blob is background, not an object: it starts no track of its own
@@ -229,7 +305,9 @@ def _fused(reader, detector, audio, score_threshold, progress, notes, options, *
             assoc.update(frame, boxes, scores, [appearance(rgb, b) for b in boxes], can_birth=can_birth)
     if moving_camera:
         notes.append("the camera moves: the motion cue was dropped (tracks born from the detector's score alone)")
-    kept = assoc.finish(min_frames=min_frames, stitch=stitch)  # a track of a few frames is a flicker
+    # a track of a few frames is a flicker
+    kept = assoc.finish(min_frames=-(-min_frames // frame_step), stitch=stitch)
+    kept = _every_frame(kept, frame_step, len(all_times))
     if assoc.n_joined:
         notes.append(f"{assoc.n_joined} broken track(s) joined to the track they continue")
     if assoc.n_short:
