@@ -107,6 +107,10 @@ def run(argv: list[str]) -> dict:
     onsets = {t: {"matched": 0, "correct": 0, "onsets": 0} for t in trackers}
     phases = {t: {"never": 0, "before": 0, "gap": 0, "after": 0} for t in trackers}
     decode_s = 0.0
+    for tracker in trackers:  # warm up, untimed: loading the weights, torch's first calls (a cold start is
+        # benchmarks/reconstruct.py's business); the speed below is a running process's
+        track_video(root / names[0] / "video.mp4", tracker, weights=weights[tracker], associator_options=options,
+                    score_threshold=args.score_threshold, fused_options=fused)
     for name in names:
         video = root / name / "video.mp4"
         meta = json.loads((root / name / "meta.json").read_text())

@@ -93,13 +93,13 @@ def _mel_power_at(y: np.ndarray, centres: np.ndarray, *, sr: int, win_length: in
     Samples outside the signal are zeros."""
     window = hann(win_length)
     starts = np.round(np.asarray(centres, dtype=np.float64) - win_length / 2).astype(np.int64)
-    idx = starts[:, None] + np.arange(win_length)[None, :]
-    valid = (idx >= 0) & (idx < len(y))
-    if len(y) == 0:  # an empty clip is silence
-        frames = np.zeros(idx.shape)
-    else:
-        frames = np.where(valid, y[np.clip(idx, 0, len(y) - 1)], 0.0) * window
-    power = np.abs(np.fft.rfft(frames, n=n_fft, axis=1)) ** 2  # (M, 1 + n_fft/2)
+    # the signal with zeros around it wide enough for every window: a window is then one slice of it
+    lo = int(max(0, -starts.min())) if len(starts) else 0
+    hi = int(max(0, starts.max() + win_length - len(y))) if len(starts) else 0
+    padded = np.concatenate([np.zeros(lo), np.asarray(y, np.float64), np.zeros(hi)])
+    frames = np.lib.stride_tricks.sliding_window_view(padded, win_length)[starts + lo] * window
+    spectrum = np.fft.rfft(frames, n=n_fft, axis=1)  # (M, 1 + n_fft/2)
+    power = spectrum.real ** 2 + spectrum.imag ** 2
     mel = mel_filters(int(sr), int(n_fft), int(n_mels), float(fmin), None if fmax is None else float(fmax))
     return mel @ power.T
 

@@ -18,6 +18,7 @@ most ``max_side`` pixels and boxes refer to the downscaled frames).
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 from importlib import resources
@@ -65,7 +66,33 @@ def track_video(video: str | os.PathLike, tracker: str = DEFAULT_TRACKER, *, wei
     ``onset_blobs=True``; see :func:`_fused`).
 
     ``audio``: the soundtrack as mono float at 44.1 kHz when the caller has already decoded it
-    (None: read it from the video)."""
+    (None: read it from the video).
+
+    While it runs, BLAS and OpenCV use one thread each (set back after): the detector already keeps
+    the cores busy in its own thread beside the rest, and their extra threads only contended with it
+    (on two cores: 3.5x against 4.8x real time)."""
+    with _one_thread_beside_torch():
+        return _track_video(video, tracker, weights=weights, use_audio=use_audio, max_side=max_side,
+                            score_threshold=score_threshold, progress=progress,
+                            associator_options=associator_options, audio=audio, fused_options=fused_options)
+
+
+@contextlib.contextmanager
+def _one_thread_beside_torch():
+    import cv2
+    from threadpoolctl import threadpool_limits
+
+    cv_threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        with threadpool_limits(limits=1, user_api="blas"):
+            yield
+    finally:
+        cv2.setNumThreads(cv_threads)
+
+
+def _track_video(video, tracker, *, weights, use_audio, max_side, score_threshold, progress, associator_options,
+                 audio, fused_options) -> TrackSet:
     from mov3d.scenes.video import VideoReader
 
     if tracker not in TRACKERS:
