@@ -311,3 +311,39 @@ def test_amodal_masks_from_the_segmentation_equal_rendering_each_object_alone(sc
         assert 0 < fast.timings["alone_renders"] < 10 * n  # both branches ran
         hidden = fast.solo_masks[:, 0].sum() - (fast.segmentation == 0).sum()
         assert hidden > 20  # obj1 does hide part of obj0
+
+
+def test_pair_impulses_are_mj_contact_forces_summed(scene):
+    """At every step of a 3-object scene, per pair of bodies: the impulse, force-weighted point and
+    normal from the constraint forces at once equal those summed contact by contact from MuJoCo's own
+    ``mj_contactForce`` (the reference)."""
+    from mov3d.scenes.simulate import import_mujoco, pair_impulses
+
+    mujoco = import_mujoco()
+    model = mujoco.MjModel.from_xml_string(scene[1].xml)
+    data = mujoco.MjData(model)
+    body_obj = {mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"obj{k}"): k for k in range(3)}
+    geom_obj = np.array([body_obj.get(int(b), -1) for b in model.geom_bodyid])
+    force, dt, touching = np.zeros(6), model.opt.timestep, 0
+    for _ in range(400):
+        mujoco.mj_step(model, data)
+        ref = {}
+        for c in range(data.ncon):
+            con = data.contact[c]
+            a, b = int(geom_obj[con.geom1]), int(geom_obj[con.geom2])
+            mujoco.mj_contactForce(model, data, c, force)
+            if a == b or force[0] <= 0:
+                continue
+            key, sign = ((a, b), 1.0) if a < b else ((b, a), -1.0)
+            acc = ref.setdefault(key, [0.0, np.zeros(3), np.zeros(3)])
+            acc[0] += force[0] * dt
+            acc[1] += force[0] * np.asarray(con.pos)
+            acc[2] += force[0] * sign * np.asarray(con.frame[:3])
+        got = pair_impulses(model, data, geom_obj)
+        assert set(got) == set(ref)
+        for key, (imp, pw, nw) in ref.items():
+            assert np.isclose(got[key][0], imp, rtol=1e-12)
+            assert np.allclose(got[key][1], pw, rtol=1e-12, atol=1e-15)
+            assert np.allclose(got[key][2], nw, rtol=1e-12, atol=1e-15)
+        touching += len(ref)
+    assert touching > 100  # the objects did land and touch

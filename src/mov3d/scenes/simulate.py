@@ -120,7 +120,7 @@ def simulate(xml: str, n_objects: int, *, duration_s: float, fps: int, width: in
     prev: dict[tuple[int, int], float] = {}
     open_events: dict[tuple[int, int], dict] = {}
     quiet_until: dict[tuple[int, int], float] = {}
-    force = np.zeros(6)
+    pyramidal = int(model.opt.cone) == int(mujoco.mjtCone.mjCONE_PYRAMIDAL)
     window_steps = max(1, int(round(window_s / dt)))
     next_frame = 0
     path: list[dict] = []
@@ -129,23 +129,7 @@ def simulate(xml: str, n_objects: int, *, duration_s: float, fps: int, width: in
         if step:
             mujoco.mj_step(model, data)
         t = data.time
-        # Per-pair normal impulse this step, with force-weighted point and normal.
-        now: dict[tuple[int, int], list] = {}
-        for c in range(data.ncon):
-            con = data.contact[c]
-            a, b = int(geom_obj[con.geom1]), int(geom_obj[con.geom2])
-            if a == b:
-                continue
-            mujoco.mj_contactForce(model, data, c, force)
-            fn = max(force[0], 0.0)
-            if fn <= 0:
-                continue
-            normal = np.array(con.frame[:3])  # from geom1 to geom2
-            key, sign = ((a, b), 1.0) if a < b else ((b, a), -1.0)
-            acc = now.setdefault(key, [0.0, np.zeros(3), np.zeros(3)])
-            acc[0] += fn * dt
-            acc[1] += fn * np.array(con.pos)
-            acc[2] += fn * sign * normal  # normal from key[0] towards key[1]
+        now = pair_impulses(model, data, geom_obj, pyramidal)
         for key, (imp, pw, nw) in now.items():
             before = prev.get(key, 0.0)
             event = open_events.get(key)
@@ -187,6 +171,59 @@ def simulate(xml: str, n_objects: int, *, duration_s: float, fps: int, width: in
         timings["alone_renders"] = draw.n_alone_renders
         renderer.close()
     return Simulation(frames, np.arange(n_frames) / fps, seg, solo, poses, impacts, camera, timings)
+
+
+def normal_forces(data, pyramidal: bool = True) -> np.ndarray:
+    """The normal force (N) of each of ``data``'s ``ncon`` contacts, as ``mj_contactForce``'s first
+    component but for all at once: with a pyramidal friction cone the sum of the contact's pyramid-edge
+    forces in ``efc_force`` (2 (dim - 1) of them; one for a frictionless contact), with an elliptic cone
+    the first of its rows; 0 for a contact with no constraint rows (excluded)."""
+    n = data.ncon
+    if n == 0:
+        return np.zeros(0)
+    con = data.contact
+    adr = np.asarray(con.efc_address, np.int64)[:n]
+    dim = np.asarray(con.dim, np.int64)[:n]
+    force = np.asarray(data.efc_force)
+    out = np.zeros(n)
+    live = adr >= 0
+    if not pyramidal:
+        out[live] = force[adr[live]]
+        return out
+    count = np.where(dim == 1, 1, 2 * (dim - 1))[live]
+    first = np.cumsum(count) - count
+    rows = np.repeat(adr[live], count) + (np.arange(count.sum()) - np.repeat(first, count))
+    out[live] = np.add.reduceat(force[rows], first) if len(rows) else 0.0
+    return out
+
+
+def pair_impulses(model, data, geom_obj: np.ndarray, pyramidal: bool = True) -> dict[tuple[int, int], list]:
+    """This step's normal impulse (N·s) between each touching pair of bodies ``(a, b)``, a < b (object
+    indices, -1 the world), with the force-weighted sums of its contact points and of its normals
+    (pointing from ``a`` towards ``b``): ``{(a, b): [impulse, Σ f·point, Σ f·normal]}``. Contacts
+    within one body are left out, and those pushing nothing."""
+    n = data.ncon
+    if n == 0:
+        return {}
+    con = data.contact
+    geoms = np.asarray(con.geom, np.int64)[:n]
+    a, b = geom_obj[geoms[:, 0]], geom_obj[geoms[:, 1]]
+    fn = np.maximum(normal_forces(data, pyramidal), 0.0)
+    keep = (a != b) & (fn > 0)
+    if not keep.any():
+        return {}
+    a, b, fn = a[keep], b[keep], fn[keep]
+    pos = np.asarray(con.pos)[:n][keep]
+    normal = np.asarray(con.frame)[:n, :3][keep]  # from geom1 to geom2
+    sign = np.where(a < b, 1.0, -1.0)
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    out = {}
+    dt = model.opt.timestep
+    for pa, pb in sorted(set(zip(lo.tolist(), hi.tolist(), strict=True))):
+        sel = (lo == pa) & (hi == pb)
+        f = fn[sel]
+        out[(pa, pb)] = [float(f.sum() * dt), f @ pos[sel], (f * sign[sel]) @ normal[sel]]
+    return out
 
 
 def _emit(impacts: list[Impact], ev: dict) -> None:
