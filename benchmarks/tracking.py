@@ -87,10 +87,10 @@ def run(argv: list[str]) -> dict:
     parser.add_argument("--score-threshold", type=float, default=0.5,
                         help="the detector score a box needs (fused: to continue a live track; births need 0.6)")
     args = parser.parse_args(argv)
-    from mov3d.cli import _key_value
+    from mov3d.config import key_value
 
-    options = dict(_key_value(item) for item in args.associator) or None
-    fused = dict(_key_value(item) for item in args.fused) or None
+    options = dict(key_value(item) for item in args.associator) or None
+    fused = dict(key_value(item) for item in args.fused) or None
     root = Path(args.data)
     manifest = read_manifest(root)
     names = [n for n, s in sorted(manifest["splits"].items()) if s in args.splits.split(",")

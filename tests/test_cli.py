@@ -250,3 +250,16 @@ def test_train_bad_input(capsys, tmp_path):
     code, _, err = run(capsys, "train", "--data", str(tmp_path), "--out", str(tmp_path / "r"))
     _assert_clean_error(code, err, "not a mov3d dataset")
     assert not (tmp_path / "r").exists()
+
+
+def test_key_value_reads_json_values_and_refuses_a_bare_word():
+    from mov3d.config import key_value
+    from mov3d.errors import ParameterError
+
+    assert key_value("n_mels=32") == ("n_mels", 32)
+    assert key_value("stitch=false") == ("stitch", False)
+    assert key_value("loudness_ref=frames") == ("loudness_ref", "frames")
+    assert key_value("size=[1, 2]") == ("size", [1, 2])
+    for bad in ("n_mels", "=3"):
+        with pytest.raises(ParameterError, match="KEY=VALUE"):
+            key_value(bad)

@@ -480,7 +480,7 @@ def _add_model(sub) -> None:
 def cmd_train(args) -> int:
     from dataclasses import fields
 
-    from mov3d.config import config_from_dict
+    from mov3d.config import config_from_dict, key_value
     from mov3d.models.presets import get_preset
     from mov3d.train.trainer import TrainConfig, train
 
@@ -489,24 +489,13 @@ def cmd_train(args) -> int:
     values["data"] = str(args.data)
     values["extra_data"] = [str(d) for d in args.extra_data]
     values["epochs"] = args.epochs or ((2, 4, 2) if args.preset == "tiny" else (20, 40, 20))
-    values["inputs"] = dict(_key_value(item) for item in args.inputs)
+    values["inputs"] = dict(key_value(item) for item in args.inputs)
     config = config_from_dict(TrainConfig, values)
     metrics = train(config, args.out, progress=not args.quiet)
     shown = ", ".join(f"{k} {v:.3f}" for k, v in metrics.items() if k.startswith("iou"))
     print(f"trained {args.model} ({args.variant}, {args.fusion}) in {metrics['seconds']:.0f} s -> {args.out}/; "
           f"validation {shown}")
     return 0
-
-
-def _key_value(text: str) -> tuple[str, object]:
-    """``KEY=VALUE`` with a JSON value (a bare word is a string): ``n_mels=32``, ``loudness_ref=frames``."""
-    key, sep, value = text.partition("=")
-    if not sep or not key:
-        raise ParameterError(f"expected KEY=VALUE, got {text!r}")
-    try:
-        return key, json.loads(value)
-    except json.JSONDecodeError:
-        return key, value
 
 
 def _field_flag(parser, cls, name: str, help: str, **kw) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import typing
 
 from mov3d.errors import ParameterError
@@ -124,3 +125,15 @@ def run_environment() -> dict:
         torch_version = None
     return {"mov3d": __version__, "git_commit": commit, "python": sys.version.split()[0], "torch": torch_version,
             "numpy": numpy.__version__, "platform": sys.platform}
+
+
+def key_value(text: str) -> tuple[str, object]:
+    """``KEY=VALUE`` from a command line, the value read as JSON (a bare word is a string):
+    ``n_mels=32`` -> ("n_mels", 32), ``loudness_ref=frames`` -> ("loudness_ref", "frames")."""
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise ParameterError(f"expected KEY=VALUE, got {text!r}")
+    try:
+        return key, json.loads(value)
+    except json.JSONDecodeError:
+        return key, value

@@ -176,10 +176,10 @@ def main(argv: list[str] | None = None) -> int:
                         help="input spec fields other than the defaults, as for mov3d train --inputs")
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
-    from mov3d.cli import _key_value
+    from mov3d.config import key_value
 
     try:
-        spec = InputSpec.from_dict(dict(_key_value(item) for item in args.inputs))
+        spec = InputSpec.from_dict(dict(key_value(item) for item in args.inputs))
         n = preprocess_dataset(args.root, spec, workers=args.workers, progress=not args.quiet)
     except MovError as exc:
         parser.exit(2, f"error: {exc}\n")
