@@ -31,8 +31,8 @@ from mov3d.tracking.tracks import TrackSet, from_meta
 
 TRACKERS = ("avot", "avot-noaudio", "opencv", "gt", "motion", "fused")
 AVOT_BIRTH = 0.6  # the Associator's default birth score, which avot uses
-# the best measured (benchmarks/tracking.py; MODEL_CARD.md), with the shipped detector: MOTA 0.51 vs avot's 0.39
-# on random-look scenes, 0.54 vs 0.44 on scenes unlike the training ones (held-out floors, moving cameras)
+# the best measured (benchmarks/tracking.py; MODEL_CARD.md), with the shipped detector: MOTA 0.61 vs avot's 0.49
+# on random-look scenes, 0.65 vs 0.49 on scenes unlike the training ones (held-out floors, moving cameras)
 DEFAULT_TRACKER = "fused"
 CHUNK = 32  # frames per detector batch: 16 -> 32 ran the fused tracker at 4.6-4.9x -> 5.0x real time (two cores)
 
