@@ -7,6 +7,9 @@ of the same scene), synthesis, encoding (H.264 + AAC) and writing. The bare loop
 MJCF and renders one RGB frame per video frame, nothing else. Scenes per hour and the time of a
 20,000-scene run follow from the mean cold time (every scene draws new shapes, so its solves are
 cold).
+
+``--bank BANK --decimation``: the same scenes drawn with every triangle and with at most 2,000
+(``SceneConfig.render_faces``): render time, object-mask IoU and frame difference between the two.
 """
 
 from __future__ import annotations
@@ -46,7 +49,12 @@ def run(argv: list[str]) -> dict:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--bank", default=None, help="a shape bank (mov3d synth bank): time scenes drawn from it "
                         "(warm: no modal solve, no shape making) against the bare loop")
+    parser.add_argument("--decimation", action="store_true", help="with --bank: each scene drawn with every "
+                        "triangle and with at most 2,000 (SceneConfig.render_faces), same physics: the render time "
+                        "of each and how far their object masks and frames differ")
     args = parser.parse_args(argv)
+    if args.bank and args.decimation:
+        return _decimation(args, scene_sample)
     if args.bank:
         return _from_bank(args, scene_sample)
 
@@ -82,6 +90,37 @@ def run(argv: list[str]) -> dict:
             "scenes_per_hour_one_process": round(3600 / mean_cold),
             "sound20k_20000_scenes_hours_one_process": round(20000 * mean_cold / 3600, 1),
             "sound20k_20000_scenes_hours_if_shapes_repeat": round(20000 * mean_cached / 3600, 1)}
+
+
+def _decimation(args, scene_sample) -> dict:
+    """The same warm-bank scenes rendered from full and from decimated meshes (the physics uses the voxel
+    grid either way, so the poses are the same): render seconds, per-object mask IoU, frame difference."""
+    from dataclasses import replace
+
+    from mov3d.datasets.bank import open_bank
+
+    bank = open_bank(args.bank)
+    base = scene_sample.SceneConfig(objects=(3, 3), bank=str(bank.root), res=bank.config.res, protocol="seen-shape")
+    rows = []
+    for i in range(args.scenes):
+        seed = scene_sample.sample_seed(args.seed, i)
+        full = scene_sample.generate_scene(replace(base, render_faces=0), seed)
+        fewer = scene_sample.generate_scene(base, seed)
+        ious = []
+        for k in range(len(full.meta["objects"])):
+            a, b = full.segmentation == k, fewer.segmentation == k
+            union = (a | b).sum()
+            ious.append(round(float((a & b).sum() / union), 4) if union else 1.0)
+        diff = np.abs(full.frames.astype(np.int16) - fewer.frames.astype(np.int16))
+        rows.append({"render_s_full": round(full.timings["render_s"], 3),
+                     "render_s_decimated": round(fewer.timings["render_s"], 3), "mask_iou": ious,
+                     "mean_abs_frame_difference": round(float(diff.mean()), 3),
+                     "pixels_over_20_levels": round(float((diff.max(-1) > 20).mean()), 5)})
+    return {"benchmark": "scene rendering, full against decimated meshes", "bank": str(bank.root),
+            "render_faces": base.render_faces, "scenes": rows,
+            "render_time_ratio": round(sum(r["render_s_decimated"] for r in rows)
+                                       / max(sum(r["render_s_full"] for r in rows), 1e-9), 3),
+            "worst_mask_iou": min(min(r["mask_iou"]) for r in rows)}
 
 
 def _from_bank(args, scene_sample) -> dict:
