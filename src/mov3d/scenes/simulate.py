@@ -286,25 +286,22 @@ class _FrameRenderer:
                 self.vertices.append([])
         self.n_alone_renders = 0
 
-    def _extent(self, data, cam_id: int, k: int, width: int, height: int):
+    def _extent(self, data, camera: dict, k: int):
         """Pixel rows and columns (y0, y1, x0, x1, clipped, padded) that contain object ``k``'s
-        silhouette, or None where a vertex lies behind the camera."""
-        fovy = np.deg2rad(self.model.cam_fovy[cam_id])
-        f = 0.5 * height / np.tan(fovy / 2)
-        pos = np.asarray(data.cam_xpos[cam_id])
-        r = np.asarray(data.cam_xmat[cam_id]).reshape(3, 3)  # columns: camera x, y, z in world
+        silhouette, or None where a vertex lies behind the camera. ``camera``: this frame's
+        :func:`camera_parameters` (OpenCV's pinhole convention)."""
         pts = np.concatenate([np.asarray(data.geom_xpos[g]) + v @ np.asarray(data.geom_xmat[g]).reshape(3, 3).T
                               for g, v in self.vertices[k]])
-        cam = (pts - pos) @ r  # camera frame: x right, y up, looking along -z
-        depth = -cam[:, 2]
+        cam = pts @ np.asarray(camera["R_world_to_cam"]).T + np.asarray(camera["t_world_to_cam"])
+        depth = cam[:, 2]
         if (depth <= 1e-6).any():
             return None
-        u = width / 2 + f * cam[:, 0] / depth
-        v = height / 2 - f * cam[:, 1] / depth
+        u = camera["cx"] + camera["fx"] * cam[:, 0] / depth
+        v = camera["cy"] + camera["fy"] * cam[:, 1] / depth
         pad = 2
         x0, x1 = int(np.floor(u.min())) - pad, int(np.ceil(u.max())) + pad
         y0, y1 = int(np.floor(v.min())) - pad, int(np.ceil(v.max())) + pad
-        return max(y0, 0), min(y1, height), max(x0, 0), min(x1, width)
+        return max(y0, 0), min(y1, camera["height"]), max(x0, 0), min(x1, camera["width"])
 
     def __call__(self, data, cam_id: int, frames, seg, solo, f: int) -> None:
         mujoco, renderer = self.mujoco, self.renderer
@@ -318,8 +315,9 @@ class _FrameRenderer:
         owner = np.where(is_geom, self.geom_obj[np.clip(geom, 0, len(self.geom_obj) - 1)], -1)
         seg[f] = owner
         height, width = owner.shape
+        camera = None if self.exact else camera_parameters(self.model, data, cam_id, width, height)
         for k in range(self.n_objects):
-            extent = None if self.exact or not self.vertices[k] else self._extent(data, cam_id, k, width, height)
+            extent = None if self.exact or not self.vertices[k] else self._extent(data, camera, k)
             if extent is not None:
                 y0, y1, x0, x1 = extent
                 inside = owner[y0:y1, x0:x1]
