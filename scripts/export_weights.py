@@ -2,6 +2,7 @@
 threshold and test figures (figures.json), and optionally the detectors. Used by scripts/train_shipped.sh.
 
     python scripts/export_weights.py --av RUN [--detector RUN] [--detector-noaudio RUN] [--data-note TEXT]
+    python scripts/export_weights.py --onnx-only   # the ONNX copies (mov3d.runtime) of the weights there
 """
 
 from __future__ import annotations
@@ -16,19 +17,29 @@ def main() -> None:
 
     from mov3d.evaluate.report import evaluate_checkpoint
     from mov3d.models.checkpoint import export_checkpoint
+    from mov3d.reconstruct import export_model_onnx
+    from mov3d.tracking.detector_training import load_detector
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--av", type=Path, help="a `mov3d train` run folder (3D-MOV AV)")
     parser.add_argument("--detector", type=Path, help="a `mov3d train-tracker` run folder (with audio)")
     parser.add_argument("--detector-noaudio", type=Path, help="a `mov3d train-tracker --no-audio` run folder")
     parser.add_argument("--data-note", default="", help="what the AV model was trained on (into figures.json)")
+    parser.add_argument("--onnx-only", action="store_true",
+                        help="only (re)write the ONNX copies of the weights already in src/mov3d/weights")
     args = parser.parse_args()
+    dest = Path(__file__).resolve().parent.parent / "src" / "mov3d" / "weights"
+    if args.onnx_only:
+        export_model_onnx(dest / "3d-mov-av.pt")
+        for name in ("detector", "detector-noaudio"):
+            load_detector(dest / f"{name}.pt").export_onnx(dest / f"{name}.onnx", source=dest / f"{name}.pt")
+        print("ONNX copies written:", ", ".join(sorted(p.name for p in dest.glob("*.onnx"))))
+        return
     if not (args.av or args.detector or args.detector_noaudio):
         parser.error("nothing to export: give --av, --detector or --detector-noaudio")
     for run in (args.av, args.detector, args.detector_noaudio):
         if run is not None and not run.is_dir():
             parser.error(f"{run} is not a run folder")
-    dest = Path(__file__).resolve().parent.parent / "src" / "mov3d" / "weights"
     if args.av:
         ckpt = args.av / "checkpoints" / "last.pt"
         done = args.av / "eval" / "results.json"  # `mov3d eval --run RUN --out RUN/eval`, when it ran
@@ -38,6 +49,7 @@ def main() -> None:
                    "protocol": ev.get("protocol"), "threshold_chosen_on_validation": ev["threshold"],
                    "test": ev["results"]}
         export_checkpoint(ckpt, dest / "3d-mov-av.pt", threshold=ev["threshold"], figures=figures)
+        export_model_onnx(dest / "3d-mov-av.pt")  # the copy `mov3d reconstruct` runs without torch
         (dest / "figures.json").write_text(json.dumps(figures, indent=1) + "\n")
         print(json.dumps(figures["test"]["all"], indent=1))
     for name, run in (("detector", args.detector), ("detector-noaudio", args.detector_noaudio)):
@@ -45,6 +57,7 @@ def main() -> None:
             ck = torch.load(run / "detector.pt", weights_only=True)
             ck["state_dict"] = {k: (v.half() if v.is_floating_point() else v) for k, v in ck["state_dict"].items()}
             torch.save(ck, dest / f"{name}.pt")
+            load_detector(dest / f"{name}.pt").export_onnx(dest / f"{name}.onnx", source=dest / f"{name}.pt")
             print(f"{name}: {ck.get('metrics')}")
 
 

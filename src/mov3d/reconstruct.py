@@ -30,13 +30,114 @@ def default_model() -> Path:
 
 
 def load_model(path: str | os.PathLike | None = None):
-    """(model, checkpoint) — a 3D-MOV checkpoint; clear errors for anything else."""
+    """(model, checkpoint) — a 3D-MOV checkpoint as a torch model; clear errors for anything else."""
     from mov3d.models.checkpoint import load_checkpoint
 
     model, ckpt = load_checkpoint(path or default_model())
     if ckpt["model_name"] != "3d-mov":
         raise MovError(f"{path}: reconstruct needs a 3D-MOV model, this is {ckpt['model_name']!r}")
     return model.eval(), ckpt
+
+
+class TorchPredictor:
+    """A torch 3D-MOV model as a predictor: ``(frames, audio)`` float32 arrays (B, T, 1, S, S) ->
+    {``occupancy`` (B, N, N, N), ``material`` (B, M) or None, ``category`` (B, C) or None}
+    probabilities."""
+
+    runtime = "torch"
+
+    def __init__(self, model):
+        self.model = model.eval()
+
+    def __call__(self, frames: np.ndarray, audio: np.ndarray) -> dict:
+        import torch
+
+        with torch.no_grad():
+            out = self.model(torch.from_numpy(frames), torch.from_numpy(audio))
+        return {"occupancy": torch.sigmoid(out["occupancy_logits"]).numpy(),
+                "material": torch.softmax(out["material_logits"], 1).numpy()
+                if out.get("material_logits") is not None else None,
+                "category": torch.softmax(out["category_logits"], 1).numpy()
+                if out.get("category_logits") is not None else None}
+
+
+class OnnxPredictor:
+    """The ONNX copy of a 3D-MOV checkpoint (:func:`export_model_onnx`) as a predictor, the same
+    interface as :class:`TorchPredictor`."""
+
+    runtime = "onnx"
+
+    def __init__(self, model):
+        self.model = model
+
+    def __call__(self, frames: np.ndarray, audio: np.ndarray) -> dict:
+        out = self.model.run(frames=frames, audio=audio)
+        return {k: out.get(k) for k in ("occupancy", "material", "category")}
+
+
+# the checkpoint fields a predictor's caller reads; an ONNX copy carries them in its metadata
+_CHECKPOINT_FIELDS = ("model_name", "model_args", "input_spec", "labels", "config", "threshold")
+
+
+def load_predictor(path: str | os.PathLike | None = None):
+    """(predictor, checkpoint fields) of a 3D-MOV weights file: its ONNX copy when one runs
+    (:func:`mov3d.runtime.onnx_copy`; then torch is never imported), else the torch model. The
+    fields are :data:`_CHECKPOINT_FIELDS` plus ``notes`` and ``runtime``."""
+    from mov3d.runtime import onnx_copy
+
+    path = Path(path or default_model())
+    copy = onnx_copy(path)
+    if copy is not None:
+        meta = copy.metadata
+        if meta.get("kind") != "mov3d-model" or meta.get("model_name") != "3d-mov":
+            raise MovError(f"{copy.path}: reconstruct needs an ONNX copy of a 3D-MOV model")
+        ckpt = {k: meta[k] for k in _CHECKPOINT_FIELDS if k in meta}
+        ckpt.update(notes=[], runtime="onnx")
+        return OnnxPredictor(copy), ckpt
+    model, ckpt = load_model(path)
+    return TorchPredictor(model), {**{k: ckpt[k] for k in _CHECKPOINT_FIELDS if k in ckpt}, "notes": ckpt["notes"],
+                                   "runtime": "torch"}
+
+
+def export_model_onnx(weights: str | os.PathLike, dst: str | os.PathLike | None = None) -> Path:
+    """Write the ONNX copy of the 3D-MOV checkpoint ``weights`` (default: beside it, ``.onnx``) that
+    :func:`load_predictor` runs: inputs ``frames`` and ``audio`` (B, T, 1, S, S) with the model's
+    window T; outputs ``occupancy`` and, where the model has the heads, ``material`` and ``category``
+    probabilities. Needs torch and onnx."""
+    import torch
+
+    from mov3d.models.presets import frames_per_window
+    from mov3d.runtime import export_onnx
+
+    model, ckpt = load_model(weights)
+    model = model.float().eval()
+    if hasattr(model, "decoder"):  # the channels-last layout is a torch speed-up ONNX does not express
+        model.decoder.memory_format = torch.contiguous_format
+    window = frames_per_window(ckpt["config"]["preset"], ckpt["config"].get("window") or 0)
+    size = int(ckpt["model_args"].get("image_size", 84))
+    x = torch.rand(2, window, 1, size, size)
+    names = ["occupancy"] + (["material"] if model.material_head is not None else []) + \
+        (["category"] if model.category_head is not None else [])
+    input_names = {"av": ["frames", "audio"], "v": ["frames"], "a": ["audio"]}[model.variant]
+
+    class ForExport(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.net = model
+
+        def forward(self, *xs):
+            given = dict(zip(input_names, xs, strict=True))
+            out = self.net(given.get("frames"), given.get("audio"))
+            outs = [torch.sigmoid(out["occupancy_logits"])]
+            for key in ("material_logits", "category_logits"):
+                if out.get(key) is not None:
+                    outs.append(torch.softmax(out[key], 1))
+            return tuple(outs)
+
+    meta = {"kind": "mov3d-model", **{k: ckpt[k] for k in _CHECKPOINT_FIELDS if k in ckpt}}
+    dst = Path(dst) if dst is not None else Path(weights).with_suffix(".onnx")
+    return export_onnx(ForExport(), (x,) * len(input_names), dst, input_names=input_names, output_names=names,
+                       metadata=meta, source=weights)
 
 
 class Prediction(NamedTuple):
@@ -60,10 +161,9 @@ def predict_object(model, window: int, crops: np.ndarray, patches: np.ndarray, *
     (:mod:`mov3d.datasets.inputs`), averaged over half-overlapping windows; at most ``max_windows``
     of them, evenly spread from the track's first window to its last (a 3 s track of the tiny model
     has ~44 half-overlapping 4-frame windows: decoding each to 32³ was half of reconstruct's time)."""
-    import torch
-
     from mov3d.acoustics.spectrogram import pad_to_image
 
+    predictor = model if isinstance(model, (TorchPredictor, OnnxPredictor)) else TorchPredictor(model)
     f = len(crops)
     if f == 0:
         raise MovError("a track without frames cannot be reconstructed")
@@ -76,17 +176,12 @@ def predict_object(model, window: int, crops: np.ndarray, patches: np.ndarray, *
     if len(starts) > max_windows:
         starts = [starts[i] for i in np.linspace(0, len(starts) - 1, max_windows).round().astype(int)]
     windows = np.stack([idx[s:s + window] for s in starts])
-    frames = torch.from_numpy(crops[windows][:, :, None].astype(np.float32))
-    audio = torch.from_numpy(pad_to_image(patches[windows].astype(np.float32), crops.shape[-1])[:, :, None])
-    with torch.no_grad():
-        out = model(frames, audio)
-    occupancy = torch.sigmoid(out["occupancy_logits"]).mean(0).numpy()
-    material = category = None
-    if out.get("material_logits") is not None:
-        material = torch.softmax(out["material_logits"], 1).mean(0).numpy()
-    if out.get("category_logits") is not None:
-        category = torch.softmax(out["category_logits"], 1).mean(0).numpy()
-    return Prediction(occupancy, material, category)
+    frames = np.ascontiguousarray(crops[windows][:, :, None], dtype=np.float32)
+    audio = np.ascontiguousarray(pad_to_image(patches[windows].astype(np.float32), crops.shape[-1])[:, :, None])
+    out = predictor(frames, audio)
+    return Prediction(out["occupancy"].mean(0),
+                      out["material"].mean(0) if out.get("material") is not None else None,
+                      out["category"].mean(0) if out.get("category") is not None else None)
 
 
 def _object_audio(video: Path, tracks, meta: dict | None):
@@ -130,7 +225,7 @@ def reconstruct(video: str | os.PathLike, out: str | os.PathLike, *, model: str 
     check_writable_dir(out)
     timings: dict[str, float] = {}
     clock = time.perf_counter()
-    net, ckpt = load_model(model)
+    net, ckpt = load_predictor(model)
     window = frames_per_window(ckpt["config"]["preset"], ckpt["config"].get("window") or 0)
     spec = input_spec_of(ckpt)
     timings["load_model_s"] = time.perf_counter() - clock
@@ -181,6 +276,7 @@ def reconstruct(video: str | os.PathLike, out: str | os.PathLike, *, model: str 
         duration = tracks.times[-1] - tracks.times[0] + (1 / 30 if len(tracks.times) < 2 else
                                                         np.median(np.diff(tracks.times)))
         result = {"video": str(video), "tracker": tracks.tracker, "model": str(model or default_model()),
+                  "runtime": ckpt["runtime"],
                   "threshold": level, "frames": tracks.n_frames, "duration_s": round(float(duration), 3),
                   "frame_size": list(tracks.size), "audio": mix_signal is not None, "notes": notes,
                   "objects": objects,

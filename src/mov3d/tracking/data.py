@@ -18,7 +18,7 @@ def detector_arrays(sample: Path, size: int) -> dict:
     from mov3d.datasets.preprocess import cached_arrays
     from mov3d.scenes.video import VideoReader
     from mov3d.tracking.audio import clip_reference, patches_at
-    from mov3d.tracking.detector import prepare_frame
+    from mov3d.tracking.detections import prepare_frame
 
     sample = Path(sample)
 

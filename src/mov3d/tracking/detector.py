@@ -19,12 +19,16 @@ from torch import nn
 from torch.nn import functional as F
 
 from mov3d.errors import ParameterError
-from mov3d.tracking.boxes import corners, decode, encode, iou_matrix, make_anchors, nms
+from mov3d.tracking.boxes import corners, encode, iou_matrix, make_anchors
+from mov3d.tracking.detections import (  # noqa: F401  (prepare_frame: imported from here before)
+    ASPECTS,
+    INPUT_SIZE,
+    SIZES,
+    STRIDES,
+    boxes_from_outputs,
+    prepare_frame,
+)
 
-INPUT_SIZE = 128
-STRIDES = (8, 16, 32)
-SIZES = ((0.08, 0.14), (0.22, 0.32), (0.45, 0.65))
-ASPECTS = (1.0, 0.5, 2.0)
 NECKS = ("none", "fpn")
 
 
@@ -34,6 +38,8 @@ def _block(c_in: int, c_out: int) -> nn.Sequential:
 
 
 class AVOTDetector(nn.Module):
+    runtime = "torch"  # (the ONNX copy: mov3d.tracking.detections.OnnxDetector)
+
     """Args:
         use_audio: fuse the audio patch (False: the visual-only ablation, same architecture less
             the audio branch).
@@ -145,29 +151,34 @@ class AVOTDetector(nn.Module):
         x = torch.from_numpy(np.ascontiguousarray(images)).permute(0, 3, 1, 2).float() / 255.0
         a = torch.from_numpy(np.asarray(audio, np.float32)) if audio is not None and self.use_audio else None
         out = self(x, a)
-        scores = torch.sigmoid(out["scores"]).numpy()
-        deltas = out["deltas"].numpy()
-        anchors = self.anchors.numpy()
-        if isinstance(sizes, tuple):
-            sizes = [sizes] * len(images)
-        results = []
-        for i in range(len(images)):
-            keep = np.flatnonzero(scores[i] >= score_threshold)
-            boxes = decode(deltas[i][keep], anchors[keep])
-            kept = nms(boxes, scores[i][keep], iou_threshold)
-            w, h = sizes[i]
-            sx, sy = w / self.input_size, h / self.input_size
-            b = boxes[kept] * np.array([sx, sy, sx, sy])
-            b = np.clip(b, 0, [w, h, w, h])
-            results.append((b, scores[i][keep][kept]))
-        return results
+        return boxes_from_outputs(torch.sigmoid(out["scores"]).numpy(), out["deltas"].numpy(), self.anchors.numpy(),
+                                  self.input_size, sizes, score_threshold=score_threshold,
+                                  iou_threshold=iou_threshold)
+
+    def export_onnx(self, path, *, source=None) -> None:
+        """Write the ONNX copy of this detector (:func:`mov3d.runtime.export_onnx`) that
+        :class:`~mov3d.tracking.detections.OnnxDetector` runs: inputs ``image`` (B, 3, S, S) and, with
+        audio, ``audio`` (B, 64, 25); outputs ``scores`` (B, A) objectness probabilities and ``deltas``
+        (B, A, 4). Batch norms stay in the graph (ONNX Runtime folds them itself, and the float16
+        weights stay exact)."""
+        from mov3d.runtime import export_onnx
+
+        model = _ForExport(self.float().eval())
+        image = torch.rand(2, 3, self.input_size, self.input_size)
+        inputs = (image, torch.rand(2, 64, 25)) if self.use_audio else (image,)
+        names = ["image", "audio"] if self.use_audio else ["image"]
+        export_onnx(model, inputs, path, input_names=names, output_names=["scores", "deltas"],
+                    metadata={"kind": "mov3d-detector", "args": self.constructor_args()}, source=source)
 
 
-def prepare_frame(rgb: np.ndarray, size: int = INPUT_SIZE) -> np.ndarray:
-    """(H, W, 3) uint8 -> (size, size, 3) uint8 (bilinear resize, aspect not kept)."""
-    from PIL import Image
+class _ForExport(nn.Module):
+    def __init__(self, detector: AVOTDetector):
+        super().__init__()
+        self.detector = detector
 
-    return np.asarray(Image.fromarray(np.asarray(rgb, np.uint8)).resize((size, size), Image.BILINEAR))
+    def forward(self, image, audio=None):
+        out = self.detector(image, audio)
+        return torch.sigmoid(out["scores"]), out["deltas"]
 
 
 def match_anchors(gt_boxes: np.ndarray, anchors: np.ndarray, *, pos_iou: float = 0.5,

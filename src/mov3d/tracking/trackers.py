@@ -126,6 +126,9 @@ def _track_video(video, tracker, *, weights, use_audio, max_side, score_threshol
     return _avot(reader, detector, audio, score_threshold, progress, notes, associator_options or {})
 
 
+DETECTOR_THREADS = 2  # ONNX Runtime threads of the detector (it runs in its own thread beside the rest)
+
+
 def _inference_detector(path):
     """The detector of weights file ``path``, batch norms folded (:meth:`AVOTDetector.fused`), loaded
     once per process and file version (path, size, modification time): a video after the first
@@ -140,6 +143,15 @@ def _inference_detector(path):
 
 
 def _load_fused(path: str):
+    """The ONNX copy of ``path`` when one runs (:func:`mov3d.runtime.onnx_copy`: no torch import),
+    else the torch detector with its batch norms folded."""
+    from mov3d.runtime import onnx_copy
+
+    copy = onnx_copy(path, threads=DETECTOR_THREADS)
+    if copy is not None:
+        from mov3d.tracking.detections import OnnxDetector
+
+        return OnnxDetector(copy)
     from mov3d.tracking.detector_training import load_detector
 
     return load_detector(path).fused()
@@ -156,7 +168,7 @@ def _frames_with_audio(reader, audio, size: int, progress: bool, step: int = 1, 
     from tqdm import tqdm
 
     from mov3d.tracking.audio import clip_reference, patches_at
-    from mov3d.tracking.detector import prepare_frame
+    from mov3d.tracking.detections import prepare_frame
 
     ref = clip_reference(audio, 44100) if audio is not None else 1.0
     times, rgbs = [], []
