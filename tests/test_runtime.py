@@ -153,3 +153,20 @@ def test_inference_never_imports_torch():
     env = {k: v for k, v in os.environ.items() if k != "MOV3D_RUNTIME"}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
     assert json.loads(out.stdout.strip().splitlines()[-1]) == ["onnx", "onnx", False]
+
+
+def test_cli_export(tmp_path, capsys):
+    from mov3d.cli import main
+
+    weights = _checkpoint(tmp_path / "last.pt")
+    assert main(["model", "export-onnx", str(weights)]) == 0
+    assert isinstance(load_predictor(weights)[0], OnnxPredictor)
+    det = AVOTDetector(width=4, input_size=64)
+    torch.save({"kind": "mov3d-detector", "args": det.constructor_args(), "state_dict": det.state_dict()},
+               tmp_path / "detector.pt")
+    assert main(["model", "export-onnx", str(tmp_path / "detector.pt")]) == 0
+    assert onnx_copy(tmp_path / "detector.pt") is not None
+    torch.save({"something": 1}, tmp_path / "other.pt")
+    assert main(["model", "export-onnx", str(tmp_path / "other.pt")]) == 2
+    assert "neither a 3D-MOV checkpoint nor detector weights" in capsys.readouterr().err
+    assert not (tmp_path / "other.onnx").exists()

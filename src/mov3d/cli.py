@@ -467,12 +467,42 @@ def cmd_model_summary(args) -> int:
     return 0
 
 
+def cmd_model_export_onnx(args) -> int:
+    from mov3d.fileio import load_torch_file
+
+    weights = Path(args.weights)
+    try:
+        import onnx  # noqa: F401
+    except ImportError:
+        raise MovError("exporting needs the onnx package: pip install onnx onnxscript") from None
+    ckpt = load_torch_file(weights, "mov3d weights")
+    if ckpt.get("kind") == "mov3d-detector":
+        from mov3d.tracking.detector_training import load_detector
+
+        load_detector(weights).export_onnx(weights.with_suffix(".onnx"), source=weights)
+    elif "model_name" in ckpt:
+        from mov3d.reconstruct import export_model_onnx
+
+        export_model_onnx(weights)
+    else:
+        raise MovError(f"{weights} is neither a 3D-MOV checkpoint nor detector weights")
+    print(f"{weights.with_suffix('.onnx')}: reconstruct and track now run {weights.name} without torch")
+    return 0
+
+
 def _add_model(sub) -> None:
-    model_sub = _group(sub, "model", "the networks: parameter counts and FLOPs")
+    model_sub = _group(sub, "model", "the networks: parameter counts and FLOPs; ONNX copies for inference")
     msum = model_sub.add_parser("summary", help="parameters and FLOPs of every model at a preset")
     msum.add_argument("preset", metavar="PRESET", help="3d-mov or tiny")
     msum.add_argument("--json", action="store_true", help="print JSON")
     msum.set_defaults(func=cmd_model_summary)
+    exp = model_sub.add_parser("export-onnx", help="write WEIGHTS.onnx beside a 3D-MOV checkpoint or detector .pt",
+                               description="Write the ONNX copy beside a 3D-MOV checkpoint (checkpoints/last.pt of "
+                                           "a run) or detector weights (detector.pt), which `mov3d reconstruct` and "
+                                           "`mov3d track` then run through ONNX Runtime, without importing torch "
+                                           "(mov3d.runtime). Needs the onnx package (the dev extras).")
+    exp.add_argument("weights", metavar="WEIGHTS", help="a .pt file")
+    exp.set_defaults(func=cmd_model_export_onnx)
 
 
 # -- train ----------------------------------------------------------------------------------------
