@@ -17,8 +17,9 @@ mov3d=.venv/bin/mov3d
 mkdir -p "$runs"
 data="$engine/seen"
 common=(--data "$data" --window 10 --max-items 8000 --val-items 2000 --quiet)
-# every scene decoded into the training cache once, on both cores (checks only, when it is already there)
-.venv/bin/python -m mov3d.datasets.preprocess "$data" --workers "${WORKERS:-2}" --quiet
+# every scene decoded into the training cache once, on both cores (checks only, when it is already there),
+# with the mix's patches for --mix-audio
+.venv/bin/python -m mov3d.datasets.preprocess "$data" --workers "${WORKERS:-2}" --mix --quiet
 if [ ! -f "$runs/baselines.json" ]; then  # written whole or not at all (two runs may start at once)
   .venv/bin/python -m mov3d.evaluate.baselines "$data" > "$runs/baselines.json.$$"
   mv "$runs/baselines.json.$$" "$runs/baselines.json"
@@ -33,6 +34,7 @@ declare -A grid=(
   [seen-3dmov-e2e-s0]="--preset 3d-mov --epochs 0 0 9 --seed 0"
   [seen-tiny-e2e-strong-s0]="--preset tiny --epochs 0 0 9 --seed 0 --augment strong"
   [seen-3dmov-e2e-strong-s0]="--preset 3d-mov --epochs 0 0 9 --seed 0 --augment strong"
+  [seen-tiny-e2e-strong-mix-s0]="--preset tiny --epochs 0 0 9 --seed 0 --augment strong --mix-audio 0.5"
 )
 for name in ${ONLY:-${!grid[@]}}; do
   # shellcheck disable=SC2086

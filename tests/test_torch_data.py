@@ -216,3 +216,34 @@ def test_augment_modes(scene_root):
     assert torch.equal(a, b) and not torch.equal(a, plain)  # seeded per item and epoch, and changed
     strong.set_epoch(0, 1)
     assert not torch.equal(strong[0]["frames"], a)
+
+
+def test_mix_audio_items_hear_the_scene_mix(scene_root):
+    from mov3d.acoustics.wav import read_wav
+    from mov3d.datasets.inputs import object_inputs
+    from mov3d.datasets.preprocess import decode_frames, scene_mix_arrays
+    from mov3d.datasets.torch_data import read_meta
+    from mov3d.errors import ParameterError
+
+    own = SceneDataset(scene_root, "train", window=4, augment="strong", seed=3)
+    mixed = SceneDataset(scene_root, "train", window=4, augment="strong", seed=3, mix_audio=1.0)
+    half = SceneDataset(scene_root, "train", window=4, augment="strong", seed=3, mix_audio=0.5)
+    name, k, start, stride = own.items[0]
+    # the reference: the mix through the same function reconstruct uses for a user's video
+    sample = scene_root / name
+    meta = read_meta(sample)
+    frames = decode_frames(sample / "video.mp4")
+    times = np.arange(len(frames)) / meta["fps"]
+    _, want = object_inputs(frames, meta["objects"][k]["boxes"][:len(frames)], times, read_wav(sample / "audio.wav"),
+                            InputSpec(), video_times_s=times)
+    np.testing.assert_allclose(scene_mix_arrays(sample)["patches"].astype(np.float32), want, atol=1e-3)
+    idx = np.arange(start, start + 4 * stride, stride)
+    a, b = own[0], mixed[0]
+    assert torch.equal(a["frames"], b["frames"])  # the crops' augmentation draws do not change
+    np.testing.assert_allclose(b["audio"][:, 0, :64, :25].numpy(), want[idx], atol=1e-3)
+    assert not torch.allclose(a["audio"], b["audio"])  # the object's own sound is not the mix
+    picks = [torch.equal(half[i]["audio"], mixed[i]["audio"]) for i in range(len(half))]
+    assert picks == [torch.equal(half[i]["audio"], mixed[i]["audio"]) for i in range(len(half))]  # deterministic
+    assert 0 < sum(picks) < len(picks)
+    with pytest.raises(ParameterError, match="mix_audio"):
+        SceneDataset(scene_root, "train", window=4, mix_audio=1.5)

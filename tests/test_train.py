@@ -153,6 +153,10 @@ def test_category_head_is_trained_and_saved(data_root, tmp_path):
     assert plain.model.category_head is None
     with pytest.raises(MovError, match="category"):
         TrainConfig(data=str(data_root), model="tl", category_weight=1.0).validate()
+    with pytest.raises(MovError, match="mix_audio"):
+        TrainConfig(data=str(data_root), mix_audio=1.5).validate()
+    with pytest.raises(MovError, match="scene data"):  # data_root is a single-view set: it has no mix
+        Trainer.from_config(_config(data_root, mix_audio=0.5), tmp_path / "m", progress=False)
 
 
 def test_extra_data_joins_the_training_split_only(data_root, tmp_path):

@@ -573,7 +573,9 @@ def _add_train(sub) -> None:
             ("material_weight", "weight of the material cross-entropy", {}),
             ("recon_weight", "weight of the reconstruction MSE in the joint stage", {}),
             ("augment", "training crops: none, shift (up to 4 px), strong (shift, zoom, gain, gamma, noise)",
-             {"choices": ["none", "shift", "strong"]})):
+             {"choices": ["none", "shift", "strong"]}),
+            ("mix_audio", "scene data: the probability that a training window hears the scene's mix instead of its "
+                          "object's own sound (what `mov3d reconstruct` gives it on a user's video)", {})):
         _field_flag(tr, TrainConfig, name, help_text, **extra)
     tr.add_argument("--extra-data", nargs="+", default=[], metavar="DIR",
                     help="more datasets whose training splits join the training items (e.g. a single-view set "

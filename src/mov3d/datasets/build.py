@@ -15,7 +15,7 @@ from mov3d.errors import MovError, ParameterError
 def build_dataset(root: str | os.PathLike, split: str, *, window: int, views: int = 1,
                   augment: bool | str | None = None,
                   seed: int = 0, max_items: int = 0, spec: InputSpec | None = None, required: bool | None = None,
-                  max_samples: int = 0):
+                  max_samples: int = 0, mix_audio: float = 0.0):
     """A :class:`~mov3d.datasets.torch_data.SceneDataset` (``window`` frames per item) or
     :class:`~mov3d.datasets.torch_data.SingleViewDataset` (``views`` views per item) over ``root``'s
     ``split``, cut to ``max_items`` spread evenly over it (0: all). When augmenting (the training
@@ -30,6 +30,8 @@ def build_dataset(root: str | os.PathLike, split: str, *, window: int, views: in
             (otherwise None is returned).
         max_samples: only the split's first this many samples (scenes or shapes; 0: all), before
             ``max_items`` (a learning curve over data size: smaller sets are nested in larger ones).
+        mix_audio: scene data: the probability that an item hears the scene's mix instead of its
+            object's own sound (:func:`~mov3d.datasets.preprocess.scene_mix_arrays`).
     """
     from mov3d.datasets.torch_data import SceneDataset, SingleViewDataset, read_manifest
 
@@ -40,8 +42,10 @@ def build_dataset(root: str | os.PathLike, split: str, *, window: int, views: in
     try:
         if kind == "scenes":
             data = SceneDataset(root, split, window=window, augment=augment, seed=seed, spec=spec,
-                                max_samples=max_samples)
+                                max_samples=max_samples, mix_audio=mix_audio)
         elif kind == "single":
+            if mix_audio:
+                raise ParameterError(f"{root}: mix_audio applies to scene data, this is a single-view set")
             data = SingleViewDataset(root, split, views=views, augment=augment, seed=seed, spec=spec,
                                      max_samples=max_samples)
         else:

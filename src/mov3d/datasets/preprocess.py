@@ -128,17 +128,41 @@ def scene_arrays(sample: Path, cache_root: Path | None = None, spec: InputSpec |
     return cached_arrays(sample, {"kind": "scene", "inputs": spec.to_dict()}, cache_root, build)
 
 
-def _scene_job(args: tuple[str, InputSpec]) -> str:
-    sample, spec = args
+def scene_mix_arrays(sample: Path, cache_root: Path | None = None, spec: InputSpec | None = None) -> dict:
+    """``patches``: the log-mel patch of the scene's *mix* (``audio.wav``: every object and the floor) at
+    every frame (F, n_mels, n_steps) float16 — what each object of a user's video hears in ``mov3d
+    reconstruct``, where no object's own sound exists (cached, as :func:`scene_arrays`). Patches depend
+    on the frame times only, so one array serves every object of the scene."""
+    from mov3d.acoustics.wav import read_wav
+    from mov3d.datasets.inputs import frame_audio
+
+    sample = Path(sample)
+    spec = spec or InputSpec()
+
+    def build(meta: dict) -> dict:
+        if not (sample / "audio.wav").is_file():
+            raise MovError(f"{sample}: no audio.wav (the scene's mix)")
+        times = np.arange(int(meta["n_frames"])) / meta["fps"]
+        patches = frame_audio(read_wav(sample / "audio.wav"), times, spec, video_times_s=times)
+        return {"patches": patches.astype(np.float16)}
+
+    return cached_arrays(sample, {"kind": "scene-mix", "inputs": spec.to_dict()}, cache_root, build)
+
+
+def _scene_job(args: tuple) -> str:
+    sample, spec, mix = args
     scene_arrays(Path(sample), spec=spec)
+    if mix:
+        scene_mix_arrays(Path(sample), spec=spec)
     return sample
 
 
 def preprocess_dataset(root: str | Path, spec: InputSpec | None = None, *, workers: int = 1,
-                       progress: bool = True) -> int:
+                       progress: bool = True, mix: bool = False) -> int:
     """Fill the cache of every finished sample of a scene dataset (all splits) with ``workers``
     processes, so that training starts with every sample decoded; returns the number of samples.
-    Samples already cached are only checked (their cache file opened)."""
+    Samples already cached are only checked (their cache file opened). ``mix``: also the mix's
+    patches (:func:`scene_mix_arrays`, for ``mov3d train --mix-audio``)."""
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
@@ -150,7 +174,7 @@ def preprocess_dataset(root: str | Path, spec: InputSpec | None = None, *, worke
     if not isinstance(workers, int) or workers < 1:
         raise ParameterError(f"workers must be a positive integer, got {workers!r}")
     names = _samples(root, _manifest(root, "scenes"), None)
-    jobs = [(str(root / n), spec) for n in names]
+    jobs = [(str(root / n), spec, mix) for n in names]
     with tqdm(total=len(jobs), desc="preprocess", unit="scene", disable=not progress) as bar:
         if workers == 1:
             for job in jobs:
@@ -174,13 +198,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=1, help="processes (default: 1)")
     parser.add_argument("--inputs", nargs="+", default=[], metavar="KEY=VALUE",
                         help="input spec fields other than the defaults, as for mov3d train --inputs")
+    parser.add_argument("--mix", action="store_true", help="also the mix's patches (for mov3d train --mix-audio)")
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
     from mov3d.config import key_value
 
     try:
         spec = InputSpec.from_dict(dict(key_value(item) for item in args.inputs))
-        n = preprocess_dataset(args.root, spec, workers=args.workers, progress=not args.quiet)
+        n = preprocess_dataset(args.root, spec, workers=args.workers, progress=not args.quiet, mix=args.mix)
     except MovError as exc:
         parser.exit(2, f"error: {exc}\n")
     print(f"{n} samples cached under {Path(args.root) / '.preprocess'}")

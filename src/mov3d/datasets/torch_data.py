@@ -190,10 +190,13 @@ class SceneDataset:
 
     def __init__(self, root: str | Path, split: str | None = "train", *, window: int = 10,
                  strides: tuple[int, ...] = (1, 2, 3), augment: bool | str = False, seed: int = 0,
-                 spec: InputSpec | None = None, max_samples: int = 0):
+                 spec: InputSpec | None = None, max_samples: int = 0, mix_audio: float = 0.0):
         self.root = Path(root)
         self.spec = spec or InputSpec()
         self.manifest = _manifest(self.root, "scenes")
+        if not 0.0 <= float(mix_audio) <= 1.0:
+            raise ParameterError(f"mix_audio must be a probability in [0, 1], got {mix_audio!r}")
+        self.mix_audio = float(mix_audio)
         self.augment = augment_mode(augment)
         self.window, self.strides, self.seed = window, strides, seed
         self.epoch_key: tuple[int, ...] = (0,)
@@ -228,6 +231,10 @@ class SceneDataset:
 
         if name not in self._cache:
             arrays = scene_arrays(self.root / name, spec=self.spec)
+            if self.mix_audio > 0:
+                from mov3d.datasets.preprocess import scene_mix_arrays
+
+                arrays = {**arrays, "mix": scene_mix_arrays(self.root / name, spec=self.spec)["patches"]}
             size = sum(a.nbytes for a in arrays.values())
             while self._cache and self._cached_bytes + size > self.cache_bytes:  # least recently used out
                 self._cached_bytes -= sum(a.nbytes for a in self._cache.pop(next(iter(self._cache))).values())
@@ -248,7 +255,11 @@ class SceneDataset:
         crops = crops_from_uint8(arrays["crops"][k, idx])
         if self.augment != "none":
             crops = _augmented(crops, self.augment, _item_rng(self.seed, self.epoch_key, index))
-        audio = pad_to_image(arrays["patches"][k, idx].astype(np.float32), self.spec.crop_size)
+        patches = arrays["patches"][k, idx]
+        # the mix instead of the object's own sound (what a user's video gives), drawn apart from the crops' draws
+        if self.mix_audio > 0 and _item_rng(self.seed, (*self.epoch_key, 1), index).random() < self.mix_audio:
+            patches = arrays["mix"][idx]
+        audio = pad_to_image(patches.astype(np.float32), self.spec.crop_size)
         return {"frames": torch.from_numpy(crops[:, None]), "audio": torch.from_numpy(audio[:, None]),
                 "voxels": torch.from_numpy(arrays["voxels"][k].astype(np.float32)),
                 "material": torch.tensor(int(arrays["materials"][k])), "sample": name,

@@ -62,6 +62,7 @@ class TrainConfig:
     extra_data: tuple[str, ...] = ()
     inputs: dict = field(default_factory=dict)  # InputSpec fields that differ from its defaults
     augment: str = "shift"  # training crops: none | shift | strong (datasets.torch_data.AUGMENTS)
+    mix_audio: float = 0.0  # scene data: probability that a training window hears the scene's mix, not its own sound
 
     def validate(self) -> TrainConfig:
         from mov3d.datasets.inputs import InputSpec
@@ -84,6 +85,8 @@ class TrainConfig:
             raise ParameterError("epochs must be three non-negative counts (autoencoder, decoder, joint)")
         if min(self.max_items, self.max_samples, self.val_items) < 0:
             raise ParameterError("max_items, max_samples and val_items must be >= 0 (0: all)")
+        if not 0.0 <= self.mix_audio <= 1.0:
+            raise ParameterError(f"mix_audio must be a probability in [0, 1], got {self.mix_audio}")
         if self.batch_size < 1 or not self.lr > 0:
             raise ParameterError("batch_size and lr must be positive")
         if self.category_weight < 0 or (self.category_weight > 0 and not model_class(self.model).has_category_head):
@@ -112,7 +115,8 @@ def _dataset(config: TrainConfig, split: str, *, views: int | None = None):
     return build_dataset(config.data, split, window=frames_per_window(config.preset, config.window),
                          views=views or config.views, seed=config.seed, augment=config.augment if train else False,
                          max_items=config.max_items if train or not config.val_items else config.val_items,
-                         spec=config.input_spec, max_samples=config.max_samples if train else 0)
+                         spec=config.input_spec, max_samples=config.max_samples if train else 0,
+                         **({"mix_audio": config.mix_audio} if train and config.mix_audio else {}))
 
 
 def _training_set(config: TrainConfig):
@@ -129,7 +133,9 @@ def _training_set(config: TrainConfig):
     views = frames_per_window(config.preset, config.window) if scenes else config.views
     parts = [main]
     for root in config.extra_data:
-        extra = _dataset(replace(config, data=str(root)), "train", views=views)
+        single = read_manifest(root).get("kind") == "single"
+        extra = _dataset(replace(config, data=str(root), mix_audio=0.0 if single else config.mix_audio), "train",
+                         views=views)
         for key in ("frames", "voxels"):
             if tuple(extra[0][key].shape) != tuple(main[0][key].shape):
                 raise MovError(f"{root}: its items' {key} are {tuple(extra[0][key].shape)}, "
