@@ -32,9 +32,9 @@ declare -A grid=(
   [seen-tiny-e2e-400-s0]="--preset tiny --epochs 0 0 9 --seed 0 --max-samples 400"
   [seen-tiny-e2e-800-s0]="--preset tiny --epochs 0 0 9 --seed 0 --max-samples 800"
   [seen-3dmov-e2e-s0]="--preset 3d-mov --epochs 0 0 9 --seed 0"
-  [seen-tiny-e2e-strong-s0]="--preset tiny --epochs 0 0 9 --seed 0 --augment strong"
+  [seen-tiny-e2e-strong-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong"
   [seen-3dmov-e2e-strong-s0]="--preset 3d-mov --epochs 0 0 9 --seed 0 --augment strong"
-  [seen-tiny-e2e-strong-mix-s0]="--preset tiny --epochs 0 0 9 --seed 0 --augment strong --mix-audio 0.5"
+  [seen-tiny-e2e-strong-mix-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5"
 )
 for name in ${ONLY:-${!grid[@]}}; do
   # shellcheck disable=SC2086

@@ -263,3 +263,28 @@ def test_key_value_reads_json_values_and_refuses_a_bare_word():
     for bad in ("n_mels", "=3"):
         with pytest.raises(ParameterError, match="KEY=VALUE"):
             key_value(bad)
+
+
+def test_train_preset_recipe_fills_only_flags_not_given(monkeypatch, tmp_path):
+    import mov3d.train.trainer as trainer
+    from mov3d.models.presets import RECIPES
+
+    seen = []
+
+    def fake_train(config, out, progress=True):
+        seen.append(config)
+        return {"seconds": 0.0}
+
+    monkeypatch.setattr(trainer, "train", fake_train)
+    data = str(tmp_path / "data")
+    assert main(["train", "--data", data, "--out", str(tmp_path / "a"), "--preset", "best", "--quiet"]) == 0
+    assert main(["train", "--data", data, "--out", str(tmp_path / "b"), "--preset", "best", "--augment", "none",
+                 "--epochs", "0", "0", "2", "--quiet"]) == 0
+    assert main(["train", "--data", data, "--out", str(tmp_path / "c"), "--quiet"]) == 0
+    best, overridden, plain = seen
+    for key, value in RECIPES["best"].items():
+        assert getattr(best, key) == (tuple(value) if isinstance(value, list) else value)
+    assert best.preset == "best" and best.window == 0  # the preset's window (10)
+    assert overridden.augment == "none" and tuple(overridden.epochs) == (0, 0, 2)
+    assert overridden.max_items == RECIPES["best"]["max_items"]  # the flags not given still follow the recipe
+    assert plain.preset == "tiny" and plain.augment == "shift" and plain.max_items == 0  # no recipe: the defaults

@@ -511,14 +511,17 @@ def cmd_train(args) -> int:
     from dataclasses import fields
 
     from mov3d.config import config_from_dict, key_value
-    from mov3d.models.presets import get_preset
+    from mov3d.models.presets import get_preset, recipe
     from mov3d.train.trainer import TrainConfig, train
 
-    get_preset(args.preset)
-    values = {f.name: getattr(args, f.name) for f in fields(TrainConfig) if getattr(args, f.name, None) is not None}
+    preset = args.preset or TrainConfig.preset
+    get_preset(preset)
+    # the preset's recipe where a flag is not given, then the flags given (every flag's parser default is None)
+    given = {f.name: getattr(args, f.name) for f in fields(TrainConfig) if getattr(args, f.name, None) is not None}
+    values = {**recipe(preset), **given, "preset": preset}
     values["data"] = str(args.data)
     values["extra_data"] = [str(d) for d in args.extra_data]
-    values["epochs"] = args.epochs or ((2, 4, 2) if args.preset == "tiny" else (20, 40, 20))
+    values["epochs"] = args.epochs or recipe(preset).get("epochs") or ((2, 4, 2) if preset == "tiny" else (20, 40, 20))
     values["inputs"] = dict(key_value(item) for item in args.inputs)
     config = config_from_dict(TrainConfig, values)
     metrics = train(config, args.out, progress=not args.quiet)
@@ -529,14 +532,15 @@ def cmd_train(args) -> int:
 
 
 def _field_flag(parser, cls, name: str, help: str, **kw) -> None:
-    """``--name-with-dashes`` for dataclass field ``name``: its type and default from the field."""
+    """``--name-with-dashes`` for dataclass field ``name``: its type from the field, its default shown from
+    the field; the parsed value is None when the flag is not given (so that a preset's recipe can fill it)."""
     from dataclasses import MISSING, fields
 
     field = next(f for f in fields(cls) if f.name == name)
     default = field.default if field.default is not MISSING else None
     kw.setdefault("type", type(default) if isinstance(default, int | float | str) else None)
-    parser.add_argument(f"--{name.replace('_', '-')}", default=default,
-                        help=f"{help} (default: %(default)s)" if default not in (None, "") else help,
+    parser.add_argument(f"--{name.replace('_', '-')}", default=None,
+                        help=f"{help} (default: {default})" if default not in (None, "") else help,
                         **{k: v for k, v in kw.items() if v is not None})
 
 
@@ -550,9 +554,10 @@ def _add_train(sub) -> None:
     tr.add_argument("--data", required=True, help="dataset folder")
     tr.add_argument("--out", required=True, help="run folder")
     tr.add_argument("--epochs", type=int, nargs=3, metavar=("AE", "DEC", "JOINT"), default=None,
-                    help="epochs per stage (default: 2 4 2 for tiny, 20 40 20 for 3d-mov)")
+                    help="epochs per stage (default: 2 4 2 for tiny, 20 40 20 for 3d-mov, the recipe's for best)")
     for name, help_text, extra in (
-            ("preset", "3d-mov (the paper's settings) or tiny", {}),
+            ("preset", "3d-mov (the paper's settings), tiny, or best (tiny's widths with the best measured "
+                       "training recipe: its settings apply where their flags are not given)", {}),
             ("model", "the network", {"choices": MODEL_NAMES}),
             ("variant", "3D-MOV: audio-visual, audio or visual only", {"choices": ["av", "a", "v"]}),
             ("fusion", "3D-MOV AV: how the codes are fused", {"choices": ["add", "concat", "mfb"]}),

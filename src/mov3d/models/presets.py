@@ -15,7 +15,22 @@ MODEL_NAMES = ("3d-mov", "tl", "r2n2", "mean")
 PRESETS: dict[str, dict] = {
     "3d-mov": {"channels": (32, 64, 64), "embed_dim": 256, "res": 32, "window": 10, "audio_gate": True},
     "tiny": {"channels": (8, 16, 16), "embed_dim": 64, "res": 32, "window": 4, "audio_gate": True},
+    # the network of the best measured recipe (RECIPES["best"]): the shipped model's
+    "best": {"channels": (8, 16, 16), "embed_dim": 64, "res": 32, "window": 10, "audio_gate": True},
 }
+
+# Training recipes: `mov3d train --preset NAME` takes these TrainConfig settings wherever their flags are not
+# given. "best" is the recipe of the best measured test IoU on the seen-shape set with the model's own sound
+# (docs/results.md; src/mov3d/weights/MODEL_CARD.md names the shipped model's).
+RECIPES: dict[str, dict] = {
+    "best": {"epochs": (0, 0, 9), "augment": "shift", "max_items": 8000, "val_items": 2000},
+}
+
+
+def recipe(name: str) -> dict:
+    """The training settings of preset ``name`` (empty for a preset without a recipe)."""
+    get_preset(name)
+    return dict(RECIPES.get(name, {}))
 
 
 def get_preset(name: str) -> dict:
