@@ -17,8 +17,7 @@ def main() -> None:
 
     from mov3d.evaluate.report import evaluate_checkpoint
     from mov3d.models.checkpoint import export_checkpoint
-    from mov3d.reconstruct import export_model_onnx
-    from mov3d.tracking.detector_training import load_detector
+    from mov3d.runtime import export_copy
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--av", type=Path, help="a `mov3d train` run folder (3D-MOV AV)")
@@ -30,9 +29,8 @@ def main() -> None:
     args = parser.parse_args()
     dest = Path(__file__).resolve().parent.parent / "src" / "mov3d" / "weights"
     if args.onnx_only:
-        export_model_onnx(dest / "3d-mov-av.pt")
-        for name in ("detector", "detector-noaudio"):
-            load_detector(dest / f"{name}.pt").export_onnx(dest / f"{name}.onnx", source=dest / f"{name}.pt")
+        for name in ("3d-mov-av", "detector", "detector-noaudio"):
+            export_copy(dest / f"{name}.pt")
         print("ONNX copies written:", ", ".join(sorted(p.name for p in dest.glob("*.onnx"))))
         return
     if not (args.av or args.detector or args.detector_noaudio):
@@ -49,7 +47,7 @@ def main() -> None:
                    "protocol": ev.get("protocol"), "threshold_chosen_on_validation": ev["threshold"],
                    "test": ev["results"]}
         export_checkpoint(ckpt, dest / "3d-mov-av.pt", threshold=ev["threshold"], figures=figures)
-        export_model_onnx(dest / "3d-mov-av.pt")  # the copy `mov3d reconstruct` runs without torch
+        export_copy(dest / "3d-mov-av.pt")  # the copy `mov3d reconstruct` runs without torch
         (dest / "figures.json").write_text(json.dumps(figures, indent=1) + "\n")
         print(json.dumps(figures["test"]["all"], indent=1))
     for name, run in (("detector", args.detector), ("detector-noaudio", args.detector_noaudio)):
@@ -57,7 +55,7 @@ def main() -> None:
             ck = torch.load(run / "detector.pt", weights_only=True)
             ck["state_dict"] = {k: (v.half() if v.is_floating_point() else v) for k, v in ck["state_dict"].items()}
             torch.save(ck, dest / f"{name}.pt")
-            load_detector(dest / f"{name}.pt").export_onnx(dest / f"{name}.onnx", source=dest / f"{name}.pt")
+            export_copy(dest / f"{name}.pt")
             print(f"{name}: {ck.get('metrics')}")
 
 

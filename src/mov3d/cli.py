@@ -468,25 +468,11 @@ def cmd_model_summary(args) -> int:
 
 
 def cmd_model_export_onnx(args) -> int:
-    from mov3d.fileio import load_torch_file
+    from mov3d.runtime import export_copy
 
     weights = Path(args.weights)
-    try:
-        import onnx  # noqa: F401
-    except ImportError:
-        raise MovError("exporting needs the onnx package: pip install onnx onnxscript") from None
-    ckpt = load_torch_file(weights, "mov3d weights")
-    if ckpt.get("kind") == "mov3d-detector":
-        from mov3d.tracking.detector_training import load_detector
-
-        load_detector(weights).export_onnx(weights.with_suffix(".onnx"), source=weights)
-    elif "model_name" in ckpt:
-        from mov3d.reconstruct import export_model_onnx
-
-        export_model_onnx(weights)
-    else:
-        raise MovError(f"{weights} is neither a 3D-MOV checkpoint nor detector weights")
-    print(f"{weights.with_suffix('.onnx')}: reconstruct and track now run {weights.name} without torch")
+    out = export_copy(weights)
+    print(f"{out}: reconstruct and track now run {weights.name} without torch")
     return 0
 
 
@@ -518,10 +504,11 @@ def cmd_train(args) -> int:
     get_preset(preset)
     # the preset's recipe where a flag is not given, then the flags given (every flag's parser default is None)
     given = {f.name: getattr(args, f.name) for f in fields(TrainConfig) if getattr(args, f.name, None) is not None}
-    values = {**recipe(preset), **given, "preset": preset}
+    settings = recipe(preset)
+    values = {**settings, **given, "preset": preset}
     values["data"] = str(args.data)
     values["extra_data"] = [str(d) for d in args.extra_data]
-    values["epochs"] = args.epochs or recipe(preset).get("epochs") or ((2, 4, 2) if preset == "tiny" else (20, 40, 20))
+    values["epochs"] = args.epochs or settings.get("epochs") or ((2, 4, 2) if preset == "tiny" else (20, 40, 20))
     values["inputs"] = dict(key_value(item) for item in args.inputs)
     config = config_from_dict(TrainConfig, values)
     metrics = train(config, args.out, progress=not args.quiet)

@@ -79,6 +79,10 @@ class OnnxPredictor:
 _CHECKPOINT_FIELDS = ("model_name", "model_args", "input_spec", "labels", "config", "threshold")
 
 
+def _checkpoint_fields(ckpt: dict) -> dict:
+    return {k: ckpt[k] for k in _CHECKPOINT_FIELDS if k in ckpt}
+
+
 def load_predictor(path: str | os.PathLike | None = None):
     """(predictor, checkpoint fields) of a 3D-MOV weights file: its ONNX copy when one runs
     (:func:`mov3d.runtime.onnx_copy`; then torch is never imported), else the torch model. The
@@ -91,12 +95,9 @@ def load_predictor(path: str | os.PathLike | None = None):
         meta = copy.metadata
         if meta.get("kind") != "mov3d-model" or meta.get("model_name") != "3d-mov":
             raise MovError(f"{copy.path}: reconstruct needs an ONNX copy of a 3D-MOV model")
-        ckpt = {k: meta[k] for k in _CHECKPOINT_FIELDS if k in meta}
-        ckpt.update(notes=[], runtime="onnx")
-        return OnnxPredictor(copy), ckpt
+        return OnnxPredictor(copy), {**_checkpoint_fields(meta), "notes": [], "runtime": "onnx"}
     model, ckpt = load_model(path)
-    return TorchPredictor(model), {**{k: ckpt[k] for k in _CHECKPOINT_FIELDS if k in ckpt}, "notes": ckpt["notes"],
-                                   "runtime": "torch"}
+    return TorchPredictor(model), {**_checkpoint_fields(ckpt), "notes": ckpt["notes"], "runtime": "torch"}
 
 
 def export_model_onnx(weights: str | os.PathLike, dst: str | os.PathLike | None = None) -> Path:
@@ -134,7 +135,7 @@ def export_model_onnx(weights: str | os.PathLike, dst: str | os.PathLike | None 
                     outs.append(torch.softmax(out[key], 1))
             return tuple(outs)
 
-    meta = {"kind": "mov3d-model", **{k: ckpt[k] for k in _CHECKPOINT_FIELDS if k in ckpt}}
+    meta = {"kind": "mov3d-model", **_checkpoint_fields(ckpt)}
     dst = Path(dst) if dst is not None else Path(weights).with_suffix(".onnx")
     return export_onnx(ForExport(), (x,) * len(input_names), dst, input_names=input_names, output_names=names,
                        metadata=meta, source=weights)

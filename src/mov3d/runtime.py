@@ -67,7 +67,7 @@ def onnx_copy(weights: str | os.PathLike, *, threads: int = 0) -> OnnxModel | No
     if _onnxruntime() is None:
         why = "onnxruntime is not installed (pip install onnxruntime)"
     elif not candidate.is_file():
-        why = f"there is no {candidate.name} beside it (python scripts/export_weights.py makes one)"
+        why = f"there is no {candidate.name} beside it (mov3d model export-onnx {weights.name} makes one)"
     elif not weights.is_file():
         why = f"{weights} does not exist"
     else:
@@ -84,9 +84,8 @@ def onnx_copy(weights: str | os.PathLike, *, threads: int = 0) -> OnnxModel | No
 class OnnxModel:
     """One ONNX file in an ONNX Runtime session: ``run(**inputs)`` -> {output name: array}.
 
-    ``threads``: intra-op threads (1: the tracker runs the detector in its own thread beside the
-    rest, where a second ONNX thread only contends). Threads never spin while waiting for work, so
-    that an idle session leaves the cores to the rest of the pipeline."""
+    ``threads``: intra-op threads (0: ONNX Runtime's default, one per core). Threads never spin
+    while waiting for work, so that an idle session leaves the cores to the rest of the pipeline."""
 
     def __init__(self, path: str | os.PathLike, *, threads: int = 0):
         ort = _onnxruntime()
@@ -177,3 +176,28 @@ def export_onnx(module, inputs: tuple, path: str | os.PathLike, *, input_names: 
     with atomic_file(path) as out:
         onnx.save(model, str(out))
     return Path(path)
+
+
+def export_copy(weights: str | os.PathLike) -> Path:
+    """Write the ONNX copy beside ``weights`` (``X.pt`` -> ``X.onnx``): a 3D-MOV checkpoint
+    (:func:`mov3d.reconstruct.export_model_onnx`) or detector weights
+    (:meth:`~mov3d.tracking.detector.AVOTDetector.export_onnx`), told apart by the file's content."""
+    from mov3d.fileio import load_torch_file
+
+    weights = Path(weights)
+    try:
+        import onnx  # noqa: F401
+    except ImportError:
+        raise MovError("exporting needs the onnx package: pip install onnx onnxscript") from None
+    ckpt = load_torch_file(weights, "mov3d weights")
+    if ckpt.get("kind") == "mov3d-detector":
+        from mov3d.tracking.detector_training import load_detector
+
+        load_detector(weights).export_onnx(weights.with_suffix(".onnx"), source=weights)
+    elif "model_name" in ckpt:
+        from mov3d.reconstruct import export_model_onnx
+
+        export_model_onnx(weights)
+    else:
+        raise MovError(f"{weights} is neither a 3D-MOV checkpoint nor detector weights")
+    return weights.with_suffix(".onnx")

@@ -38,14 +38,14 @@ def _block(c_in: int, c_out: int) -> nn.Sequential:
 
 
 class AVOTDetector(nn.Module):
-    runtime = "torch"  # (the ONNX copy: mov3d.tracking.detections.OnnxDetector)
-
     """Args:
         use_audio: fuse the audio patch (False: the visual-only ablation, same architecture less
             the audio branch).
         width: channels of the first block (doubled, then x1.5, ... in later blocks).
         neck: ``"none"`` (SSD: each head reads its own block's output) or ``"fpn"`` (top-down merge).
     """
+
+    runtime = "torch"  # (the ONNX copy: mov3d.tracking.detections.OnnxDetector)
 
     def __init__(self, use_audio: bool = True, width: int = 16, input_size: int = INPUT_SIZE, neck: str = "none"):
         super().__init__()
