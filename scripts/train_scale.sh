@@ -35,6 +35,8 @@ declare -A grid=(
   [seen-tiny-e2e-strong-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong"
   [seen-3dmov-e2e-strong-s0]="--preset 3d-mov --epochs 0 0 9 --seed 0 --augment strong"
   [seen-tiny-e2e-strong-mix-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5"
+  [seen-tiny-e2e-strong-mix-s1]="--preset tiny --epochs 0 0 8 --seed 1 --augment strong --mix-audio 0.5"
+  [seen-tiny-e2e-strong-mix-lib-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5"
 )
 for name in ${ONLY:-${!grid[@]}}; do
   # shellcheck disable=SC2086

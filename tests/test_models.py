@@ -171,3 +171,51 @@ def test_voxel_decoder_layout_changes_speed_not_values(gen, res):
         # float32 rounding, relative to each tensor's scale (batch norm over 3 items amplifies it)
         assert (a - b).abs().max() <= 1e-4 * a.abs().max()
         assert (ga - gb).abs().max() <= 1e-4 * ga.abs().max()
+
+
+def _library_model(gen, n_shapes=5, res=8):
+    torch.manual_seed(1)
+    model = ThreeDMOV("av", "add", res=res, channels=(4, 8, 8), embed_dim=16, n_shapes=n_shapes).eval()
+    shapes = torch.rand(n_shapes, res, res, res, generator=gen) < 0.4
+    return model.set_library(shapes), shapes
+
+
+def test_shape_library_index_is_exact(gen):
+    model, shapes = _library_model(gen)
+    assert model.library_index(shapes.float()).tolist() == [0, 1, 2, 3, 4]
+    other = shapes[[3, 1]].clone()
+    other[0, 0, 0, 0] = ~other[0, 0, 0, 0]  # one voxel off: no longer a library shape
+    assert model.library_index(other.float()).tolist() == [-1, 1]
+    # a strict subset or superset of an entry is not that entry
+    inner = shapes[2] & (torch.rand(shapes[2].shape, generator=gen) < 0.5)
+    assert model.library_index(torch.stack([inner, shapes[2] | ~shapes[2]]).float()).tolist() == [-1, -1]
+
+
+def test_shape_library_output_is_the_documented_blend(gen):
+    model, shapes = _library_model(gen)
+    frames, audio = _inputs(gen)
+    with torch.no_grad():
+        model.library_gate.fill_(0.7)
+        out = model(frames, audio)
+    weights = torch.softmax(out["shape_logits"], 1)
+    gate = torch.sigmoid(torch.tensor(0.7))
+    by_hand = gate * torch.einsum("bk,kxyz->bxyz", weights, shapes.float()) + (1 - gate) * torch.sigmoid(
+        out["decoder_logits"])
+    assert torch.allclose(torch.sigmoid(out["occupancy_logits"]), by_hand, atol=1e-5)
+    # a certain head and an open gate give back the library shape itself
+    with torch.no_grad():
+        model.shape_head.weight.zero_()
+        model.shape_head.bias.copy_(torch.tensor([0.0, 0.0, 40.0, 0.0, 0.0]))
+        model.library_gate.fill_(30.0)
+        out = model(frames, audio)
+    assert torch.equal(torch.sigmoid(out["occupancy_logits"]) > 0.5, shapes[2].expand(2, -1, -1, -1))
+
+
+def test_shape_library_bad_input(gen):
+    model, shapes = _library_model(gen)
+    with pytest.raises(ParameterError, match="shape library"):
+        model.set_library(shapes[:3])
+    with pytest.raises(ParameterError, match="shape library"):
+        ThreeDMOV("v", res=8, channels=(4, 8, 8), embed_dim=16).set_library(shapes)
+    with pytest.raises(ParameterError, match="n_shapes"):
+        ThreeDMOV("v", res=8, channels=(4, 8, 8), embed_dim=16, n_shapes=-1)

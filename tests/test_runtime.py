@@ -24,9 +24,12 @@ pytest.importorskip("onnx")
 
 def _checkpoint(path, variant="av", seed=0, half=True):
     torch.manual_seed(seed)
-    args = {"variant": variant, "res": 16, "image_size": 84, "channels": (4, 8, 8), "embed_dim": 16,
-            "n_categories": 3 if variant != "a" else 0}
+    library = variant == "av-library"  # with a shape library (the blend of its shapes and the decoder's)
+    args = {"variant": "av" if library else variant, "res": 16, "image_size": 84, "channels": (4, 8, 8),
+            "embed_dim": 16, "n_categories": 3 if variant != "a" else 0, **({"n_shapes": 6} if library else {})}
     model = build_model("3d-mov", **args).eval()
+    if library:
+        model.set_library(torch.rand(6, 16, 16, 16, generator=torch.Generator().manual_seed(seed)) < 0.3)
     with torch.no_grad():  # batch norms with statistics of their own, so that eval mode is not the identity
         for m in model.modules():
             if isinstance(m, torch.nn.BatchNorm3d):
@@ -46,7 +49,7 @@ def _auto_runtime(monkeypatch):
     monkeypatch.delenv("MOV3D_RUNTIME", raising=False)
 
 
-@pytest.mark.parametrize("variant", ["av", "v", "a"])
+@pytest.mark.parametrize("variant", ["av", "v", "a", "av-library"])
 def test_model_copy_matches_torch(tmp_path, monkeypatch, variant):
     import onnx
 

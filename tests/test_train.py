@@ -241,3 +241,41 @@ def test_max_samples_nests_subsets_and_val_items_caps_validation(data_root, tmp_
     assert len(small.val_data) == 1 and len(full.val_data) > 1
     with pytest.raises(MovError):
         _config(data_root, max_samples=-1).validate()
+
+
+def test_shape_library_is_the_training_shapes(data_root, tmp_path):
+    from mov3d.datasets.torch_data import SingleViewDataset, read_manifest, shape_library
+    from mov3d.shapes.grid import VoxelGrid
+
+    train_names = sorted(n for n, s in read_manifest(data_root)["splits"].items() if s == "train")
+    by_hand = []
+    for name in train_names:  # distinct occupancies, first met first
+        occ = VoxelGrid.load(data_root / name / "voxels.npz").occupancy
+        if not any(np.array_equal(occ, seen) for seen in by_hand):
+            by_hand.append(occ)
+    library = shape_library(data_root)
+    assert library.dtype == bool and len(library) == len(by_hand)
+    assert all(np.array_equal(a, b) for a, b in zip(library, by_hand, strict=True))
+    trainer = Trainer.from_config(_config(data_root, shape_weight=1.0, epochs=(0, 0, 1)), tmp_path / "s",
+                                  progress=False)
+    assert torch.equal(trainer.model.library.bool(), torch.as_tensor(library))
+    batch = next(iter(trainer._loader(trainer.train_data, 2, 0, shuffle=False)))
+    loss, parts = trainer.loss("joint", batch)
+    with torch.no_grad():
+        logits = trainer.model(batch["frames"], batch["audio"])["shape_logits"]
+    # each training item's target is its library entry, found by comparing whole grids
+    index = [next(k for k, s in enumerate(library) if np.array_equal(s, v.numpy() > 0.5)) for v in batch["voxels"]]
+    assert torch.allclose(parts["shape_ce"], torch.nn.functional.cross_entropy(logits, torch.tensor(index)),
+                          atol=1e-6)
+    loss.backward()
+    assert trainer.model.shape_head.weight.grad.abs().sum() > 0 and trainer.model.library_gate.grad is not None
+    trainer.run()
+    model, _ = load_checkpoint(tmp_path / "s" / "checkpoints" / "last.pt")
+    assert torch.equal(model.library.bool(), torch.as_tensor(library))
+    # validation shapes are not in the library: their items have no shape term, only the blend's BCE
+    val = SingleViewDataset(data_root, "val")
+    assert (model.library_index(torch.stack([val[i]["voxels"] for i in range(len(val))])) == -1).all()
+    with pytest.raises(MovError, match="shape_weight"):
+        TrainConfig(data=str(data_root), model="tl", shape_weight=1.0).validate()
+    with pytest.raises(MovError, match="no shapes|no finished samples"):
+        shape_library(data_root, "test")

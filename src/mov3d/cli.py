@@ -513,7 +513,7 @@ def cmd_train(args) -> int:
     config = config_from_dict(TrainConfig, values)
     metrics = train(config, args.out, progress=not args.quiet)
     shown = ", ".join(f"{k} {v:.3f}" for k, v in metrics.items() if k.startswith("iou"))
-    print(f"trained {args.model} ({args.variant}, {args.fusion}) in {metrics['seconds']:.0f} s -> {args.out}/; "
+    print(f"trained {config.model} ({config.variant}, {config.fusion}) in {metrics['seconds']:.0f} s -> {args.out}/; "
           f"validation {shown}")
     return 0
 
@@ -562,6 +562,8 @@ def _add_train(sub) -> None:
             ("modality_dropout", "AV: probability of zeroing one modality's code per sample in training", {}),
             ("category_weight", "3D-MOV: weight of an auxiliary shape-category head on the fused code (0: none)",
              {}),
+            ("shape_weight", "3D-MOV: weight of a shape-library head (which training shape it sees; the output "
+                             "blends the library's shapes with the decoder's; 0: none)", {}),
             ("material_weight", "weight of the material cross-entropy", {}),
             ("recon_weight", "weight of the reconstruction MSE in the joint stage", {}),
             ("augment", "training crops: none, shift (up to 4 px), strong (shift, zoom, gain, gamma, noise)",

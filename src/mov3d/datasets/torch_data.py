@@ -314,3 +314,36 @@ class SingleViewDataset:
                 "voxels": torch.from_numpy(arrays["voxels"].astype(np.float32)),
                 "material": torch.tensor(int(arrays["material"])), "sample": name,
                 "category": self.categories[name], "occluded": False}
+
+
+def shape_library(roots, split: str = "train", *, max_samples: int = 0) -> np.ndarray:
+    """The distinct target shapes of ``split`` in the datasets ``roots`` (a folder or a list of them):
+    (K, N, N, N) bool, in the order first met (samples in name order, objects in scene order).
+
+    A scene set's objects and a single-view set's shapes count alike; two objects with the same
+    occupancy are one entry (a seen-shape set's 40 bank shapes give 40). ``max_samples`` as in the
+    datasets: only each root's first that many samples of the split."""
+    from mov3d.shapes.grid import VoxelGrid
+
+    roots = [roots] if isinstance(roots, (str, Path)) else list(roots)
+    shapes: dict[bytes, np.ndarray] = {}
+    for root in map(Path, roots):
+        manifest = read_manifest(root)
+        kind = manifest.get("kind")
+        if kind not in ("scenes", "single"):
+            raise MovError(f"{root} holds a '{kind}' dataset; a shape library comes from scenes or single-view sets")
+        for name in _samples(root, manifest, split, max_samples):
+            if kind == "scenes":
+                files = [root / name / "voxels" / f"{o['name']}.npz"
+                         for o in read_meta(root / name, kind="scenes")["objects"]]
+            else:
+                files = [root / name / "voxels.npz"]
+            for path in files:
+                occupancy = np.asarray(VoxelGrid.load(path).occupancy, bool)
+                shapes.setdefault(np.packbits(occupancy).tobytes() + bytes(occupancy.shape), occupancy)
+    if not shapes:
+        raise MovError(f"{', '.join(map(str, roots))}: no shapes in split {split!r}")
+    sizes = {s.shape for s in shapes.values()}
+    if len(sizes) > 1:
+        raise MovError(f"the shapes of {', '.join(map(str, roots))} have several grid sizes {sorted(sizes)}")
+    return np.stack(list(shapes.values()))

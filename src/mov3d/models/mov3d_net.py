@@ -37,6 +37,7 @@ class LossWeights:
     recon: float = 0.1  # frame/spectrogram reconstruction MSE in the joint stage
     unimodal: float = 0.0  # AV: BCE of each modality decoded alone
     category: float = 0.0  # cross-entropy of the optional category head
+    shape: float = 0.0  # cross-entropy of the optional shape-library head (which training shape it is)
 
 
 def _bce(logits: torch.Tensor, voxels: torch.Tensor) -> torch.Tensor:
@@ -66,6 +67,15 @@ class ThreeDMOV(nn.Module):
             (``category_logits``), trained as an auxiliary loss: the code is pushed to carry what
             kind of object it sees, which the decoder then turns into that kind's shape (not in the
             paper; on our scene data the network does not find this alone, see docs/results.md).
+        n_shapes: when > 0, a shape library: ``library`` (a buffer of that many training shapes, filled
+            by the trainer, :func:`mov3d.datasets.torch_data.shape_library`) and a linear head on the
+            fused code that says which of them it sees (``shape_logits``, trained by cross-entropy on
+            the items whose target is a library shape). The output is then a blend, in probability,
+            of the library's shapes weighted by that head's softmax and the decoder's voxels, by a
+            learned gate: ``p = g Σ_k softmax_k V_k + (1 - g) σ(decoder)`` (the decoder's own logits
+            are ``decoder_logits``). Not in the paper: on a seen-shape set (Sound20K's protocol) the
+            task is recognising which of a few dozen shapes it is, which a voxel BCE alone teaches
+            poorly; for shapes outside the library it is a soft retrieval of the nearest ones.
 
     ``forward(frames, audio)`` returns a dict: ``occupancy_logits`` (B, N, N, N), ``material_logits``
     (B, n_materials) (None for ``"v"``), ``category_logits`` (B, n_categories) or None,
@@ -75,7 +85,7 @@ class ThreeDMOV(nn.Module):
     def __init__(self, variant: str = "av", fusion: str = "add", res: int = 32, n_materials: int = 12,
                  image_size: int = 84, channels: tuple[int, int, int] = (32, 64, 64), embed_dim: int = 256,
                  modality_dropout: float = 0.0, code_norm: bool = False, code_dropout: float = 0.0,
-                 audio_gate: bool = False, n_categories: int = 0):
+                 audio_gate: bool = False, n_categories: int = 0, n_shapes: int = 0):
         super().__init__()
         for name, value in (("modality_dropout", modality_dropout), ("code_dropout", code_dropout)):
             if not 0.0 <= value < 1.0:
@@ -103,6 +113,30 @@ class ThreeDMOV(nn.Module):
             raise ParameterError(f"n_categories must be >= 0, got {n_categories}")
         code_dim = self.fusion.out_dim if self.fusion else embed_dim
         self.category_head = nn.Linear(code_dim, n_categories) if n_categories else None
+        if n_shapes < 0:
+            raise ParameterError(f"n_shapes must be >= 0, got {n_shapes}")
+        self.shape_head = nn.Linear(code_dim, n_shapes) if n_shapes else None
+        if n_shapes:
+            self.register_buffer("library", torch.zeros(n_shapes, res, res, res, dtype=torch.uint8))
+            self.library_gate = nn.Parameter(torch.zeros(()))
+
+    @torch.no_grad()
+    def set_library(self, shapes) -> ThreeDMOV:
+        """Fill the shape library: ``shapes`` (n_shapes, N, N, N) occupancies (bool or {0, 1})."""
+        shapes = torch.as_tensor(shapes)
+        if self.shape_head is None or tuple(shapes.shape) != tuple(self.library.shape):
+            want = None if self.shape_head is None else tuple(self.library.shape)
+            raise ParameterError(f"the shape library must be {want} occupancies, got {tuple(shapes.shape)}")
+        self.library.copy_(shapes.to(torch.uint8))
+        return self
+
+    def library_index(self, voxels: torch.Tensor) -> torch.Tensor:
+        """(B,) the library entry equal to each target (B, N, N, N), or -1 when none is."""
+        v = (voxels > 0.5).flatten(1).float()
+        lib = self.library.flatten(1).float()
+        overlap = v @ lib.T  # exact in float32: counts <= N³ < 2^24
+        same = (overlap == v.sum(1, keepdim=True)) & (overlap == lib.sum(1)[None])
+        return torch.where(same.any(1), same.float().argmax(1), torch.full_like(same[:, 0], -1, dtype=torch.long))
 
     def encode(self, frames: torch.Tensor | None, audio: torch.Tensor | None) -> dict:
         out = {"frames_recon": None, "audio_recon": None, "visual_code": None, "audio_code": None}
@@ -141,6 +175,14 @@ class ThreeDMOV(nn.Module):
         else:
             code = out["visual_code"] if self.variant == "v" else out["audio_code"]
         out["occupancy_logits"] = self.decoder(self.code_dropout(code))
+        if self.shape_head is not None:
+            out["shape_logits"] = self.shape_head(code)
+            weights = torch.softmax(out["shape_logits"], 1)
+            retrieved = (weights @ self.library.flatten(1).to(weights.dtype)).view_as(out["occupancy_logits"])
+            gate = torch.sigmoid(self.library_gate)
+            p = gate * retrieved + (1 - gate) * torch.sigmoid(out["occupancy_logits"])
+            out["decoder_logits"] = out["occupancy_logits"]
+            out["occupancy_logits"] = torch.logit(p.clamp(1e-6, 1 - 1e-6))
         out["category_logits"] = self.category_head(code) if self.category_head is not None else None
         out["material_logits"] = self.material_head(out["audio_code"]) if self.material_head else None
         return out
@@ -152,12 +194,13 @@ class ThreeDMOV(nn.Module):
     @classmethod
     def args_for(cls, *, res: int, preset: dict, variant: str, fusion: str, image_size: int = 84,
                  modality_dropout: float = 0.0, n_categories: int = 0, n_materials: int = 12,
-                 options: dict | None = None) -> dict:
+                 n_shapes: int = 0, options: dict | None = None) -> dict:
         """Constructor arguments of a run: the preset's widths, the variant, fusion and heads."""
         from mov3d.models.presets import uses_audio_gate
 
         gate = {"audio_gate": True} if uses_audio_gate(preset, variant, fusion) else {}
         categories = {"n_categories": n_categories} if n_categories else {}
+        categories.update({"n_shapes": n_shapes} if n_shapes else {})
         return {"variant": variant, "fusion": fusion, "res": res, "image_size": image_size,
                 "channels": tuple(preset["channels"]), "embed_dim": preset["embed_dim"],
                 "modality_dropout": modality_dropout, "n_materials": n_materials, **gate, **categories,
@@ -196,6 +239,11 @@ class ThreeDMOV(nn.Module):
         if out["category_logits"] is not None:
             parts["category_ce"] = weights.category * F.cross_entropy(out["category_logits"], batch["category"],
                                                                       ignore_index=-1)
+        if out.get("shape_logits") is not None:
+            index = self.library_index(voxels)
+            if bool((index >= 0).any()):
+                parts["shape_ce"] = weights.shape * F.cross_entropy(out["shape_logits"], index, ignore_index=-1)
+            parts["bce_decoder"] = 0.5 * _bce(out["decoder_logits"], voxels)  # the paper's decoder keeps learning
         if stage == "joint":
             for key, target in recon:
                 parts[f"mse_{key.split('_')[0]}"] = weights.recon * F.mse_loss(out[key], target)

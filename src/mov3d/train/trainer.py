@@ -56,6 +56,7 @@ class TrainConfig:
     modality_dropout: float = 0.0
     unimodal_weight: float = 0.0  # AV: weight of the BCE of each modality decoded alone (auxiliary)
     category_weight: float = 0.0  # 3D-MOV: weight of the auxiliary shape-category cross-entropy (0: no head)
+    shape_weight: float = 0.0  # 3D-MOV: weight of the shape-library head's cross-entropy (0: no library)
     model_options: dict = field(default_factory=dict)  # more ThreeDMOV arguments (code_norm, code_dropout)
     # more datasets whose training splits join ``data``'s (validation and test stay ``data``'s; max_items
     # limits each); a single-view set mixed into scene training gives ``window`` views per item
@@ -91,6 +92,8 @@ class TrainConfig:
             raise ParameterError("batch_size and lr must be positive")
         if self.category_weight < 0 or (self.category_weight > 0 and not model_class(self.model).has_category_head):
             raise ParameterError("category_weight must be >= 0, and only 3d-mov models have a category head")
+        if self.shape_weight < 0 or (self.shape_weight > 0 and not model_class(self.model).has_category_head):
+            raise ParameterError("shape_weight must be >= 0, and only 3d-mov models have a shape library")
         return self
 
     @property
@@ -104,7 +107,7 @@ class TrainConfig:
         from mov3d.models.mov3d_net import LossWeights
 
         return LossWeights(material=self.material_weight, recon=self.recon_weight, unimodal=self.unimodal_weight,
-                           category=self.category_weight)
+                           category=self.category_weight, shape=self.shape_weight)
 
 
 def _dataset(config: TrainConfig, split: str, *, views: int | None = None):
@@ -158,8 +161,9 @@ def set_epoch(data, *key: int) -> None:
         set_epoch(data.dataset, *key)
 
 
-def model_args(config: TrainConfig, res: int) -> dict:
-    """The constructor arguments of ``config``'s model for ``res``³ voxels."""
+def model_args(config: TrainConfig, res: int, n_shapes: int = 0) -> dict:
+    """The constructor arguments of ``config``'s model for ``res``³ voxels (``n_shapes``: the size of
+    its shape library, :func:`training_library`, when ``config.shape_weight`` > 0)."""
     from mov3d.acoustics.materials import MATERIAL_NAMES
     from mov3d.models.mov3d_net import model_class
     from mov3d.models.presets import get_preset
@@ -169,7 +173,17 @@ def model_args(config: TrainConfig, res: int) -> dict:
         res=res, preset=get_preset(config.preset), variant=config.variant, fusion=config.fusion,
         image_size=config.input_spec.crop_size, modality_dropout=config.modality_dropout,
         n_categories=len(category_names()) if config.category_weight > 0 else 0, n_materials=len(MATERIAL_NAMES),
-        options=config.model_options)
+        **({"n_shapes": n_shapes} if config.shape_weight > 0 else {}), options=config.model_options)
+
+
+def training_library(config: TrainConfig):
+    """The distinct shapes of the training splits of ``data`` and ``extra_data`` (the shape
+    library's entries), or None when ``config.shape_weight`` is 0."""
+    if config.shape_weight <= 0:
+        return None
+    from mov3d.datasets.torch_data import shape_library
+
+    return shape_library([config.data, *config.extra_data], "train", max_samples=config.max_samples)
 
 
 @dataclass(frozen=True)
@@ -232,8 +246,12 @@ class Trainer:
         torch.manual_seed(config.seed)
         train_data = _training_set(config)
         res = int(train_data[0]["voxels"].shape[-1])
-        args = model_args(config, res)
-        return cls(config, out, model=build_model(config.model, **args), model_name=config.model, model_args=args,
+        library = training_library(config)
+        args = model_args(config, res, 0 if library is None else len(library))
+        model = build_model(config.model, **args)
+        if library is not None:
+            model.set_library(library)
+        return cls(config, out, model=model, model_name=config.model, model_args=args,
                    train_data=train_data, val_data=_dataset(config, "val"), dist=dist, progress=progress)
 
     # -- helpers ----------------------------------------------------------------------------------
