@@ -47,6 +47,20 @@ def test_category_accuracy_counts_argmax_hits():
     assert "category_accuracy" not in acc2.summary(0.4)["all"]  # no head, no figure
 
 
+def test_shape_accuracy_counts_library_items_only():
+    acc = Accumulator()
+    acc.update(torch.full((4, 4, 4, 4), 0.5), torch.ones(4, 4, 4, 4), categories=["mug", "mug", "bowl", "bowl"],
+               shape_hits=[True, False, None, True])  # None: the target is no library shape
+    s = acc.summary(0.4)
+    assert s["all"]["shape_accuracy"] == pytest.approx(2 / 3) and s["all"]["n"] == 4
+    assert s["category/mug"]["shape_accuracy"] == 0.5 and s["category/bowl"]["shape_accuracy"] == 1
+    from mov3d.metrics.accumulate import _Sums
+
+    group = acc.groups["all"]  # what all_reduce sums and rebuilds
+    assert np.array_equal(_Sums.from_vector(group.vector()).vector(), group.vector())
+    assert "shape_accuracy" not in Accumulator().summary(0.4).get("all", {})
+
+
 def test_cases():
     assert cases("mug", "glass", True) == ["hollow/concave", "transparent", "occluded"]
     assert cases("chair", "wood", False) == ["solid/convex", "opaque"]

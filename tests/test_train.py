@@ -275,6 +275,19 @@ def test_shape_library_is_the_training_shapes(data_root, tmp_path):
     # validation shapes are not in the library: their items have no shape term, only the blend's BCE
     val = SingleViewDataset(data_root, "val")
     assert (model.library_index(torch.stack([val[i]["voxels"] for i in range(len(val))])) == -1).all()
+    # mov3d eval's shape accuracy: argmax hits of the head over the items whose target is in the library
+    from mov3d.metrics import evaluate_model
+
+    model.eval()
+    train_items = SingleViewDataset(data_root, "train")
+    acc, _ = evaluate_model(model, train_items)
+    hits = []
+    for item in train_items:
+        with torch.no_grad():
+            named = int(model(item["frames"][None], item["audio"][None])["shape_logits"].argmax())
+        hits.append(named == int(model.library_index(item["voxels"][None])[0]))
+    assert acc.summary(0.3)["all"]["shape_accuracy"] == pytest.approx(np.mean(hits))
+    assert "shape_accuracy" not in evaluate_model(model, val)[0].summary(0.3)["all"]
     with pytest.raises(MovError, match="shape_weight"):
         TrainConfig(data=str(data_root), model="tl", shape_weight=1.0).validate()
     with pytest.raises(MovError, match="no shapes|no finished samples"):

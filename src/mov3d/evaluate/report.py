@@ -57,8 +57,7 @@ def write_eval_report(out: str | os.PathLike, evaluation: dict) -> Path:
         rows = evaluation["results"]
         t = evaluation["threshold"]
         keys = ["n", f"iou@{t:g}", "iou@0.3", "iou@0.4", "bce", "material_accuracy"]
-        if any("category_accuracy" in r for r in rows.values()):
-            keys.append("category_accuracy")
+        keys += [k for k in ("category_accuracy", "shape_accuracy") if any(k in r for r in rows.values())]
         keys = list(dict.fromkeys(keys))
         (tmp / "results.json").write_text(json.dumps({k: v for k, v in evaluation.items() if k != "gallery"},
                                                      indent=1) + "\n")

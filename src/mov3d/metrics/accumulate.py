@@ -1,5 +1,6 @@
 """Streaming evaluation: per-item IoU on a grid of thresholds, BCE, material accuracy (and category
-accuracy, for a model with a category head), summed
+accuracy, for a model with a category head; shape accuracy over the items whose target is in the
+model's shape library, for a model with one), summed
 overall, per category and per case (hollow/concave, transparent, occluded), mergeable across DDP
 ranks (:meth:`Accumulator.all_reduce`), and the threshold chosen on validation data.
 """
@@ -36,8 +37,11 @@ class _Sums:
     n: float = 0.0
     category_correct: float = 0.0
     with_category: float = 0.0
+    shape_correct: float = 0.0
+    with_shape: float = 0.0
 
-    def add(self, iou: np.ndarray, bce: float, correct: bool | None, category_correct: bool | None = None) -> None:
+    def add(self, iou: np.ndarray, bce: float, correct: bool | None, category_correct: bool | None = None,
+            shape_correct: bool | None = None) -> None:
         self.iou += iou
         self.bce += bce
         self.n += 1
@@ -47,21 +51,29 @@ class _Sums:
         if category_correct is not None:
             self.category_correct += float(category_correct)
             self.with_category += 1
+        if shape_correct is not None:
+            self.shape_correct += float(shape_correct)
+            self.with_shape += 1
 
     def vector(self) -> np.ndarray:
         return np.concatenate([self.iou, [self.bce, self.correct, self.with_material, self.category_correct,
-                                          self.with_category, self.n]])  # the count last
+                                          self.with_category, self.shape_correct, self.with_shape,
+                                          self.n]])  # the count last
 
     @classmethod
     def from_vector(cls, v: np.ndarray) -> _Sums:
         k = len(THRESHOLDS)
-        bce, correct, with_material, category_correct, with_category, n = (float(x) for x in v[k:k + 6])
-        return cls(v[:k].copy(), bce, correct, with_material, n, category_correct, with_category)
+        bce, correct, with_material, category_correct, with_category, shape_correct, with_shape, n = (
+            float(x) for x in v[k:k + 8])
+        return cls(v[:k].copy(), bce, correct, with_material, n, category_correct, with_category, shape_correct,
+                   with_shape)
 
 
 class Accumulator:
     """``update(probabilities, targets, material_logits, materials, categories, occluded,
-    category_logits)`` per batch (category logits index :func:`mov3d.shapes.categories.category_names`)."""
+    category_logits, shape_hits)`` per batch (category logits index
+    :func:`mov3d.shapes.categories.category_names`; ``shape_hits`` per item: True/False whether the
+    shape-library head named the target's entry, None where the target is no library shape)."""
 
     def __init__(self, material_names: list[str] | None = None):
         from mov3d.acoustics.materials import MATERIAL_NAMES
@@ -75,7 +87,7 @@ class Accumulator:
         return self.groups.setdefault(key, _Sums())
 
     def update(self, probabilities, targets, material_logits=None, materials=None, categories=None,
-               occluded=None, category_logits=None) -> None:
+               occluded=None, category_logits=None, shape_hits=None) -> None:
         import torch
 
         from mov3d.metrics.voxel import voxel_iou
@@ -105,8 +117,9 @@ class Accumulator:
                                                        cases(category, material, bool(occluded[i]) if occluded
                                                              is not None else False)]
             cc = None if category_hits is None else bool(category_hits[i])
+            sc = None if shape_hits is None or shape_hits[i] is None else bool(shape_hits[i])
             for key in keys:
-                self._group(key).add(iou[i], float(bce[i]), c, cc)
+                self._group(key).add(iou[i], float(bce[i]), c, cc, sc)
 
     def all_reduce(self) -> None:
         """Sum every group over the DDP ranks (each rank must call it; groups are unioned first)."""
@@ -148,6 +161,8 @@ class Accumulator:
                 row["material_accuracy"] = s.correct / s.with_material
             if s.with_category:
                 row["category_accuracy"] = s.category_correct / s.with_category
+            if s.with_shape:
+                row["shape_accuracy"] = s.shape_correct / s.with_shape
             out[key] = row
         return out
 
@@ -178,9 +193,14 @@ def evaluate_model(model, data, *, batch_size: int = 16, device: str = "cpu", ma
             p = torch.sigmoid(out["occupancy_logits"]).cpu()
             logits = out.get("material_logits")
             category_logits = out.get("category_logits")
+            shape_hits = None
+            if out.get("shape_logits") is not None:
+                index = model.library_index(batch["voxels"].to(device)).cpu()
+                named = out["shape_logits"].argmax(1).cpu()
+                shape_hits = [None if j < 0 else bool(j == k) for j, k in zip(index.tolist(), named.tolist())]
             acc.update(p, batch["voxels"], None if logits is None else logits.cpu(), batch["material"],
                        list(batch["category"]), [bool(x) for x in batch["occluded"]],
-                       None if category_logits is None else category_logits.cpu())
+                       None if category_logits is None else category_logits.cpu(), shape_hits)
             for i in range(min(len(p), gallery - len(shown))):
                 shown.append((batch["frames"][i, -1, 0].numpy(), p[i].numpy(), batch["voxels"][i].numpy(),
                               batch["category"][i]))

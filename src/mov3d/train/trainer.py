@@ -343,7 +343,8 @@ class Trainer:
         data = self.val_data if self.val_data is not None else self.train_data
         acc, _ = evaluate_model(self.model, data, device=self.device, loader=self._loader(data, 9, 0, shuffle=False))
         row = acc.summary(self.config.thresholds[0], also=tuple(self.config.thresholds))["all"]
-        keys = [f"iou@{t:g}" for t in self.config.thresholds] + ["bce", "material_accuracy", "category_accuracy"]
+        keys = [f"iou@{t:g}" for t in self.config.thresholds] + ["bce", "material_accuracy", "category_accuracy",
+                                                                 "shape_accuracy"]
         return {k: row[k] for k in keys if k in row}
 
     def _fit(self) -> dict:
@@ -456,7 +457,11 @@ class Trainer:
         path = self.out / "log.csv"
         new = not path.exists()
         keys = ["stage", "epoch", "step", "train_loss", *[f"iou@{t:g}" for t in self.config.thresholds], "bce",
-                "material_accuracy"] + (["category_accuracy"] if self.config.category_weight > 0 else [])
+                "material_accuracy"] + (["category_accuracy"] if self.config.category_weight > 0 else []) + (
+                    ["shape_accuracy"] if self.config.shape_weight > 0 else [])
+        if not new:  # a resumed run keeps the columns its log began with
+            with open(path, newline="") as fh:
+                keys = next(csv.reader(fh), None) or keys
         with open(path, "a", newline="") as fh:
             w = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
             if new:
