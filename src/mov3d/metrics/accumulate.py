@@ -197,7 +197,8 @@ def evaluate_model(model, data, *, batch_size: int = 16, device: str = "cpu", ma
             if out.get("shape_logits") is not None:
                 index = model.library_index(batch["voxels"].to(device)).cpu()
                 named = out["shape_logits"].argmax(1).cpu()
-                shape_hits = [None if j < 0 else bool(j == k) for j, k in zip(index.tolist(), named.tolist(), strict=True)]
+                shape_hits = [None if j < 0 else bool(j == k)
+                              for j, k in zip(index.tolist(), named.tolist(), strict=True)]
             acc.update(p, batch["voxels"], None if logits is None else logits.cpu(), batch["material"],
                        list(batch["category"]), [bool(x) for x in batch["occluded"]],
                        None if category_logits is None else category_logits.cpu(), shape_hits)
