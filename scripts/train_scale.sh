@@ -2,8 +2,9 @@
 # Training at scale on the data engine's sets (#15): what limits the scene reconstructor, measured on
 # the seen-shape set (Sound20K's protocol) first: baselines, the stage recipe (the paper's decoder on
 # frozen autoencoder features vs end to end), capacity (tiny vs the paper's size), data size (nested
-# subsets of the training scenes) and seeds. Each run is resumable (rerun this script); RUNS/*/eval holds
-# `mov3d eval` of each finished run, RUNS/baselines.json the trivial baselines.
+# subsets of the training scenes), the shape library (--shape-weight) and seeds; runs named unseen-* train
+# on the unseen-shape set (ENGINE/unseen) instead. Each run is resumable (rerun this script); RUNS/*/eval
+# holds `mov3d eval` of each finished run, RUNS/baselines.json (baselines-unseen.json) the trivial baselines.
 # Usage: [ENGINE=DIR] [RUNS=DIR] [ONLY="name ..."] bash scripts/train_scale.sh
 # Two runs at once, one per core (~13 min per 8,000-window epoch of the tiny model each):
 #   OMP_NUM_THREADS=1 ONLY=seen-tiny-e2e-s0 bash scripts/train_scale.sh &
@@ -15,15 +16,18 @@ engine=${ENGINE:-data/engine}
 runs=${RUNS:-data/runs}
 mov3d=.venv/bin/mov3d
 mkdir -p "$runs"
-data="$engine/seen"
-common=(--data "$data" --window 10 --max-items 8000 --val-items 2000 --quiet)
 # every scene decoded into the training cache once, on both cores (checks only, when it is already there),
-# with the mix's patches for --mix-audio
-.venv/bin/python -m mov3d.datasets.preprocess "$data" --workers "${WORKERS:-2}" --mix --quiet
-if [ ! -f "$runs/baselines.json" ]; then  # written whole or not at all (two runs may start at once)
-  .venv/bin/python -m mov3d.evaluate.baselines "$data" > "$runs/baselines.json.$$"
-  mv "$runs/baselines.json.$$" "$runs/baselines.json"
-fi
+# with the mix's patches for --mix-audio; the trivial baselines of each set once
+prepare() {  # SET (seen or unseen)
+  local data="$engine/$1" out="$runs/baselines.json"
+  [ "$1" = seen ] || out="$runs/baselines-$1.json"
+  .venv/bin/python -m mov3d.datasets.preprocess "$data" --workers "${WORKERS:-2}" --mix --quiet
+  if [ ! -f "$out" ]; then  # written whole or not at all (two runs may start at once)
+    .venv/bin/python -m mov3d.evaluate.baselines "$data" > "$out.$$"
+    mv "$out.$$" "$out"
+  fi
+}
+common=(--window 10 --max-items 8000 --val-items 2000 --quiet)
 declare -A grid=(
   [seen-tiny-staged-s0]="--preset tiny --epochs 1 3 3 --seed 0"
   [seen-tiny-e2e-s0]="--preset tiny --epochs 0 0 9 --seed 0"
@@ -37,9 +41,16 @@ declare -A grid=(
   [seen-tiny-e2e-strong-mix-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5"
   [seen-tiny-e2e-strong-mix-s1]="--preset tiny --epochs 0 0 8 --seed 1 --augment strong --mix-audio 0.5"
   [seen-tiny-e2e-strong-mix-lib-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5"
+  [seen-tiny-e2e-strong-mix-lib-s1]="--preset tiny --epochs 0 0 8 --seed 1 --augment strong --mix-audio 0.5 --shape-weight 0.5"
+  [seen-3dmov-e2e-strong-mix-lib-s0]="--preset 3d-mov --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5"
+  # the unseen-shape protocol (scripts/make_data.sh's unseen set: test shapes in no training scene)
+  [unseen-tiny-e2e-strong-mix-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5"
+  [unseen-tiny-e2e-strong-mix-lib-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5"
 )
 for name in ${ONLY:-${!grid[@]}}; do
+  set_name=${name%%-*}  # seen-... or unseen-...
+  prepare "$set_name"
   # shellcheck disable=SC2086
-  $mov3d train "${common[@]}" ${grid[$name]} --out "$runs/$name"
+  $mov3d train --data "$engine/$set_name" "${common[@]}" ${grid[$name]} --out "$runs/$name"
   [ -f "$runs/$name/eval/results.json" ] || $mov3d eval --run "$runs/$name" --out "$runs/$name/eval"
 done
