@@ -78,7 +78,8 @@ class ThreeDMOV(nn.Module):
             poorly; for shapes outside the library it is a soft retrieval of the nearest ones.
 
     ``forward(frames, audio)`` returns a dict: ``occupancy_logits`` (B, N, N, N), ``material_logits``
-    (B, n_materials) (None for ``"v"``), ``category_logits`` (B, n_categories) or None,
+    (B, n_materials) (None for ``"v"``), ``category_logits`` (B, n_categories) or None, with a shape
+    library also ``shape_logits`` (B, n_shapes) and ``decoder_logits`` (B, N, N, N),
     ``frames_recon``/``audio_recon`` (B, T, 1, H, W) or None.
     """
 
@@ -218,7 +219,9 @@ class ThreeDMOV(nn.Module):
 
     def training_loss(self, stage: str, batch: dict, weights: LossWeights, forward=None):
         """MSE reconstruction (autoencoder stage); BCE + weighted material, category, unimodal and
-        (joint stage) reconstruction terms otherwise."""
+        (joint stage) reconstruction terms otherwise. With a shape library the BCE is the blend's,
+        plus the weighted shape cross-entropy and half the decoder's own BCE (so that the paper's
+        decoder keeps learning whatever the gate does)."""
         forward = forward or self
         frames, audio, voxels = batch["frames"], batch["audio"], batch["voxels"]
         parts: dict[str, torch.Tensor] = {}
@@ -243,7 +246,7 @@ class ThreeDMOV(nn.Module):
             index = self.library_index(voxels)
             if bool((index >= 0).any()):
                 parts["shape_ce"] = weights.shape * F.cross_entropy(out["shape_logits"], index, ignore_index=-1)
-            parts["bce_decoder"] = 0.5 * _bce(out["decoder_logits"], voxels)  # the paper's decoder keeps learning
+            parts["bce_decoder"] = 0.5 * _bce(out["decoder_logits"], voxels)
         if stage == "joint":
             for key, target in recon:
                 parts[f"mse_{key.split('_')[0]}"] = weights.recon * F.mse_loss(out[key], target)
