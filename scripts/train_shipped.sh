@@ -13,8 +13,9 @@ engine=${ENGINE:-data/engine}
 # the detector at 192² (det-w24-i192 of scripts/train_tracker_scale.sh, ~17 min an epoch on one core)
 $mov3d train-tracker --data "$engine/seen" --out "$work/detector" --width 24 --epochs 5 --frame-step 3 --input-size 192
 $mov3d train-tracker --data "$engine/seen" --out "$work/detector-noaudio" --epochs 5 --frame-step 3 --no-audio
-# the AV model end to end, the preset best's recipe (scripts/train_scale.sh's seen-tiny-e2e-strong-mix-s0: 8 epochs
-# of 8,000 ten-frame windows, half of them hearing the scene's mix; ~80 min on one core beside another run)
+# the AV model end to end, the preset best's recipe (scripts/train_scale.sh's seen-tiny-e2e-strong-mix-lib-s0: 8
+# epochs of 8,000 ten-frame windows, half of them hearing the scene's mix, a shape library of the training
+# shapes; ~98 min on one core beside another run)
 .venv/bin/python -m mov3d.datasets.preprocess "$engine/seen" --workers 2 --mix --quiet
 $mov3d train --preset best --data "$engine/seen" --out "$work/av"
 [ -f "$work/av/eval/results.json" ] || $mov3d eval --run "$work/av" --out "$work/av/eval"
