@@ -47,9 +47,11 @@ declare -A grid=(
   [unseen-tiny-e2e-strong-mix-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5"
   [unseen-tiny-e2e-strong-mix-lib-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5"
 )
+declare -A prepared=()
 for name in ${ONLY:-${!grid[@]}}; do
   set_name=${name%%-*}  # seen-... or unseen-...
-  prepare "$set_name"
+  [ -n "${prepared[$set_name]:-}" ] || prepare "$set_name"
+  prepared[$set_name]=1
   # shellcheck disable=SC2086
   $mov3d train --data "$engine/$set_name" "${common[@]}" ${grid[$name]} --out "$runs/$name"
   [ -f "$runs/$name/eval/results.json" ] || $mov3d eval --run "$runs/$name" --out "$runs/$name/eval"

@@ -90,10 +90,10 @@ class TrainConfig:
             raise ParameterError(f"mix_audio must be a probability in [0, 1], got {self.mix_audio}")
         if self.batch_size < 1 or not self.lr > 0:
             raise ParameterError("batch_size and lr must be positive")
-        if self.category_weight < 0 or (self.category_weight > 0 and not model_class(self.model).has_category_head):
-            raise ParameterError("category_weight must be >= 0, and only 3d-mov models have a category head")
-        if self.shape_weight < 0 or (self.shape_weight > 0 and not model_class(self.model).has_category_head):
-            raise ParameterError("shape_weight must be >= 0, and only 3d-mov models have a shape library")
+        for name, head in (("category_weight", "a category head"), ("shape_weight", "a shape library")):
+            weight = getattr(self, name)
+            if weight < 0 or (weight > 0 and not model_class(self.model).has_category_head):
+                raise ParameterError(f"{name} must be >= 0, and only 3d-mov models have {head}")
         return self
 
     @property
@@ -163,7 +163,7 @@ def set_epoch(data, *key: int) -> None:
 
 def model_args(config: TrainConfig, res: int, n_shapes: int = 0) -> dict:
     """The constructor arguments of ``config``'s model for ``res``³ voxels (``n_shapes``: the size of
-    its shape library, :func:`training_library`, when ``config.shape_weight`` > 0)."""
+    its shape library, :func:`training_library`; 0: none)."""
     from mov3d.acoustics.materials import MATERIAL_NAMES
     from mov3d.models.mov3d_net import model_class
     from mov3d.models.presets import get_preset
@@ -173,7 +173,7 @@ def model_args(config: TrainConfig, res: int, n_shapes: int = 0) -> dict:
         res=res, preset=get_preset(config.preset), variant=config.variant, fusion=config.fusion,
         image_size=config.input_spec.crop_size, modality_dropout=config.modality_dropout,
         n_categories=len(category_names()) if config.category_weight > 0 else 0, n_materials=len(MATERIAL_NAMES),
-        **({"n_shapes": n_shapes} if config.shape_weight > 0 else {}), options=config.model_options)
+        n_shapes=n_shapes, options=config.model_options)
 
 
 def training_library(config: TrainConfig):
