@@ -4,7 +4,8 @@ MuJoCo's own bare step-and-render loop for the same scene in the same run (the o
 Stages: shapes (program, voxels, mesh), simulate (physics + impact detection), render (RGB,
 segmentation, one amodal mask per object), modal solves cold (empty cache) and cached (second run
 of the same scene), synthesis, encoding (H.264 + AAC) and writing. The bare loop steps the same
-MJCF and renders one RGB frame per video frame, nothing else. Scenes per hour and the time of a
+MJCF and renders one RGB frame per video frame (the same picture: every object and distractor), nothing
+else. Scenes per hour and the time of a
 20,000-scene run follow from the mean cold time (every scene draws new shapes, so its solves are
 cold).
 
@@ -25,15 +26,20 @@ import numpy as np
 def _bare_loop(xml: str, duration_s: float, fps: int, width: int, height: int) -> float:
     import mujoco
 
+    from mov3d.scenes.build import COLLISION_GROUP
+
     model = mujoco.MjModel.from_xml_string(xml)
     data = mujoco.MjData(model)
     renderer = mujoco.Renderer(model, height, width)
+    picture = mujoco.MjvOption()  # the scene's picture: every group but the collision boxes (MuJoCo's default
+    picture.geomgroup[:] = 0  # shows groups 0-2 only, which hides the third object and the distractors)
+    picture.geomgroup[:COLLISION_GROUP] = 1
     steps_per_frame = int(round(1 / fps / model.opt.timestep))
     start = time.perf_counter()
     for _ in range(int(round(duration_s * fps))):
         for _ in range(steps_per_frame):
             mujoco.mj_step(model, data)
-        renderer.update_scene(data, camera="cam")
+        renderer.update_scene(data, camera="cam", scene_option=picture)
         renderer.render()
     seconds = time.perf_counter() - start
     renderer.close()

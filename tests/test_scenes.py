@@ -290,12 +290,16 @@ def _cube_body(name, pos, material="steel", half=0.04):
                     np.asarray(pos, float), np.array([1.0, 0, 0, 0]), np.zeros(3), np.zeros(3))
 
 
-@pytest.mark.parametrize("which", ["random", "occluding"])
+@pytest.mark.parametrize("which", ["random", "occluding", "two-hidden"])
 def test_amodal_masks_from_the_segmentation_equal_rendering_each_object_alone(scene, which):
     """Where nothing covers an object its amodal mask is taken from the segmentation instead of a
     render of it alone: the masks must be the very pixels those renders give, occluded or not."""
     if which == "random":
         xml, n = scene[1].xml, 3
+    elif which == "two-hidden":  # a large obj1 falls in front of obj0 and obj2, which stand apart
+        xml, n = scene_xml([_cube_body("obj0", (-0.12, 0.15, 0.05)), _cube_body("obj1", (0, -0.2, 0.25), half=0.07),
+                            _cube_body("obj2", (0.12, 0.15, 0.05))],
+                           floor=get_material("wood"), width=64, height=64), 3
     else:  # the camera (0, -0.85, 0.5) looks at obj0 through obj1 as obj1 falls past
         xml, n = scene_xml([_cube_body("obj0", (0, 0.1, 0.05)), _cube_body("obj1", (0, -0.2, 0.2))],
                            floor=get_material("wood"), width=64, height=64), 2
@@ -311,6 +315,9 @@ def test_amodal_masks_from_the_segmentation_equal_rendering_each_object_alone(sc
         assert 0 < fast.timings["alone_renders"] < 10 * n  # both branches ran
         hidden = fast.solo_masks[:, 0].sum() - (fast.segmentation == 0).sum()
         assert hidden > 20  # obj1 does hide part of obj0
+    if which == "two-hidden":  # obj0 and obj2, both partly hidden, were rendered together
+        assert fast.timings["shared_renders"] > 0
+        assert all(fast.solo_masks[:, k].sum() > (fast.segmentation == k).sum() for k in (0, 2))
 
 
 def test_pair_impulses_are_mj_contact_forces_summed(scene):

@@ -169,6 +169,7 @@ def simulate(xml: str, n_objects: int, *, duration_s: float, fps: int, width: in
                                        "R_world_to_cam": np.round(c["R_world_to_cam"], 6).tolist()} for c in path]}
     if renderer is not None:
         timings["alone_renders"] = draw.n_alone_renders
+        timings["shared_renders"] = draw.n_shared_renders
         renderer.close()
     return Simulation(frames, np.arange(n_frames) / fps, seg, solo, poses, impacts, camera, timings)
 
@@ -246,11 +247,19 @@ class _FrameRenderer:
     The picture shows every group but the collision boxes. The segmentation leaves the floor out:
     nothing an object does puts part of it under the floor but contact penetration (< 1 mm), so
     a floor pixel is background either way, and the pass is 2-3× cheaper without the full-frame
-    plane. An object's amodal mask is its pixels in a render of it alone — but where no other
-    geom's pixel lies inside the box around its mesh's projected vertices, nothing occludes it and
-    that render would equal its pixels in the segmentation exactly (same geometry, same camera),
-    so it is taken from there (``exact=True`` renders every object alone anyway; the two agree —
-    tests/test_scenes.py)."""
+    plane. An object's amodal mask is its pixels in a render of it alone. Two exact shortcuts avoid most
+    of those renders (``exact=True`` renders every object alone anyway; the two agree — tests/test_scenes.py):
+
+    - the object's *reach*: the convex hull of its drawn vertices projected with this frame's camera, filled
+      in software and grown by 2 px (more than the rasteriser's sub-pixel rules can differ by). Where no other geom's
+      pixel of the segmentation lies in its reach, nothing occludes it, and a render of it alone would
+      show exactly its pixels in the segmentation (same geometry, same camera): they are taken from there;
+    - the objects that remain are rendered together wherever their reaches do not overlap (a greedy
+      grouping): in such a pass each one's pixels are the pixels it alone would give, since no other
+      member can reach them.
+    """
+
+    PAD = 2
 
     def __init__(self, mujoco, model, renderer, geom_obj: np.ndarray, n_objects: int, *, exact: bool = False):
         from mov3d.scenes.build import COLLISION_GROUP
@@ -265,43 +274,71 @@ class _FrameRenderer:
         self.segment = mujoco.MjvOption()
         self.segment.geomgroup[:] = 0
         self.segment.geomgroup[1:COLLISION_GROUP] = 1
-        self.alone = []
-        for k in range(n_objects):
-            only = mujoco.MjvOption()
-            only.geomgroup[:] = 0
-            only.geomgroup[1 + k] = 1
-            self.alone.append(only)
-        # each object's drawn mesh geoms and their vertices (MuJoCo stores them in the geom's frame)
-        self.vertices = []
+        self.passes: dict[tuple[int, ...], object] = {}
+        # each object's drawn mesh geoms: vertices (in the geom's frame, as MuJoCo stores them) and triangles
+        self.meshes = []
         for k in range(n_objects):
             ids = [g for g in range(model.ngeom) if geom_obj[g] == k and model.geom_group[g] == 1 + k]
-            if all(model.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH for g in ids):
-                verts = []
+            if ids and all(model.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH for g in ids):
+                parts = []
                 for g in ids:
                     m = model.geom_dataid[g]
                     start, count = model.mesh_vertadr[m], model.mesh_vertnum[m]
-                    verts.append((g, np.asarray(model.mesh_vert[start:start + count], float)))
-                self.vertices.append(verts)
+                    f0, nf = model.mesh_faceadr[m], model.mesh_facenum[m]
+                    parts.append((g, np.asarray(model.mesh_vert[start:start + count], float),
+                                  np.asarray(model.mesh_face[f0:f0 + nf], np.int64)))
+                self.meshes.append(parts)
             else:  # another kind of geom: always rendered alone
-                self.vertices.append([])
-        self.n_alone_renders = 0
+                self.meshes.append([])
+        self.n_alone_renders = 0  # renders for amodal masks, shared or not
+        self.n_shared_renders = 0  # of them, renders of two or more objects at once
 
-    def _extent(self, data, camera: dict, k: int):
-        """Pixel rows and columns (y0, y1, x0, x1, clipped, padded) that contain object ``k``'s
-        silhouette, or None where a vertex lies behind the camera. ``camera``: this frame's
-        :func:`camera_parameters` (OpenCV's pinhole convention)."""
-        pts = np.concatenate([np.asarray(data.geom_xpos[g]) + v @ np.asarray(data.geom_xmat[g]).reshape(3, 3).T
-                              for g, v in self.vertices[k]])
-        cam = pts @ np.asarray(camera["R_world_to_cam"]).T + np.asarray(camera["t_world_to_cam"])
+    def _option(self, members: tuple[int, ...]):
+        """The scene option that shows only the objects ``members`` (made once per set)."""
+        if members not in self.passes:
+            only = self.mujoco.MjvOption()
+            only.geomgroup[:] = 0
+            for k in members:
+                only.geomgroup[1 + k] = 1
+            self.passes[members] = only
+        return self.passes[members]
+
+    def _reach(self, data, camera: dict, k: int, owner: np.ndarray, is_geom: np.ndarray):
+        """Object ``k``'s reach ``(y0, y1, x0, x1, mask)`` and whether another geom's pixel of the
+        segmentation (``owner``, ``is_geom``) lies in it. The reach: the pixel box around its projected
+        vertices grown by ``PAD`` and clipped to the frame, and in it their convex hull grown by ``PAD`` (a
+        superset of every pixel the object can cover); the hull is only filled where the box holds another
+        geom's pixel (else the mask is the whole box). None where a vertex lies behind the camera (or the
+        object is not all meshes)."""
+        import cv2
+
+        if not self.meshes[k]:
+            return None, True
+        R, t = np.asarray(camera["R_world_to_cam"]), np.asarray(camera["t_world_to_cam"])
+        pts = np.concatenate([np.asarray(data.geom_xpos[g]) + verts @ np.asarray(data.geom_xmat[g]).reshape(3, 3).T
+                              for g, verts, _ in self.meshes[k]])
+        cam = pts @ R.T + t
         depth = cam[:, 2]
         if (depth <= 1e-6).any():
-            return None
-        u = camera["cx"] + camera["fx"] * cam[:, 0] / depth
-        v = camera["cy"] + camera["fy"] * cam[:, 1] / depth
-        pad = 2
-        x0, x1 = int(np.floor(u.min())) - pad, int(np.ceil(u.max())) + pad
-        y0, y1 = int(np.floor(v.min())) - pad, int(np.ceil(v.max())) + pad
-        return max(y0, 0), min(y1, camera["height"]), max(x0, 0), min(x1, camera["width"])
+            return None, True
+        uv = np.stack([camera["cx"] + camera["fx"] * cam[:, 0] / depth,
+                       camera["cy"] + camera["fy"] * cam[:, 1] / depth], axis=1)
+        pad = self.PAD
+        x0, y0 = (int(np.floor(c)) - pad for c in uv.min(0))
+        x1, y1 = (int(np.ceil(c)) + pad for c in uv.max(0))
+        y0, y1, x0, x1 = max(y0, 0), min(y1, camera["height"]), max(x0, 0), min(x1, camera["width"])
+        if y1 <= y0 or x1 <= x0:  # wholly outside the frame: nothing to render
+            return (y0, y0, x0, x0, np.zeros((0, 0), bool)), False
+        others = is_geom[y0:y1, x0:x1] & (owner[y0:y1, x0:x1] != k)
+        if not others.any():
+            return (y0, y1, x0, x1, np.ones((y1 - y0, x1 - x0), bool)), False
+        # pixel (i, j) covers [j, j+1) × [i, i+1) here (cx = width / 2); OpenCV draws with centres on integers
+        shift = 4
+        hull = cv2.convexHull(np.round((uv - [x0, y0] - 0.5) * (1 << shift)).astype(np.int32))
+        mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
+        cv2.fillConvexPoly(mask, hull, 1, lineType=cv2.LINE_8, shift=shift)
+        mask = cv2.dilate(mask, np.ones((2 * pad + 1, 2 * pad + 1), np.uint8)).astype(bool)
+        return (y0, y1, x0, x1, mask), bool((others & mask).any())
 
     def __call__(self, data, cam_id: int, frames, seg, solo, f: int) -> None:
         mujoco, renderer = self.mujoco, self.renderer
@@ -316,20 +353,46 @@ class _FrameRenderer:
         seg[f] = owner
         height, width = owner.shape
         camera = None if self.exact else camera_parameters(self.model, data, cam_id, width, height)
+        pending: list[tuple[int, object]] = []  # (object, its reach or None)
         for k in range(self.n_objects):
-            extent = None if self.exact or not self.vertices[k] else self._extent(data, camera, k)
-            if extent is not None:
-                y0, y1, x0, x1 = extent
-                inside = owner[y0:y1, x0:x1]
-                others = is_geom[y0:y1, x0:x1] & (inside != k)
-                if not others.any():  # nothing in front of it: alone it would look the same
-                    solo[f, k] = owner == k
-                    continue
-            renderer.update_scene(data, camera=cam_id, scene_option=self.alone[k])
+            reach, covered = (None, True) if self.exact else self._reach(data, camera, k, owner, is_geom)
+            if not covered:  # nothing in front of it: alone it would look the same
+                solo[f, k] = owner == k
+                continue
+            pending.append((k, reach))
+        # objects whose reaches are pairwise apart share a pass; one without a reach is rendered alone
+        groups: list[list[tuple[int, object]]] = []
+        for k, reach in pending:
+            for group in groups if reach is not None else []:
+                if all(r is not None and _apart(reach, r) for _, r in group):
+                    group.append((k, reach))
+                    break
+            else:
+                groups.append([(k, reach)])
+        for group in groups:
+            members = tuple(k for k, _ in group)
+            renderer.update_scene(data, camera=cam_id, scene_option=self._option(members))
             ids = renderer.render()
-            solo[f, k] = (ids[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)) & (ids[..., 0] >= 0)
+            hit = (ids[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)) & (ids[..., 0] >= 0)
+            if len(members) == 1:
+                solo[f, members[0]] = hit
+            else:
+                who = np.where(hit, self.geom_obj[np.clip(ids[..., 0], 0, len(self.geom_obj) - 1)], -1)
+                for k in members:
+                    solo[f, k] = who == k
+                self.n_shared_renders += 1
             self.n_alone_renders += 1
         renderer.disable_segmentation_rendering()
+
+
+def _apart(a, b) -> bool:
+    """Whether two reaches ``(y0, y1, x0, x1, mask)`` share no pixel."""
+    ay0, ay1, ax0, ax1, am = a
+    by0, by1, bx0, bx1, bm = b
+    y0, y1, x0, x1 = max(ay0, by0), min(ay1, by1), max(ax0, bx0), min(ax1, bx1)
+    if y1 <= y0 or x1 <= x0:
+        return True
+    return not (am[y0 - ay0:y1 - ay0, x0 - ax0:x1 - ax0] & bm[y0 - by0:y1 - by0, x0 - bx0:x1 - bx0]).any()
 
 
 def _place_camera(data, cam_id: int, position, target) -> None:
