@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from mov3d.datasets.synth import synth
-from mov3d.errors import MovError
+from mov3d.errors import MovError, ParameterError
 from mov3d.scenes.sample import SceneConfig
 from mov3d.scenes.video import write_video
 from mov3d.tracking.boxes import corners, iou_matrix
@@ -240,3 +240,71 @@ def test_detector_training_resumes_to_the_same_weights(scenes, tmp_path, monkeyp
     with pytest.raises(MovError, match="another config"):
         train_detector(DetectorConfig(data=str(scenes), width=4, epochs=4, batch_size=8, frame_step=3),
                        tmp_path / "resumed", progress=False)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_zoom_and_colour_moves_boxes_with_their_pixels(seed):
+    from mov3d.tracking.data import zoom_and_colour
+
+    rng = np.random.default_rng(seed)
+    size = 96
+    img = rng.integers(0, 60, (size, size, 3)).astype(np.uint8)  # dark texture
+    boxes = np.array([[20.0, 30.0, 44.0, 50.0], [60.0, 10.0, 80.0, 40.0]], np.float32)
+    for b in boxes.astype(int):
+        img[b[1]:b[3], b[0]:b[2]] = 255  # bright objects, their boxes exactly
+    out, moved = zoom_and_colour(img, boxes, np.random.default_rng([seed, 1]), p_zoom=1.0)
+    assert out.shape == img.shape and out.dtype == np.uint8 and moved.shape[1] == 4
+    bright = out.max(2) > 150  # after colour jitter the objects stay far brighter than the texture
+    labels = np.zeros_like(bright, int)
+    for k, b in enumerate(moved):
+        x0, y0, x1, y1 = b
+        assert 0 <= x0 < x1 <= size and 0 <= y0 < y1 <= size
+        # interior pixels of each box are bright, pixels two beyond it (away from other boxes) are not
+        inner = bright[int(np.ceil(y0)) + 1:int(y1) - 1, int(np.ceil(x0)) + 1:int(x1) - 1]
+        assert inner.size and inner.mean() > 0.95
+        labels[max(int(y0) - 1, 0):int(np.ceil(y1)) + 1, max(int(x0) - 1, 0):int(np.ceil(x1)) + 1] = k + 1
+    # every bright pixel lies in (or on the border of) a kept box, or belongs to a dropped, cut-off object
+    stray = bright & (labels == 0)
+    if len(moved) == len(boxes):
+        assert stray.sum() == 0
+
+
+def test_zoom_out_and_in_change_object_size():
+    from mov3d.tracking.data import zoom_and_colour
+
+    img = np.zeros((64, 64, 3), np.uint8)
+    box = np.array([[16.0, 16.0, 48.0, 48.0]], np.float32)
+    _, small = zoom_and_colour(img, box, np.random.default_rng(0), zoom=(0.5, 0.5), p_zoom=1.0)
+    assert np.allclose(small[0, 2] - small[0, 0], 16.0, atol=1e-4)
+    _, big = zoom_and_colour(img, box, np.random.default_rng(0), zoom=(2.0, 2.0), p_zoom=1.0)
+    w = big[:, 2] - big[:, 0]  # the 64 px box is cut by the 64 px frame: kept only if half of it shows
+    assert len(big) == 0 or (w <= 64 + 1e-4).all()
+    _, none = zoom_and_colour(img, box, np.random.default_rng(0), p_zoom=0.0)
+    assert np.array_equal(none, box)
+
+
+def test_detector_fine_tunes_from_weights(scenes, weights, tmp_path):
+    import mov3d.tracking.detector_training as dt
+    from mov3d.tracking.detector import AVOTDetector
+
+    model = AVOTDetector(width=8)
+    dt._initialise(model, weights)
+    start = load_detector(weights).state_dict()
+    assert all(torch.equal(model.state_dict()[k], start[k]) for k in start)
+    with pytest.raises(MovError, match="same --width"):
+        dt._initialise(AVOTDetector(width=4), weights)
+    # one epoch at a small rate from trained weights keeps their F1 on the training frames; from scratch it is 0
+    from mov3d.tracking.data import DetectionDataset
+
+    frames = DetectionDataset(scenes, "train")
+    f1 = {}
+    for name, init in (("tuned", str(weights)), ("scratch", "")):
+        train_detector(DetectorConfig(data=str(scenes), width=8, epochs=1, batch_size=4, lr=1e-4, init=init,
+                                      augment="strong"), tmp_path / name, progress=False)
+        f1[name] = dt.detection_f1(load_detector(tmp_path / name / "detector.pt"), frames)["f1"]
+    trained = dt.detection_f1(load_detector(weights), frames)["f1"]
+    assert trained > 0.5 and f1["tuned"] > 0.8 * trained and f1["scratch"] < 0.2 * trained, (trained, f1)
+    with pytest.raises(ParameterError, match="augment"):
+        DetectorConfig(data=str(scenes), augment="heavy").validate()
+    with pytest.raises(ParameterError, match="init"):
+        DetectorConfig(data=str(scenes), init=str(tmp_path / "missing.pt")).validate()

@@ -730,7 +730,8 @@ def cmd_train_tracker(args) -> int:
 
     config = DetectorConfig(data=str(args.data), use_audio=not args.no_audio, width=args.width, epochs=args.epochs,
                             batch_size=args.batch_size, lr=args.lr, seed=args.seed, frame_step=args.frame_step,
-                            input_size=args.input_size, neck=args.neck)
+                            input_size=args.input_size, neck=args.neck, augment=args.augment,
+                            init=str(args.init) if args.init else "")
     metrics = train_detector(config, args.out, progress=not args.quiet)
     shown = ", ".join(f"{k} {v:.3f}" for k, v in metrics.items())
     print(f"trained the detector -> {args.out}/detector.pt; validation {shown or '(no validation split)'}")
@@ -756,6 +757,12 @@ def _add_train_tracker(sub) -> None:
     ttr.add_argument("--neck", choices=("none", "fpn"), default="none",
                      help="fpn: merge the three detection maps top-down (a feature pyramid) so the finest, which "
                           "finds small objects, carries deep features too (default none: the paper's SSD)")
+    ttr.add_argument("--augment", choices=("none", "flip", "strong"), default="flip",
+                     help="flip: random horizontal flips (default); strong: flips, zoom out/in (0.6-1.5x, more "
+                     "small objects) and colour jitter")
+    ttr.add_argument("--init", default=None, metavar="DETECTOR_PT",
+                     help="start from these weights (fine-tuning: same --width, --input-size, --neck, audio), "
+                     "e.g. src/mov3d/weights/detector.pt")
     ttr.add_argument("--seed", type=int, default=0)
     ttr.add_argument("--quiet", action="store_true")
     ttr.set_defaults(func=cmd_train_tracker)

@@ -1,7 +1,9 @@
 """Training the AVOT-style detector on a scene dataset (``mov3d train-tracker``).
 
-Adam with a one-cycle schedule, a fixed seed, horizontal-flip augmentation; each epoch is validated
-by the detection F1 at IoU 0.5 (score threshold 0.5). The run folder holds ``config.json``,
+Adam with a one-cycle schedule, a fixed seed, horizontal-flip augmentation (``augment="strong"``: with
+zoom out/in and colour jitter too); each epoch is validated by the detection F1 at IoU 0.5 (score
+threshold 0.5). ``init``: start from another run's ``detector.pt`` (fine-tuning; same width, input size
+and neck). The run folder holds ``config.json``,
 ``env.json`` (git commit, versions), ``log.csv``, ``checkpoints/last.pt`` (weights, optimizer and
 schedule after each epoch: rerunning the same command resumes there and ends where an uninterrupted
 run does) and ``detector.pt`` (constructor arguments + weights, loadable with ``weights_only=True``).
@@ -32,12 +34,20 @@ class DetectorConfig:
     lr: float = 2e-3
     seed: int = 0
     frame_step: int = 2
+    augment: str = "flip"
+    init: str = ""
 
     def validate(self) -> DetectorConfig:
         if self.epochs < 1 or self.batch_size < 1 or self.frame_step < 1 or not self.lr > 0 or self.width < 4:
             raise ParameterError("epochs, batch_size, lr, frame_step must be positive and width >= 4")
         if self.input_size % 32:
             raise ParameterError(f"input_size must be a multiple of 32, got {self.input_size}")
+        from mov3d.tracking.data import AUGMENTS
+
+        if self.augment not in AUGMENTS:
+            raise ParameterError(f"augment must be one of {', '.join(AUGMENTS)}, got {self.augment!r}")
+        if self.init and not Path(self.init).is_file():
+            raise ParameterError(f"init: no detector weights at {self.init}")
         return self
 
 
@@ -88,13 +98,15 @@ def train_detector(config: DetectorConfig, out: str | os.PathLike, *, progress: 
     config.validate()
     out = Path(out)
     torch.manual_seed(config.seed)
-    train = DetectionDataset(config.data, "train", size=config.input_size, augment=True, seed=config.seed,
-                             frame_step=config.frame_step)
+    model = AVOTDetector(config.use_audio, config.width, config.input_size, config.neck)
+    if config.init:
+        _initialise(model, config.init)
+    train = DetectionDataset(config.data, "train", size=config.input_size, augment=config.augment,
+                             seed=config.seed, frame_step=config.frame_step)
     try:
         val = DetectionDataset(config.data, "val", size=config.input_size)
     except MovError:
         val = None
-    model = AVOTDetector(config.use_audio, config.width, config.input_size, config.neck)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
     steps = config.epochs * -(-len(train) // config.batch_size)
     schedule = torch.optim.lr_scheduler.OneCycleLR(optimizer, config.lr, total_steps=steps, pct_start=0.15)
@@ -119,6 +131,15 @@ def train_detector(config: DetectorConfig, out: str | os.PathLike, *, progress: 
         torch.save({"kind": "mov3d-detector", "args": model.constructor_args(), "config": asdict(config),
                     "metrics": metrics, "state_dict": model.state_dict()}, tmp)
     return metrics
+
+
+def _initialise(model, path: str) -> None:
+    """Load another detector's weights into ``model``, which must be built with the same arguments."""
+    start = load_detector(path)
+    if start.constructor_args() != model.constructor_args():
+        raise MovError(f"init: {path} is a detector with {start.constructor_args()}, this run builds "
+                       f"{model.constructor_args()}; give the same --width, --input-size, --neck and audio")
+    model.load_state_dict(start.state_dict())
 
 
 def _resume(path: Path, config: DetectorConfig, model, optimizer, schedule) -> tuple[int, dict]:
