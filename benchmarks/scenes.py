@@ -79,7 +79,8 @@ def run(argv: list[str]) -> dict:
             cached_total = time.perf_counter() - again
             bare = _bare_loop(result.xml, config.duration_s, config.fps, config.width, config.height)
             row = {k: round(v, 3) for k, v in result.timings.items()}
-            row.update({"encode_and_write_s": round(total - sum(result.timings.values()), 3),
+            stages = sum(v for k, v in result.timings.items() if k.endswith("_s"))  # not the counts
+            row.update({"encode_and_write_s": round(total - stages, 3),
                         "encode_s": round(write["encode_s"], 3), "total_cold_s": round(total, 3),
                         "modal_cached_s": round(cached.timings["modal_s"], 3),
                         "total_cached_s": round(cached_total, 3), "bare_mujoco_step_render_s": round(bare, 3),

@@ -386,6 +386,8 @@ def cmd_synth(args) -> int:
         print(f"skipped {path}: {reason}")
     if stages:
         print(f"per stage (summed over samples): {stages}")
+    if summary.get("counts"):
+        print("counts (summed over samples): " + ", ".join(f"{k} {v}" for k, v in summary["counts"].items()))
     return 0
 
 

@@ -214,7 +214,8 @@ def synth(kind: str, out: str | Path, *, n: int, seed: int = 0, config=None, wor
     solves = int(totals.pop("modal_solves", 0))
     return {"made": len(jobs) - len(skipped), "already_there": done_before, "skipped": skipped,
             "modal_solves": solves, "seconds": time.perf_counter() - start,
-            "stage_seconds": {k: round(v, 3) for k, v in sorted(totals.items())}}
+            "stage_seconds": {k: round(v, 3) for k, v in sorted(totals.items()) if k.endswith("_s")},
+            "counts": {k: int(v) for k, v in sorted(totals.items()) if not k.endswith("_s")}}
 
 
 @contextlib.contextmanager

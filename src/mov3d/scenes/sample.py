@@ -310,6 +310,7 @@ def generate_scene(config: SceneConfig, seed: int) -> SceneResult:
                    camera_path=path)
     timings["simulate_s"] = sim.timings["simulate_s"]
     timings["render_s"] = sim.timings["render_s"]
+    timings["mask_renders"] = sim.timings.get("alone_renders", 0)  # renders for amodal masks beside 2 a frame
     sim.frames = apply_sensor(sim.frames, look, look_rng)
 
     # Sound: each object's modes excited by its impacts; the floor by its own.
