@@ -10,8 +10,14 @@ bash scripts/setup.sh
 work=${1:-data/shipped}
 mov3d=.venv/bin/mov3d
 engine=${ENGINE:-data/engine}
-# the detector at 192² (det-w24-i192 of scripts/train_tracker_scale.sh, ~17 min an epoch on one core)
-$mov3d train-tracker --data "$engine/seen" --out "$work/detector" --width 24 --epochs 5 --frame-step 3 --input-size 192
+# the detector at 192² (det-w24-i192 of scripts/train_tracker_scale.sh, ~17 min an epoch on one core), then
+# fine-tuned with zoom out/in and colour jitter (det-w24-i192-ft-strong, 3 epochs of every 6th frame, ~14 min
+# an epoch). The shipped one (session 12) fine-tuned session 8's det-w24-i192, which was trained on the first
+# 1,411 generator-5 scenes of the same seeds; from nothing the first stage trains on the generator-7 set
+$mov3d train-tracker --data "$engine/seen" --out "$work/detector-base" --width 24 --epochs 5 --frame-step 3 \
+  --input-size 192
+$mov3d train-tracker --data "$engine/seen" --out "$work/detector" --width 24 --epochs 3 --frame-step 6 \
+  --input-size 192 --lr 5e-4 --augment strong --init "$work/detector-base/detector.pt"
 $mov3d train-tracker --data "$engine/seen" --out "$work/detector-noaudio" --epochs 5 --frame-step 3 --no-audio
 # the AV model end to end, the preset best's recipe (scripts/train_scale.sh's seen-tiny-e2e-strong-mix-lib-s0: 8
 # epochs of 8,000 ten-frame windows, half of them hearing the scene's mix, a shape library of the training

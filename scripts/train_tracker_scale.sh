@@ -7,7 +7,6 @@
 # in training on the floor, a panning or hand-held camera in two scenes of three), (c) the silent videos.
 # Resumable: each training resumes from its last epoch, each benchmark is skipped once its JSON exists.
 # Usage: [ENGINE=DIR] [RUNS=DIR] [ONLY="name ..."] [SHIPPED=0] bash scripts/train_tracker_scale.sh
-# (the -ft rows start from src/mov3d/weights/detector.pt: run them before shipping a new one there)
 # (two at once, one per core: OMP_NUM_THREADS=1 ONLY=det-w16 ... & OMP_NUM_THREADS=1 ONLY=det-w24 SHIPPED=0 ...,
 # after the unlike set exists)
 set -euo pipefail
@@ -34,15 +33,20 @@ table() {
   fi
   mv "$out.tmp" "$out"
 }
+# the start of the fine-tuning rows: session 8's detector, as committed then
+session8="$runs/detector-session8.pt"
+[ -f "$session8" ] || git show 84e3f9d:src/mov3d/weights/detector.pt > "$session8"
+finetune="--width 24 --epochs 3 --frame-step 6 --input-size 192 --lr 5e-4 --init $session8"
 declare -A grid=(
   [det-w16]="--width 16 --epochs 5 --frame-step 3"
   [det-w24]="--width 24 --epochs 5 --frame-step 3"
   [det-w24-i192]="--width 24 --epochs 5 --frame-step 3 --input-size 192"
   [det-w24-fpn]="--width 24 --epochs 5 --frame-step 3 --neck fpn"
-  # session 12: the shipped detector (trained on generator-5 scenes) fine-tuned on the whole generator-7 set,
-  # every 6th frame, with flips only or with zoom out/in and colour jitter
-  [det-w24-i192-ft]="--width 24 --epochs 3 --frame-step 6 --input-size 192 --lr 5e-4 --init src/mov3d/weights/detector.pt"
-  [det-w24-i192-ft-strong]="--width 24 --epochs 3 --frame-step 6 --input-size 192 --lr 5e-4 --augment strong --init src/mov3d/weights/detector.pt"
+  # session 12: session 8's shipped detector (det-w24-i192 trained on the first 1,411 generator-5 scenes) fine-tuned
+  # on the whole generator-7 set, every 6th frame, with flips only or with zoom out/in and colour jitter (shipped)
+  [det-w24-i192-ft]="$finetune"
+  [det-w24-i192-ft-strong]="$finetune --augment strong"
+  [det-w24-i192-ft-strong-s1]="$finetune --augment strong --seed 1"
 )
 for name in ${ONLY:-${!grid[@]}}; do
   # shellcheck disable=SC2086
