@@ -65,7 +65,9 @@ def zoom_and_colour(img: np.ndarray, boxes: np.ndarray, rng: np.random.Generator
         span = size * scale - size  # > 0 zoom in: the scaled frame overhangs; < 0 zoom out: it leaves a margin
         tx, ty = (-rng.uniform(0, span), -rng.uniform(0, span)) if span > 0 else (rng.uniform(0, -span),
                                                                                    rng.uniform(0, -span))
-        matrix = np.array([[scale, 0, tx], [0, scale, ty]], np.float32)
+        # boxes: pixel j covers [j, j+1); OpenCV maps pixel centres (j + 0.5 here), hence the half-pixel term
+        half = 0.5 * (scale - 1)
+        matrix = np.array([[scale, 0, tx + half], [0, scale, ty + half]], np.float32)
         fill = tuple(float(c) for c in img.reshape(-1, 3).mean(0))
         img = cv2.warpAffine(np.ascontiguousarray(img), matrix, (size, size), flags=cv2.INTER_LINEAR,
                              borderMode=cv2.BORDER_CONSTANT, borderValue=fill)
