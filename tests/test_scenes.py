@@ -354,3 +354,32 @@ def test_pair_impulses_are_mj_contact_forces_summed(scene):
             assert np.allclose(got[key][2], nw, rtol=1e-12, atol=1e-15)
         touching += len(ref)
     assert touching > 100  # the objects did land and touch
+
+
+def test_raw_segmentation_reads_what_the_renderer_gives(scene):
+    """The segmentation read with mjr_readPixels and one lookup equals mujoco.Renderer.render()'s, per pass
+    (every object, each object alone, two together), over the frames of a 3-object scene."""
+    from mov3d.scenes.simulate import _FrameRenderer, import_mujoco
+
+    mujoco = import_mujoco()
+    model = mujoco.MjModel.from_xml_string(scene[1].xml)
+    data = mujoco.MjData(model)
+    renderer = mujoco.Renderer(model, 64, 64)
+    body_ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"obj{k}") for k in range(3)]
+    body_to_obj = {b: k for k, b in enumerate(body_ids)}
+    geom_obj = np.array([body_to_obj.get(int(b), -1) for b in model.geom_bodyid])
+    draw = _FrameRenderer(mujoco, model, renderer, geom_obj, 3)
+    assert draw.raw
+    seen = set()
+    try:
+        for _ in range(8):
+            for _ in range(25):
+                mujoco.mj_step(model, data)
+            for option in (draw.segment_option, draw._option((0,)), draw._option((1,)), draw._option((0, 2))):
+                raw = draw.segment(data, 0, option, raw=True)
+                ref = draw.segment(data, 0, option, raw=False)
+                assert raw.shape == ref.shape and np.array_equal(raw, ref), ((raw != ref).sum(), raw.shape)
+                seen |= set(np.unique(raw).tolist())
+    finally:
+        renderer.close()
+    assert -1 in seen and len(seen & {0, 1, 2}) >= 2  # background and objects appeared

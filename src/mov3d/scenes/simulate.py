@@ -271,9 +271,13 @@ class _FrameRenderer:
         # shows only groups 0-2 by default, which hid every scene's third object.
         self.picture.geomgroup[:] = 0
         self.picture.geomgroup[:COLLISION_GROUP] = 1
-        self.segment = mujoco.MjvOption()
-        self.segment.geomgroup[:] = 0
-        self.segment.geomgroup[1:COLLISION_GROUP] = 1
+        self.segment_option = mujoco.MjvOption()
+        self.segment_option.geomgroup[:] = 0
+        self.segment_option.geomgroup[1:COLLISION_GROUP] = 1
+        fields = ("_rect", "_mjr_context", "_gl_context")  # MuJoCo's classic Renderer's; else render() is used
+        self.raw = (renderer is not None and all(hasattr(renderer, a) for a in fields)
+                    and renderer._gl_context is not None)
+        self._rgb = np.empty((renderer.height, renderer.width, 3), np.uint8) if renderer is not None else None
         self.passes: dict[tuple[int, ...], object] = {}
         # each object's drawn mesh geoms: vertices (in the geom's frame, as MuJoCo stores them) and triangles
         self.meshes = []
@@ -340,16 +344,53 @@ class _FrameRenderer:
         mask = cv2.dilate(mask, np.ones((2 * pad + 1, 2 * pad + 1), np.uint8)).astype(bool)
         return (y0, y1, x0, x1, mask), bool((others & mask).any())
 
-    def __call__(self, data, cam_id: int, frames, seg, solo, f: int) -> None:
+    def segment(self, data, cam_id: int, option, *, raw: bool | None = None) -> np.ndarray:
+        """(H, W) int16 of a segmentation render of ``option``'s groups: per pixel the object's index, -2 for
+        a geom of no object (a distractor, the floor), -1 for none. ``raw`` (default: where this MuJoCo's
+        renderer has the fields) renders and reads the pixels with ``mjr_render``/``mjr_readPixels`` and
+        maps segmentation ids to objects with one lookup, instead of ``Renderer.render``'s conversion to
+        (id, type) pairs first (~1.4 ms of a 2 ms pass at 256²); the two give the same (tested)."""
         mujoco, renderer = self.mujoco, self.renderer
+        renderer.update_scene(data, camera=cam_id, scene_option=option)
+        geom_type = int(mujoco.mjtObj.mjOBJ_GEOM)
+        if not (self.raw if raw is None else raw):
+            renderer.enable_segmentation_rendering()
+            try:
+                ids = renderer.render()
+            finally:
+                renderer.disable_segmentation_rendering()
+            geom = np.clip(ids[..., 0], 0, len(self.geom_obj) - 1)
+            owner = np.where(self.geom_obj[geom] >= 0, self.geom_obj[geom], -2)
+            return np.where((ids[..., 1] == geom_type) & (ids[..., 0] >= 0), owner, -1).astype(np.int16)
+        scene = renderer.scene
+        flags = scene.flags
+        keys = (int(mujoco.mjtRndFlag.mjRND_SEGMENT), int(mujoco.mjtRndFlag.mjRND_IDCOLOR))
+        before = [flags[k] for k in keys]
+        for k in keys:
+            flags[k] = 1
+        try:
+            renderer._gl_context.make_current()
+            mujoco.mjr_render(renderer._rect, scene, renderer._mjr_context)
+            mujoco.mjr_readPixels(self._rgb, None, renderer._rect, renderer._mjr_context)
+        finally:
+            for k, v in zip(keys, before, strict=True):
+                flags[k] = v
+        rgb = self._rgb.astype(np.int32)
+        segid = rgb[..., 0] | (rgb[..., 1] << 8) | (rgb[..., 2] << 16)  # 0: nothing; a geom's segid + 1
+        lut = np.full(scene.ngeom + 2, -1, np.int16)
+        for i in range(scene.ngeom):
+            g = scene.geoms[i]
+            if g.segid >= 0 and g.objtype == geom_type and 0 <= g.objid < len(self.geom_obj):
+                lut[g.segid + 1] = self.geom_obj[g.objid] if self.geom_obj[g.objid] >= 0 else -2
+        return lut[np.minimum(segid, scene.ngeom + 1)][::-1]  # EGL and OSMesa images are upside down
+
+    def __call__(self, data, cam_id: int, frames, seg, solo, f: int) -> None:
+        renderer = self.renderer
         renderer.update_scene(data, camera=cam_id, scene_option=self.picture)
         frames[f] = renderer.render()
-        renderer.enable_segmentation_rendering()
-        renderer.update_scene(data, camera=cam_id, scene_option=self.segment)
-        ids = renderer.render()
-        geom = ids[..., 0]
-        is_geom = (ids[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)) & (geom >= 0)
-        owner = np.where(is_geom, self.geom_obj[np.clip(geom, 0, len(self.geom_obj) - 1)], -1)
+        found = self.segment(data, cam_id, self.segment_option)
+        is_geom = found != -1
+        owner = np.maximum(found, -1)
         seg[f] = owner
         height, width = owner.shape
         camera = None if self.exact else camera_parameters(self.model, data, cam_id, width, height)
@@ -371,18 +412,12 @@ class _FrameRenderer:
                 groups.append([(k, reach)])
         for group in groups:
             members = tuple(k for k, _ in group)
-            renderer.update_scene(data, camera=cam_id, scene_option=self._option(members))
-            ids = renderer.render()
-            hit = (ids[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)) & (ids[..., 0] >= 0)
-            if len(members) == 1:
-                solo[f, members[0]] = hit
-            else:
-                who = np.where(hit, self.geom_obj[np.clip(ids[..., 0], 0, len(self.geom_obj) - 1)], -1)
-                for k in members:
-                    solo[f, k] = who == k
+            who = self.segment(data, cam_id, self._option(members))
+            for k in members:
+                solo[f, k] = who == k
+            if len(members) > 1:
                 self.n_shared_renders += 1
             self.n_alone_renders += 1
-        renderer.disable_segmentation_rendering()
 
 
 def _apart(a, b) -> bool:
