@@ -26,14 +26,12 @@ import numpy as np
 def _bare_loop(xml: str, duration_s: float, fps: int, width: int, height: int) -> float:
     import mujoco
 
-    from mov3d.scenes.build import COLLISION_GROUP
+    from mov3d.scenes.simulate import picture_option
 
     model = mujoco.MjModel.from_xml_string(xml)
     data = mujoco.MjData(model)
     renderer = mujoco.Renderer(model, height, width)
-    picture = mujoco.MjvOption()  # the scene's picture: every group but the collision boxes (MuJoCo's default
-    picture.geomgroup[:] = 0  # shows groups 0-2 only, which hides the third object and the distractors)
-    picture.geomgroup[:COLLISION_GROUP] = 1
+    picture = picture_option(mujoco)  # the same picture as the scene's (MuJoCo's default hides groups 3+)
     steps_per_frame = int(round(1 / fps / model.opt.timestep))
     start = time.perf_counter()
     for _ in range(int(round(duration_s * fps))):

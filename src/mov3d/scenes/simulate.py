@@ -241,6 +241,18 @@ def _emit(impacts: list[Impact], ev: dict) -> None:
                               p_obj, n_obj))
 
 
+def picture_option(mujoco):
+    """The scene option of a scene's picture: every group but the collision boxes — the floor (0), the
+    objects (1-3) and distractors (4). MuJoCo shows only groups 0-2 by default, which hid every scene's
+    third object."""
+    from mov3d.scenes.build import COLLISION_GROUP
+
+    option = mujoco.MjvOption()
+    option.geomgroup[:] = 0
+    option.geomgroup[:COLLISION_GROUP] = 1
+    return option
+
+
 class _FrameRenderer:
     """Renders one frame's picture, segmentation and amodal masks.
 
@@ -266,11 +278,7 @@ class _FrameRenderer:
 
         self.mujoco, self.model, self.renderer = mujoco, model, renderer
         self.geom_obj, self.n_objects, self.exact = geom_obj, n_objects, exact
-        self.picture = mujoco.MjvOption()
-        # every group but the collision boxes: the floor (0), the objects (1-3) and distractors (4). MuJoCo
-        # shows only groups 0-2 by default, which hid every scene's third object.
-        self.picture.geomgroup[:] = 0
-        self.picture.geomgroup[:COLLISION_GROUP] = 1
+        self.picture = picture_option(mujoco)
         self.segment_option = mujoco.MjvOption()
         self.segment_option.geomgroup[:] = 0
         self.segment_option.geomgroup[1:COLLISION_GROUP] = 1
@@ -279,7 +287,7 @@ class _FrameRenderer:
                     and renderer._gl_context is not None)
         self._rgb = np.empty((renderer.height, renderer.width, 3), np.uint8) if renderer is not None else None
         self.passes: dict[tuple[int, ...], object] = {}
-        # each object's drawn mesh geoms: vertices (in the geom's frame, as MuJoCo stores them) and triangles
+        # each object's drawn mesh geoms and their vertices (in the geom's frame, as MuJoCo stores them)
         self.meshes = []
         for k in range(n_objects):
             ids = [g for g in range(model.ngeom) if geom_obj[g] == k and model.geom_group[g] == 1 + k]
@@ -288,9 +296,7 @@ class _FrameRenderer:
                 for g in ids:
                     m = model.geom_dataid[g]
                     start, count = model.mesh_vertadr[m], model.mesh_vertnum[m]
-                    f0, nf = model.mesh_faceadr[m], model.mesh_facenum[m]
-                    parts.append((g, np.asarray(model.mesh_vert[start:start + count], float),
-                                  np.asarray(model.mesh_face[f0:f0 + nf], np.int64)))
+                    parts.append((g, np.asarray(model.mesh_vert[start:start + count], float)))
                 self.meshes.append(parts)
             else:  # another kind of geom: always rendered alone
                 self.meshes.append([])
@@ -311,16 +317,16 @@ class _FrameRenderer:
         """Object ``k``'s reach ``(y0, y1, x0, x1, mask)`` and whether another geom's pixel of the
         segmentation (``owner``, ``is_geom``) lies in it. The reach: the pixel box around its projected
         vertices grown by ``PAD`` and clipped to the frame, and in it their convex hull grown by ``PAD`` (a
-        superset of every pixel the object can cover); the hull is only filled where the box holds another
-        geom's pixel (else the mask is the whole box). None where a vertex lies behind the camera (or the
-        object is not all meshes)."""
+        superset of every pixel the object can cover), filled only where the box holds another geom's pixel.
+        The reach is None where it is not needed (nothing else in the box, or the box off the frame) and
+        where it cannot be drawn (a vertex behind the camera, or the object not all meshes: covered then)."""
         import cv2
 
         if not self.meshes[k]:
             return None, True
         R, t = np.asarray(camera["R_world_to_cam"]), np.asarray(camera["t_world_to_cam"])
         pts = np.concatenate([np.asarray(data.geom_xpos[g]) + verts @ np.asarray(data.geom_xmat[g]).reshape(3, 3).T
-                              for g, verts, _ in self.meshes[k]])
+                              for g, verts in self.meshes[k]])
         cam = pts @ R.T + t
         depth = cam[:, 2]
         if (depth <= 1e-6).any():
@@ -332,10 +338,10 @@ class _FrameRenderer:
         x1, y1 = (int(np.ceil(c)) + pad for c in uv.max(0))
         y0, y1, x0, x1 = max(y0, 0), min(y1, camera["height"]), max(x0, 0), min(x1, camera["width"])
         if y1 <= y0 or x1 <= x0:  # wholly outside the frame: nothing to render
-            return (y0, y0, x0, x0, np.zeros((0, 0), bool)), False
+            return None, False
         others = is_geom[y0:y1, x0:x1] & (owner[y0:y1, x0:x1] != k)
         if not others.any():
-            return (y0, y1, x0, x1, np.ones((y1 - y0, x1 - x0), bool)), False
+            return None, False
         # pixel (i, j) covers [j, j+1) × [i, i+1) here (cx = width / 2); OpenCV draws with centres on integers
         shift = 4
         hull = cv2.convexHull(np.round((uv - [x0, y0] - 0.5) * (1 << shift)).astype(np.int32))
