@@ -43,6 +43,7 @@ declare -A grid=(
   [seen-tiny-e2e-strong-mix-lib-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5"
   [seen-tiny-e2e-strong-mix-lib-s1]="--preset tiny --epochs 0 0 8 --seed 1 --augment strong --mix-audio 0.5 --shape-weight 0.5"
   [seen-3dmov-e2e-strong-mix-lib-s0]="--preset 3d-mov --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5"
+  [seen-mid-e2e-strong-mix-lib-s0]="--preset mid --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5"
   # the unseen-shape protocol (scripts/make_data.sh's unseen set: test shapes in no training scene)
   [unseen-tiny-e2e-strong-mix-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5"
   [unseen-tiny-e2e-strong-mix-lib-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5"

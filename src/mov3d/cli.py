@@ -481,7 +481,7 @@ def cmd_model_export_onnx(args) -> int:
 def _add_model(sub) -> None:
     model_sub = _group(sub, "model", "the networks: parameter counts and FLOPs; ONNX copies for inference")
     msum = model_sub.add_parser("summary", help="parameters and FLOPs of every model at a preset")
-    msum.add_argument("preset", metavar="PRESET", help="3d-mov or tiny")
+    msum.add_argument("preset", metavar="PRESET", help="3d-mov, mid, tiny or best")
     msum.add_argument("--json", action="store_true", help="print JSON")
     msum.set_defaults(func=cmd_model_summary)
     exp = model_sub.add_parser("export-onnx", help="write WEIGHTS.onnx beside a 3D-MOV checkpoint or detector .pt",
@@ -545,8 +545,8 @@ def _add_train(sub) -> None:
     tr.add_argument("--epochs", type=int, nargs=3, metavar=("AE", "DEC", "JOINT"), default=None,
                     help="epochs per stage (default: 2 4 2 for tiny, 20 40 20 for 3d-mov, the recipe's for best)")
     for name, help_text, extra in (
-            ("preset", "3d-mov (the paper's settings), tiny, or best (tiny's widths with the best measured "
-                       "training recipe: its settings apply where their flags are not given)", {}),
+            ("preset", "3d-mov (the paper's settings), tiny, mid (twice tiny's widths), or best (tiny's widths with "
+                       "the best measured training recipe: its settings apply where their flags are not given)", {}),
             ("model", "the network", {"choices": MODEL_NAMES}),
             ("variant", "3D-MOV: audio-visual, audio or visual only", {"choices": ["av", "a", "v"]}),
             ("fusion", "3D-MOV AV: how the codes are fused", {"choices": ["add", "concat", "mfb"]}),

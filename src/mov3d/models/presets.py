@@ -15,6 +15,8 @@ MODEL_NAMES = ("3d-mov", "tl", "r2n2", "mean")
 PRESETS: dict[str, dict] = {
     "3d-mov": {"channels": (32, 64, 64), "embed_dim": 256, "res": 32, "window": 10, "audio_gate": True},
     "tiny": {"channels": (8, 16, 16), "embed_dim": 64, "res": 32, "window": 4, "audio_gate": True},
+    # between the two (twice tiny's widths, half the paper's): the capacity curve of docs/results.md
+    "mid": {"channels": (16, 32, 32), "embed_dim": 128, "res": 32, "window": 10, "audio_gate": True},
     # the network of the best measured recipe (RECIPES["best"]): the shipped model's
     "best": {"channels": (8, 16, 16), "embed_dim": 64, "res": 32, "window": 10, "audio_gate": True},
 }
