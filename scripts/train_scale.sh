@@ -43,6 +43,9 @@ declare -A grid=(
   [seen-tiny-e2e-strong-mix-lib-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5"
   [seen-tiny-e2e-strong-mix-lib-s1]="--preset tiny --epochs 0 0 8 --seed 1 --augment strong --mix-audio 0.5 --shape-weight 0.5"
   [seen-3dmov-e2e-strong-mix-lib-s0]="--preset 3d-mov --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5"
+  # the data curve of the shipped recipe: the first 400 / 800 of the 1,600 training scenes
+  [seen-tiny-e2e-strong-mix-lib-400-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-samples 400"
+  [seen-tiny-e2e-strong-mix-lib-800-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-samples 800"
   [seen-mid-e2e-strong-mix-lib-s0]="--preset mid --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5"
   # the unseen-shape protocol (scripts/make_data.sh's unseen set: test shapes in no training scene)
   [unseen-tiny-e2e-strong-mix-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5"

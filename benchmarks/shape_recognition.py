@@ -1,0 +1,73 @@
+"""What limits a shape-library model on a seen-shape set (Sound20K's protocol): does its head fail to name
+the shape on the windows it was trained on too (under-fitting: capacity, optimisation) or only on new ones
+(over-fitting: looks, poses, trajectories it has not seen)? On windows of the training and the test split
+(the same windows ``mov3d eval`` makes: no augmentation), for a model with ``--shape-weight``:
+
+- ``top1`` / ``top5``: the head's first (first five) choices hold the target's library entry,
+- ``named_iou``: voxel IoU of the head's first choice with the target (a wrong but similar shape scores high),
+- ``iou``: the model's output at its threshold against the target (what ``mov3d eval`` reports),
+- ``library``: how alike the library's shapes are — each one's IoU with the nearest other one.
+
+    python -m benchmarks shape_recognition --data SEEN [--model M] [--max-items 1500]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+
+def run(argv: list[str]) -> dict:
+    import torch
+    from torch.utils.data import DataLoader
+    from tqdm import tqdm
+
+    from mov3d.datasets.build import build_dataset
+    from mov3d.errors import ParameterError
+    from mov3d.models.checkpoint import input_spec_of, load_checkpoint
+    from mov3d.models.presets import frames_per_window
+    from mov3d.reconstruct import default_model
+
+    parser = argparse.ArgumentParser(prog="python -m benchmarks shape_recognition", description=__doc__)
+    parser.add_argument("--data", required=True, help="a seen-shape scene set (its .preprocess cache filled)")
+    parser.add_argument("--model", default=None, help="a 3D-MOV checkpoint with a shape library (default: shipped)")
+    parser.add_argument("--splits", default="train,test")
+    parser.add_argument("--max-items", type=int, default=1500, help="windows per split, spread over it")
+    args = parser.parse_args(argv)
+    torch.set_grad_enabled(False)
+    path = args.model or default_model()
+    model, ckpt = load_checkpoint(path)
+    if getattr(model, "shape_head", None) is None:
+        raise ParameterError(f"{path} has no shape library (train it with --shape-weight)")
+    model.eval()
+    run_config = ckpt["config"]
+    threshold = float(ckpt.get("threshold") or 0.4)
+    library = model.library.flatten(1).float()
+    inter = library @ library.T
+    union = library.sum(1)[:, None] + library.sum(1)[None] - inter
+    alike = (inter / union).fill_diagonal_(-1).max(1).values.numpy()
+    out = {"model": str(path), "data": args.data, "threshold": threshold, "n_shapes": len(library),
+           "library": {"nearest_other_iou_mean": float(alike.mean()), "nearest_other_iou_min": float(alike.min()),
+                       "nearest_other_iou_max": float(alike.max())}, "splits": {}}
+    for split in args.splits.split(","):
+        data = build_dataset(args.data, split, window=frames_per_window(run_config["preset"], run_config.get("window")
+                                                                        or 0),
+                             seed=0, max_items=args.max_items, spec=input_spec_of(ckpt), augment=False)
+        rows = {k: [] for k in ("top1", "top5", "named_iou", "iou")}
+        for batch in tqdm(DataLoader(data, 16, shuffle=False), desc=split, unit="batch"):
+            res = model(batch["frames"], batch["audio"])
+            target = batch["voxels"] > 0.5
+            index = model.library_index(batch["voxels"])
+            order = res["shape_logits"].argsort(1, descending=True)
+            keep = index >= 0
+            rows["top1"] += (order[:, 0] == index)[keep].tolist()
+            rows["top5"] += (order[:, :5] == index[:, None]).any(1)[keep].tolist()
+            named = library[order[:, 0]].view_as(target) > 0.5
+            pred = torch.sigmoid(res["occupancy_logits"]) >= threshold
+            for guess, key in ((named, "named_iou"), (pred, "iou")):
+                i = (guess & target).flatten(1).sum(1).float()
+                u = (guess | target).flatten(1).sum(1).float().clamp(min=1)
+                rows[key] += (i / u).tolist()
+        out["splits"][split] = {"windows": len(data), **{k: float(np.mean(v)) if v else None for k, v in rows.items()}}
+    return out
