@@ -22,6 +22,8 @@ import time
 
 import numpy as np
 
+from benchmarks import best_of
+
 
 def _bare_loop(xml: str, duration_s: float, fps: int, width: int, height: int) -> float:
     import mujoco
@@ -42,6 +44,31 @@ def _bare_loop(xml: str, duration_s: float, fps: int, width: int, height: int) -
     seconds = time.perf_counter() - start
     renderer.close()
     return seconds
+
+
+def _renderer_setup(xml: str, width: int, height: int, repeat: int = 3) -> dict:
+    """Seconds to make a scene's renderer and draw its first frame: ``mujoco.Renderer`` (a new GL context each
+    time, as scenes did before) against :class:`~mov3d.scenes.simulate.OffscreenRenderer` (this process's
+    kept GL context, as scenes do now), best of ``repeat`` each."""
+    import mujoco
+
+    from mov3d.scenes.simulate import OffscreenRenderer, picture_option
+
+    model = mujoco.MjModel.from_xml_string(xml)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    picture = picture_option(mujoco)
+
+    def first_frame(make):
+        renderer = make()
+        renderer.update_scene(data, camera=0, scene_option=picture)
+        renderer.render()
+        renderer.close()
+
+    new, _ = best_of(lambda: first_frame(lambda: mujoco.Renderer(model, height, width)), repeat)
+    kept, _ = best_of(lambda: first_frame(lambda: OffscreenRenderer(mujoco, model, height, width)), repeat)
+    return {"new_gl_context_s": round(new, 3), "kept_gl_context_s": round(kept, 3),
+            "saved_per_scene_s": round(new - kept, 3)}
 
 
 def run(argv: list[str]) -> dict:
@@ -145,7 +172,8 @@ def _from_bank(args, scene_sample) -> dict:
             bare = _bare_loop(result.xml, config.duration_s, config.fps, config.width, config.height)
             row = {k: round(v, 3) for k, v in result.timings.items()}
             row.update(encode_s=round(write["encode_s"], 3), total_s=round(total, 3),
-                       bare_mujoco_step_render_s=round(bare, 3), overhead_ratio=round(total / bare, 2))
+                       bare_mujoco_step_render_s=round(bare, 3), overhead_ratio=round(total / bare, 2),
+                       renderer_setup=_renderer_setup(result.xml, config.width, config.height))
             rows.append(row)
     mean = float(np.mean([r["total_s"] for r in rows]))
     return {"benchmark": "scenes from a warm bank", "bank": str(bank.root), "scenes": rows,

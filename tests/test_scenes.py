@@ -383,3 +383,48 @@ def test_raw_segmentation_reads_what_the_renderer_gives(scene):
     finally:
         renderer.close()
     assert -1 in seen and len(seen & {0, 1, 2}) >= 2  # background and objects appeared
+
+
+def test_offscreen_renderer_draws_what_mujoco_renderer_draws(scene):
+    """Scenes render on one kept GL context (simulate.OffscreenRenderer): the picture and the segmentation
+    equal mujoco.Renderer's (its own new context) pixel for pixel, for two models rendered one after the
+    other on the same context, the first one's render context freed before the second is drawn."""
+    from mov3d.scenes.simulate import OffscreenRenderer, _FrameRenderer, import_mujoco, picture_option
+
+    mujoco = import_mujoco()
+    other = generate_scene(SceneConfig(objects=(2, 2), **SMALL), 5)
+    contexts = []
+    for xml in (scene[1].xml, other.xml):
+        model = mujoco.MjModel.from_xml_string(xml)
+        data = mujoco.MjData(model)
+        ours = OffscreenRenderer(mujoco, model, 64, 64)
+        contexts.append(ours._gl_context)
+        geom_obj = np.where(model.geom_bodyid > 0, 0, -1)
+        mine, ref = _FrameRenderer(mujoco, model, ours, geom_obj, 1), None
+        try:
+            for _ in range(4):
+                for _ in range(40):
+                    mujoco.mj_step(model, data)
+                ours.update_scene(data, camera=0, scene_option=picture_option(mujoco))
+                picture = ours.render()
+                segmentation = mine.segment(data, 0, mine.segment_option)
+                with mujoco.Renderer(model, 64, 64) as theirs:
+                    theirs.update_scene(data, camera=0, scene_option=picture_option(mujoco))
+                    assert np.array_equal(picture, theirs.render())
+                    ref = _FrameRenderer(mujoco, model, theirs, geom_obj, 1).segment(data, 0, mine.segment_option,
+                                                                                    raw=False)
+                assert np.array_equal(segmentation, ref)
+                assert picture.std() > 5  # a real picture, not a cleared buffer
+        finally:
+            ours.close()
+        ours.close()  # twice: nothing more to free
+    assert contexts[0] is contexts[1]
+
+
+def test_offscreen_renderer_refuses_a_frame_larger_than_the_buffer(scene):
+    from mov3d.scenes.simulate import OffscreenRenderer, import_mujoco
+
+    mujoco = import_mujoco()
+    model = mujoco.MjModel.from_xml_string(scene[1].xml)
+    with pytest.raises(MovError, match="offscreen buffer"):
+        OffscreenRenderer(mujoco, model, model.vis.global_.offheight + 1, 64)

@@ -69,6 +69,83 @@ def import_mujoco():
     return mujoco
 
 
+_GL_CONTEXTS: dict[tuple[int, int, int, int], object] = {}
+
+
+def _gl_context(width: int, height: int):
+    """This process's and thread's offscreen GL context for ``width`` × ``height`` frames (made current),
+    created once and kept: a new context costs ~0.3 s on the first MuJoCo render context made in it
+    (EGL on the CPU), every later one ~0.02 s. None where MuJoCo has no offscreen backend."""
+    import os
+    import threading
+
+    try:
+        from mujoco import gl_context
+    except ImportError:
+        return None
+    if getattr(gl_context, "GLContext", None) is None:
+        return None
+    key = (os.getpid(), threading.get_ident(), width, height)  # a forked child does not use its parent's
+    context = _GL_CONTEXTS.get(key)
+    if context is None:
+        context = _GL_CONTEXTS[key] = gl_context.GLContext(width, height)
+    context.make_current()
+    return context
+
+
+class OffscreenRenderer:
+    """The part of ``mujoco.Renderer`` that scenes use (``update_scene`` with a fixed camera, ``render`` of
+    the picture, ``scene``, ``height``, ``width``, ``close``), on this thread's kept GL context
+    (:func:`_gl_context`) instead of a new one per renderer: each scene then makes only its own render
+    context (its meshes and textures), ~0.3 s a scene less. It keeps the classic Renderer's ``_rect``,
+    ``_mjr_context`` and ``_gl_context`` fields, which :class:`_FrameRenderer` reads pixels with."""
+
+    def __init__(self, mujoco, model, height: int, width: int, max_geom: int = 10000):
+        if width > model.vis.global_.offwidth or height > model.vis.global_.offheight:
+            raise MovError(f"a {width}x{height} frame does not fit the model's offscreen buffer "
+                           f"({model.vis.global_.offwidth}x{model.vis.global_.offheight}: <global offwidth offheight>)")
+        self._mujoco, self._model = mujoco, model
+        self.height, self.width = height, width
+        self._gl_context = _gl_context(width, height)
+        if self._gl_context is None:
+            raise MovError("MuJoCo has no offscreen GL backend; set MUJOCO_GL=egl (or osmesa)")
+        self._mjr_context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_50.value)  # no text drawn
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, self._mjr_context)
+        self._rect = mujoco.MjrRect(0, 0, width, height)
+        self.scene = mujoco.MjvScene(model=model, maxgeom=max_geom)
+        self._camera = mujoco.MjvCamera()
+        self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        self._rgb = np.empty((height, width, 3), np.uint8)
+
+    def update_scene(self, data, camera: int, scene_option) -> None:
+        """The scene of ``data`` seen from the model's camera ``camera`` (an id), ``scene_option``'s groups."""
+        mujoco = self._mujoco
+        self._camera.fixedcamid = int(camera)
+        mujoco.mjv_updateScene(self._model, data, scene_option, None, self._camera, mujoco.mjtCatBit.mjCAT_ALL.value,
+                               self.scene)
+
+    def render(self) -> np.ndarray:
+        """(height, width, 3) uint8: the picture of the last ``update_scene``, top row first."""
+        mujoco = self._mujoco
+        self._gl_context.make_current()
+        mujoco.mjr_render(self._rect, self.scene, self._mjr_context)
+        mujoco.mjr_readPixels(self._rgb, None, self._rect, self._mjr_context)
+        return self._rgb[::-1].copy()  # EGL and OSMesa images are upside down
+
+    def close(self) -> None:
+        """Free this model's render context (the GL context is kept for the next scene)."""
+        if self._mjr_context is not None:
+            self._gl_context.make_current()
+            self._mjr_context.free()
+            self._mjr_context = None
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001 - interpreter shutdown: GL may already be gone
+            pass
+
+
 def simulate(xml: str, n_objects: int, *, duration_s: float, fps: int, width: int, height: int,
              jump_ratio: float = 3.0, window_s: float = 0.01, cooldown_s: float = 0.03,
              min_impulse_ns: float = 1e-5, render: bool = True,
@@ -105,7 +182,10 @@ def simulate(xml: str, n_objects: int, *, duration_s: float, fps: int, width: in
     body_to_obj = {b: k for k, b in enumerate(body_ids)}
     geom_obj = np.array([body_to_obj.get(int(b), -1) for b in model.geom_bodyid])  # -1: world (floor)
     try:
-        renderer = mujoco.Renderer(model, height, width) if render else None
+        renderer = None
+        if render:
+            renderer = (OffscreenRenderer(mujoco, model, height, width) if _gl_context(width, height) is not None
+                        else mujoco.Renderer(model, height, width))
     except mujoco.FatalError as exc:
         raise MovError(f"MuJoCo cannot render offscreen ({exc}); set MUJOCO_GL=egl (or osmesa, after "
                        "`apt-get install libosmesa6`) before anything imports mujoco") from None
