@@ -8,7 +8,13 @@ the shape on the windows it was trained on too (under-fitting: capacity, optimis
 - ``iou``: the model's output at its threshold against the target (what ``mov3d eval`` reports),
 - ``library``: how alike the library's shapes are — each one's IoU with the nearest other one.
 
-    python -m benchmarks shape_recognition --data SEEN [--model M] [--max-items 1500]
+``--objects N``: per object instead of per window, on every window of the first N scenes of each split, as
+``mov3d reconstruct`` pools a track (it averages the windows' occupancies): ``mean_occupancy_iou`` (that
+average at the model's threshold), and the head's softmax averaged over the object's windows — ``top1`` and
+``retrieved_iou``, the IoU of that average's first choice with the target (what a hard retrieval of one
+library shape would score).
+
+    python -m benchmarks shape_recognition --data SEEN [--model M] [--max-items 1500] [--objects 40]
 """
 
 from __future__ import annotations
@@ -34,6 +40,8 @@ def run(argv: list[str]) -> dict:
     parser.add_argument("--model", default=None, help="a 3D-MOV checkpoint with a shape library (default: shipped)")
     parser.add_argument("--splits", default="train,test")
     parser.add_argument("--max-items", type=int, default=1500, help="windows per split, spread over it")
+    parser.add_argument("--objects", type=int, default=0, help="also per object: every window of the first this "
+                        "many scenes of each split, pooled per object (0: not)")
     args = parser.parse_args(argv)
     torch.set_grad_enabled(False)
     path = args.model or default_model()
@@ -70,4 +78,42 @@ def run(argv: list[str]) -> dict:
                 u = (guess | target).flatten(1).sum(1).float().clamp(min=1)
                 rows[key] += (i / u).tolist()
         out["splits"][split] = {"windows": len(data), **{k: float(np.mean(v)) if v else None for k, v in rows.items()}}
+        if args.objects:
+            out["splits"][split]["per_object"] = _per_object(model, library, threshold, build_dataset(
+                args.data, split, window=frames_per_window(run_config["preset"], run_config.get("window") or 0),
+                seed=0, spec=input_spec_of(ckpt), augment=False, max_samples=args.objects))
     return out
+
+
+def _per_object(model, library, threshold: float, data) -> dict:
+    """Windows pooled per (scene, object) of ``data`` (a SceneDataset, in order)."""
+    import torch
+    from torch.utils.data import DataLoader
+    from tqdm import tqdm
+
+    pooled: dict[tuple[str, int], list] = {}
+    i = 0
+    for batch in tqdm(DataLoader(data, 16, shuffle=False), desc="per object", unit="batch"):
+        res = model(batch["frames"], batch["audio"])
+        soft = torch.softmax(res["shape_logits"], 1)
+        occupancy = torch.sigmoid(res["occupancy_logits"])
+        for j in range(len(soft)):
+            name, k = data.items[i][0], data.items[i][1]
+            i += 1
+            entry = pooled.setdefault((name, k), [0, 0.0, 0.0, batch["voxels"][j] > 0.5])
+            entry[0] += 1
+            entry[1] = entry[1] + soft[j]
+            entry[2] = entry[2] + occupancy[j]
+
+    def iou(a, b):
+        return float((a & b).sum()) / max(float((a | b).sum()), 1.0)
+
+    rows = {k: [] for k in ("top1", "retrieved_iou", "mean_occupancy_iou")}
+    for n, soft, occupancy, target in pooled.values():
+        index = int(model.library_index(target[None].float())[0])
+        first = int(soft.argmax())
+        if index >= 0:
+            rows["top1"].append(first == index)
+        rows["retrieved_iou"].append(iou(library[first].view_as(target) > 0.5, target))
+        rows["mean_occupancy_iou"].append(iou(occupancy / n >= threshold, target))
+    return {"objects": len(pooled), "windows": i, **{k: float(np.mean(v)) if v else None for k, v in rows.items()}}
