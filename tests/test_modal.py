@@ -124,6 +124,36 @@ def test_cache_makes_the_second_request_free(tmp_path):
     assert len(shape_modes(occ, 0.25, max_modes=10, cache_dir=tmp_path).eigenvalues) == 10
 
 
+def test_a_cache_entry_is_read_once_per_process(tmp_path, monkeypatch):
+    """A warm entry is read from disk once; later requests share its (read-only) arrays; a rewritten entry
+    (another modification time or size) is read again; memory beyond LOADED_BYTES is given back."""
+    from mov3d.acoustics import modal
+
+    occ = np.zeros((10, 10, 10), bool)
+    occ[1:9, 2:8, 3:6] = True
+    shape_modes(occ, 0.25, max_modes=8, cache_dir=tmp_path)  # solved and written
+    reads = []
+    load = modal.ShapeModes.load
+    monkeypatch.setattr(modal.ShapeModes, "load", classmethod(lambda cls, path: reads.append(path) or load(path)))
+    a = shape_modes(occ, 0.25, max_modes=8, cache_dir=tmp_path)
+    b = shape_modes(occ, 0.25, max_modes=8, cache_dir=tmp_path)
+    assert len(reads) == 1 and a.stats == b.stats == {"cached": True} and a.stats is not b.stats
+    assert a.shapes is b.shapes and not a.shapes.flags.writeable
+    with pytest.raises(ValueError):
+        a.eigenvalues[0] = 1.0
+    entry = next((tmp_path / "modes").iterdir())
+    a.save(entry)  # rewritten: the same content, another modification time
+    import os
+
+    os.utime(entry, ns=(entry.stat().st_atime_ns, entry.stat().st_mtime_ns + 10**9))
+    c = shape_modes(occ, 0.25, max_modes=8, cache_dir=tmp_path)
+    assert len(reads) == 2 and np.array_equal(c.eigenvalues, a.eigenvalues)
+    monkeypatch.setattr(modal, "LOADED_BYTES", 1)  # room for one entry only
+    shape_modes(occ, 0.3, max_modes=8, cache_dir=tmp_path)
+    shape_modes(occ, 0.3, max_modes=8, cache_dir=tmp_path)  # another entry: read once, the old one evicted
+    assert len(reads) == 3 and len(modal._LOADED) == 1
+
+
 def test_disconnected_pieces_are_analysed_separately():
     occ = np.zeros((16, 16, 16), bool)
     occ[1:15, 2:4, 2:4] = True  # a long bar

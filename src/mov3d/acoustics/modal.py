@@ -21,7 +21,8 @@ from __future__ import annotations
 
 import hashlib
 import os
-from dataclasses import dataclass, field
+from collections import OrderedDict
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -101,6 +102,33 @@ class ShapeModes:
             raise MovError(f"{path} is not a modal cache entry ({exc})") from None
 
 
+_LOADED: OrderedDict[tuple[str, int, int], ShapeModes] = OrderedDict()
+LOADED_BYTES = 256 * 2**20
+"""At most this many bytes of modal cache entries are kept in memory per process (:func:`_load_entry`)."""
+
+
+def _load_entry(path: Path) -> ShapeModes:
+    """:meth:`ShapeModes.load` once per process for each cache entry (path, modification time, size): a
+    synth worker drawing from a bank meets the same few dozen solves scene after scene (reading and
+    inflating one costs ~30 ms). The arrays are shared between the returned objects, so they are
+    read-only; the least recently used entries go beyond :data:`LOADED_BYTES`."""
+    st = path.stat()
+    key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
+    hit = _LOADED.get(key)
+    if hit is None:
+        hit = ShapeModes.load(path)
+        for array in (hit.eigenvalues, hit.shapes, hit.nodes, hit.piece):
+            array.setflags(write=False)
+        _LOADED[key] = hit
+        total = sum(m.shapes.nbytes + m.nodes.nbytes for m in _LOADED.values())
+        while total > LOADED_BYTES and len(_LOADED) > 1:
+            _, old = _LOADED.popitem(last=False)
+            total -= old.shapes.nbytes + old.nodes.nbytes
+    else:
+        _LOADED.move_to_end(key)
+    return replace(hit, stats={"cached": True})
+
+
 def occupancy_key(occupancy: np.ndarray, poisson_ratio: float, max_modes: int, min_piece_voxels: int = 8) -> str:
     """Content hash of everything a modal solve's result depends on (the cache key)."""
     occ = np.ascontiguousarray(occupancy, dtype=bool)
@@ -158,7 +186,7 @@ def shape_modes(occupancy: np.ndarray, poisson_ratio: float, *, max_modes: int =
     cache_path = Path(cache_dir or default_cache_dir()) / "modes" / f"{key}.npz"
     if use_cache and cache_path.is_file():
         try:
-            return ShapeModes.load(cache_path)
+            return _load_entry(cache_path)
         except MovError:
             pass  # a damaged or foreign cache entry is a miss: recomputed and replaced atomically
 
