@@ -14,7 +14,11 @@ average at the model's threshold), and the head's softmax averaged over the obje
 ``retrieved_iou``, the IoU of that average's first choice with the target (what a hard retrieval of one
 library shape would score).
 
+``--without audio|frames``: the same with that input zeroed (what each modality carries, and whether the
+gap between the splits is in it).
+
     python -m benchmarks shape_recognition --data SEEN [--model M] [--max-items 1500] [--objects 40]
+        [--without audio|frames]
 """
 
 from __future__ import annotations
@@ -40,6 +44,8 @@ def run(argv: list[str]) -> dict:
     parser.add_argument("--model", default=None, help="a 3D-MOV checkpoint with a shape library (default: shipped)")
     parser.add_argument("--splits", default="train,test")
     parser.add_argument("--max-items", type=int, default=1500, help="windows per split, spread over it")
+    parser.add_argument("--without", choices=["audio", "frames"], default=None,
+                        help="zero this input of every window (default: both given)")
     parser.add_argument("--objects", type=int, default=0, help="also per object: every window of the first this "
                         "many scenes of each split, pooled per object (0: not)")
     args = parser.parse_args(argv)
@@ -55,7 +61,8 @@ def run(argv: list[str]) -> dict:
     inter = library @ library.T
     union = library.sum(1)[:, None] + library.sum(1)[None] - inter
     alike = (inter / union).fill_diagonal_(-1).max(1).values.numpy()
-    out = {"model": str(path), "data": args.data, "threshold": threshold, "n_shapes": len(library),
+    out = {"model": str(path), "data": args.data, "without": args.without, "threshold": threshold,
+           "n_shapes": len(library),
            "library": {"nearest_other_iou_mean": float(alike.mean()), "nearest_other_iou_min": float(alike.min()),
                        "nearest_other_iou_max": float(alike.max())}, "splits": {}}
     for split in args.splits.split(","):
@@ -64,7 +71,7 @@ def run(argv: list[str]) -> dict:
                              seed=0, max_items=args.max_items, spec=input_spec_of(ckpt), augment=False)
         rows = {k: [] for k in ("top1", "top5", "named_iou", "iou")}
         for batch in tqdm(DataLoader(data, 16, shuffle=False), desc=split, unit="batch"):
-            res = model(batch["frames"], batch["audio"])
+            res = model(*_inputs(batch, args.without))
             target = batch["voxels"] > 0.5
             index = model.library_index(batch["voxels"])
             order = res["shape_logits"].argsort(1, descending=True)
@@ -79,13 +86,19 @@ def run(argv: list[str]) -> dict:
                 rows[key] += (i / u).tolist()
         out["splits"][split] = {"windows": len(data), **{k: float(np.mean(v)) if v else None for k, v in rows.items()}}
         if args.objects:
-            out["splits"][split]["per_object"] = _per_object(model, library, threshold, build_dataset(
+            out["splits"][split]["per_object"] = _per_object(model, library, threshold, args.without, build_dataset(
                 args.data, split, window=frames_per_window(run_config["preset"], run_config.get("window") or 0),
                 seed=0, spec=input_spec_of(ckpt), augment=False, max_samples=args.objects))
     return out
 
 
-def _per_object(model, library, threshold: float, data) -> dict:
+def _inputs(batch, without: str | None):
+    """(frames, audio) of a batch, the one named ``without`` zeroed."""
+    frames, audio = batch["frames"], batch["audio"]
+    return (frames * 0 if without == "frames" else frames), (audio * 0 if without == "audio" else audio)
+
+
+def _per_object(model, library, threshold: float, without: str | None, data) -> dict:
     """Windows pooled per (scene, object) of ``data`` (a SceneDataset, in order)."""
     import torch
     from torch.utils.data import DataLoader
@@ -94,7 +107,7 @@ def _per_object(model, library, threshold: float, data) -> dict:
     pooled: dict[tuple[str, int], list] = {}
     i = 0
     for batch in tqdm(DataLoader(data, 16, shuffle=False), desc="per object", unit="batch"):
-        res = model(batch["frames"], batch["audio"])
+        res = model(*_inputs(batch, without))
         soft = torch.softmax(res["shape_logits"], 1)
         occupancy = torch.sigmoid(res["occupancy_logits"])
         for j in range(len(soft)):
