@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The data engine's standard sets (see README, "Data at scale"): two shape banks and two randomized scene
 # sets, one per protocol. Resumable: rerun the same command to continue where it stopped.
-# Usage: bash scripts/make_data.sh [WORKDIR] [WORKERS]   (default: data/engine, 2 workers)
+# Usage: [SEEN_MORE=N] bash scripts/make_data.sh [WORKDIR] [WORKERS]   (default: data/engine, 2 workers)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
@@ -12,6 +12,12 @@ mov3d=.venv/bin/mov3d
 $mov3d synth bank --n 40 --out "$work/bank40" --seed 1 --workers "$workers" --quiet
 $mov3d synth scenes --n 2000 --out "$work/seen" --bank "$work/bank40" --protocol seen-shape --seed 2 \
   --workers "$workers"
+# SEEN_MORE=N: N more scenes of the same 40 shapes (another seed), whose training split is added to the seen set's
+# with `mov3d train --extra-data` (scripts/train_scale.sh's *-more-* runs); the seen set's val/test stay the benchmark
+if [ "${SEEN_MORE:-0}" -gt 0 ]; then
+  $mov3d synth scenes --n "$SEEN_MORE" --out "$work/seen-more" --bank "$work/bank40" --protocol seen-shape --seed 4 \
+    --workers "$workers"
+fi
 # 400 procedural shapes of every category, each solved once (split by shape: ~320 train, 40 val, 40 test)
 $mov3d synth bank --n 400 --out "$work/bank" --seed 0 --workers "$workers" --quiet
 # unseen-shape: test scenes hold only shapes no training scene has

@@ -22,6 +22,9 @@ prepare() {  # SET (seen or unseen)
   local data="$engine/$1" out="$runs/baselines.json"
   [ "$1" = seen ] || out="$runs/baselines-$1.json"
   .venv/bin/python -m mov3d.datasets.preprocess "$data" --workers "${WORKERS:-2}" --mix --quiet
+  if [ "$1" = seen ] && [ -d "$engine/seen-more" ]; then  # SEEN_MORE=N bash scripts/make_data.sh
+    .venv/bin/python -m mov3d.datasets.preprocess "$engine/seen-more" --workers "${WORKERS:-2}" --mix --quiet
+  fi
   if [ ! -f "$out" ]; then  # written whole or not at all (two runs may start at once)
     .venv/bin/python -m mov3d.evaluate.baselines "$data" > "$out.$$"
     mv "$out.$$" "$out"
@@ -46,6 +49,8 @@ declare -A grid=(
   # the data curve of the shipped recipe: the first 400 / 800 of the 1,600 training scenes
   [seen-tiny-e2e-strong-mix-lib-400-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-samples 400"
   [seen-tiny-e2e-strong-mix-lib-800-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-samples 800"
+  # more scenes of the same shapes (SEEN_MORE=N bash scripts/make_data.sh): half of each epoch from each set
+  [seen-tiny-e2e-strong-mix-lib-more-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --extra-data $engine/seen-more"
   [seen-mid-e2e-strong-mix-lib-s0]="--preset mid --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5"
   # the unseen-shape protocol (scripts/make_data.sh's unseen set: test shapes in no training scene)
   [unseen-tiny-e2e-strong-mix-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5"
