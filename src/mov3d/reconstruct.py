@@ -388,4 +388,4 @@ def _crop_strip(path: Path, crops: np.ndarray, n: int = 8) -> None:
 
     picks = np.linspace(0, len(crops) - 1, min(n, len(crops))).round().astype(int)
     strip = np.concatenate([np.round(crops[i] * 255).astype(np.uint8) for i in picks], axis=1)
-    Image.fromarray(strip).save(path, format="PNG")
+    Image.fromarray(strip).save(path, format="PNG", compress_level=1)

@@ -142,5 +142,5 @@ def save_voxel_views(path: str | os.PathLike, occupancy: np.ndarray, *, size_px:
         if i:
             draw.line([(i * w, 0), (i * w, image.height)], fill=(220, 220, 220))
     with atomic_file(path) as tmp:
-        image.save(tmp, format="PNG")
+        image.save(tmp, format="PNG", compress_level=1)  # ~4× faster than level 6, files ~10% larger
     return Path(path)

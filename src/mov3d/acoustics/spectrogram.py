@@ -303,5 +303,5 @@ def save_spectrogram_png(path: str | os.PathLike, y: np.ndarray, *, sr: int = 44
         draw.text((left + pw / 2, 8), title, fill="black", anchor="mt")
     path = Path(path)
     with atomic_file(path) as tmp:
-        image.save(tmp, format="PNG")
+        image.save(tmp, format="PNG", compress_level=1)  # ~4× faster than level 6, files ~10% larger
     return path

@@ -52,5 +52,5 @@ def track_sheet(video: str | os.PathLike, tracks: TrackSet, out: str | os.PathLi
         sheet.paste(tile, ((i % columns) * w, (i // columns) * h))
     out = Path(out)
     with atomic_file(out) as tmp:
-        sheet.save(tmp, format="PNG")
+        sheet.save(tmp, format="PNG", compress_level=1)  # tracks.png: ~65 ms against ~280 at level 6
     return out
