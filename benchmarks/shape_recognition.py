@@ -35,6 +35,7 @@ def run(argv: list[str]) -> dict:
 
     from mov3d.datasets.build import build_dataset
     from mov3d.errors import ParameterError
+    from mov3d.metrics.voxel import voxel_iou
     from mov3d.models.checkpoint import input_spec_of, load_checkpoint
     from mov3d.models.presets import frames_per_window
     from mov3d.reconstruct import default_model
@@ -65,10 +66,10 @@ def run(argv: list[str]) -> dict:
            "n_shapes": len(library),
            "library": {"nearest_other_iou_mean": float(alike.mean()), "nearest_other_iou_min": float(alike.min()),
                        "nearest_other_iou_max": float(alike.max())}, "splits": {}}
+    made = dict(window=frames_per_window(run_config["preset"], run_config.get("window") or 0), seed=0,
+                spec=input_spec_of(ckpt), augment=False)  # the windows mov3d eval makes
     for split in args.splits.split(","):
-        data = build_dataset(args.data, split, window=frames_per_window(run_config["preset"], run_config.get("window")
-                                                                        or 0),
-                             seed=0, max_items=args.max_items, spec=input_spec_of(ckpt), augment=False)
+        data = build_dataset(args.data, split, max_items=args.max_items, **made)
         rows = {k: [] for k in ("top1", "top5", "named_iou", "iou")}
         for batch in tqdm(DataLoader(data, 16, shuffle=False), desc=split, unit="batch"):
             res = model(*_inputs(batch, args.without))
@@ -78,17 +79,12 @@ def run(argv: list[str]) -> dict:
             keep = index >= 0
             rows["top1"] += (order[:, 0] == index)[keep].tolist()
             rows["top5"] += (order[:, :5] == index[:, None]).any(1)[keep].tolist()
-            named = library[order[:, 0]].view_as(target) > 0.5
-            pred = torch.sigmoid(res["occupancy_logits"]) >= threshold
-            for guess, key in ((named, "named_iou"), (pred, "iou")):
-                i = (guess & target).flatten(1).sum(1).float()
-                u = (guess | target).flatten(1).sum(1).float().clamp(min=1)
-                rows[key] += (i / u).tolist()
+            rows["named_iou"] += voxel_iou(library[order[:, 0]].view_as(target), target)[:, 0].tolist()
+            rows["iou"] += voxel_iou(torch.sigmoid(res["occupancy_logits"]), target, threshold)[:, 0].tolist()
         out["splits"][split] = {"windows": len(data), **{k: float(np.mean(v)) if v else None for k, v in rows.items()}}
         if args.objects:
             out["splits"][split]["per_object"] = _per_object(model, library, threshold, args.without, build_dataset(
-                args.data, split, window=frames_per_window(run_config["preset"], run_config.get("window") or 0),
-                seed=0, spec=input_spec_of(ckpt), augment=False, max_samples=args.objects))
+                args.data, split, max_samples=args.objects, **made))
     return out
 
 
@@ -104,6 +100,8 @@ def _per_object(model, library, threshold: float, without: str | None, data) -> 
     from torch.utils.data import DataLoader
     from tqdm import tqdm
 
+    from mov3d.metrics.voxel import voxel_iou
+
     pooled: dict[tuple[str, int], list] = {}
     i = 0
     for batch in tqdm(DataLoader(data, 16, shuffle=False), desc="per object", unit="batch"):
@@ -118,15 +116,12 @@ def _per_object(model, library, threshold: float, without: str | None, data) -> 
             entry[1] = entry[1] + soft[j]
             entry[2] = entry[2] + occupancy[j]
 
-    def iou(a, b):
-        return float((a & b).sum()) / max(float((a | b).sum()), 1.0)
-
     rows = {k: [] for k in ("top1", "retrieved_iou", "mean_occupancy_iou")}
     for n, soft, occupancy, target in pooled.values():
         index = int(model.library_index(target[None].float())[0])
         first = int(soft.argmax())
         if index >= 0:
             rows["top1"].append(first == index)
-        rows["retrieved_iou"].append(iou(library[first].view_as(target) > 0.5, target))
-        rows["mean_occupancy_iou"].append(iou(occupancy / n >= threshold, target))
+        rows["retrieved_iou"].append(float(voxel_iou(library[first].view_as(target), target)[0, 0]))
+        rows["mean_occupancy_iou"].append(float(voxel_iou(occupancy / n, target, threshold)[0, 0]))
     return {"objects": len(pooled), "windows": i, **{k: float(np.mean(v)) if v else None for k, v in rows.items()}}
