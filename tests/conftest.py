@@ -1,8 +1,10 @@
 import os
 
-# librosa (the reference some tests hold our numpy code to) compiles with numba, and numba's code for the
-# host CPU segfaulted in librosa.util.localmax on one machine (AMD EPYC, numba 0.68.1, llvmlite 0.50): code
-# for a generic x86-64 runs everywhere. Set before anything imports numba; a user's own choice is kept.
+# librosa (the reference some tests hold our numpy code to) compiles with numba, and numba's code crashed test
+# workers (AMD EPYC, numba 0.68.1, llvmlite 0.50), for the host CPU and once more for a generic one. The tests
+# therefore read librosa's stored outputs (tests/librosa_refs.py) and import neither by default; when they are
+# asked to call librosa live (MOV3D_LIBROSA=live|record), code for a generic x86-64 is the safer choice. Set
+# before anything imports numba; a user's own choice is kept.
 os.environ.setdefault("NUMBA_CPU_NAME", "generic")
 
 import numpy as np

@@ -71,13 +71,14 @@ def test_frames_reference_is_the_legacy_patches():
 def test_audio_at_another_rate_is_resampled():
     """A 1 kHz tone recorded at 48 kHz lands in the same mel bands as at 44.1 kHz (librosa's mel
     frequencies say which band holds 1 kHz)."""
-    import librosa
+    from librosa_refs import librosa, reference
 
     spec = InputSpec()
     times = np.array([0.5])
     at_44 = frame_audio((_hit(sr=SR), SR), times, spec)[0]
     at_48 = frame_audio((_hit(sr=48000), 48000), times, spec)[0]
-    edges = librosa.mel_frequencies(n_mels=spec.n_mels + 2, fmin=0.0, fmax=SR / 2)
+    edges = reference(f"mel_frequencies_{spec.n_mels + 2}", lambda: librosa().mel_frequencies(
+        n_mels=spec.n_mels + 2, fmin=0.0, fmax=SR / 2))
     band = int(np.searchsorted(edges, 1000.0)) - 1
     assert abs(int(at_44.mean(1).argmax()) - band) <= 1 and at_48.mean(1).argmax() == at_44.mean(1).argmax()
     assert np.abs(at_44 - at_48).max() < 0.05  # a resampled signal, not the same samples

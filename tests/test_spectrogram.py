@@ -1,7 +1,7 @@
-import librosa
 import numpy as np
 import pytest
 
+from librosa_refs import librosa, reference
 from mov3d.acoustics.spectrogram import (
     _mel_power_at,
     clip_patch,
@@ -18,8 +18,9 @@ def test_matches_librosa_melspectrogram(rng):
     """Our windows at chosen centres against librosa's own centred STFT (zero padding)."""
     y = rng.standard_normal(SR // 2)
     n_fft, hop = 2048, 512
-    ref = librosa.feature.melspectrogram(y=y, sr=SR, n_fft=n_fft, hop_length=hop, n_mels=64, window="hann",
-                                         center=True, pad_mode="constant", power=2.0)
+    ref = reference("melspectrogram_constant_pad", lambda: librosa().feature.melspectrogram(
+        y=y, sr=SR, n_fft=n_fft, hop_length=hop, n_mels=64, window="hann", center=True, pad_mode="constant",
+        power=2.0))
     ours = _mel_power_at(y, hop * np.arange(ref.shape[1]), sr=SR, win_length=n_fft, n_fft=n_fft, n_mels=64,
                          fmin=0.0, fmax=None)
     assert np.allclose(ours, ref, rtol=1e-6, atol=1e-10 * ref.max())
@@ -31,7 +32,8 @@ def test_clip_patch_of_a_tone():
     patch = clip_patch(y, sr=SR)
     assert patch.shape == (64, 25) and patch.dtype == np.float32
     assert 0.0 <= patch.min() and patch.max() == pytest.approx(1.0)
-    centres = librosa.mel_frequencies(n_mels=66, fmin=0.0, fmax=SR / 2)[1:-1]
+    centres = reference("mel_frequencies_66", lambda: librosa().mel_frequencies(
+        n_mels=66, fmin=0.0, fmax=SR / 2))[1:-1]
     assert abs(centres[np.argmax(patch.mean(axis=1))] - 1000.0) < 150.0
 
 
@@ -97,14 +99,15 @@ def test_png_puts_a_tone_at_its_frequency_and_a_marker_at_its_time(tmp_path):
 def test_mel_filters_are_librosas(sr, n_fft, n_mels, fmin, fmax):
     """Made in numpy (no librosa import, no numba compile at a process's first patch), the filters are
     librosa's own numbers (the reference), bit for bit."""
-    import librosa
-
     from mov3d.acoustics.spectrogram import hz_to_mel, mel_filters, mel_to_hz
 
     ours = mel_filters(sr, n_fft, n_mels, fmin, fmax)
-    assert np.array_equal(ours, librosa.filters.mel(sr=sr, n_fft=n_fft, n_mels=n_mels, fmin=fmin, fmax=fmax))
+    ref = reference(f"mel_filters_{sr}_{n_fft}_{n_mels}_{fmin:g}_{fmax or 0:g}", lambda: librosa().filters.mel(
+        sr=sr, n_fft=n_fft, n_mels=n_mels, fmin=fmin, fmax=fmax))
+    assert ours.dtype == ref.dtype and np.array_equal(ours, ref)
     f = np.array([0.0, 440.0, 999.0, 1000.0, 4000.0, 16000.0])
-    assert np.allclose(hz_to_mel(f), librosa.hz_to_mel(f), rtol=1e-12, atol=0)
+    assert np.allclose(hz_to_mel(f), reference("hz_to_mel", lambda: librosa().hz_to_mel(f)), rtol=1e-12,
+                       atol=0)
     assert np.allclose(mel_to_hz(hz_to_mel(f)), f, rtol=1e-12, atol=1e-9)
 
 
@@ -130,9 +133,12 @@ def test_mel_spectrogram_and_db_are_librosas(rng):
     from mov3d.acoustics.spectrogram import mel_spectrogram, power_to_db
 
     y = rng.standard_normal(SR // 3) * np.linspace(0, 1, SR // 3)
-    ref = librosa.feature.melspectrogram(y=y, sr=SR, n_fft=2048, hop_length=512, n_mels=128)
+    ref = reference("melspectrogram_reflect_pad", lambda: librosa().feature.melspectrogram(
+        y=y, sr=SR, n_fft=2048, hop_length=512, n_mels=128))
     ours = mel_spectrogram(y, sr=SR, hop_length=512, n_mels=128, chunk=7)  # chunks join seamlessly
     assert ours.shape == ref.shape and np.allclose(ours, ref, rtol=1e-6, atol=1e-10 * ref.max())
-    assert np.allclose(power_to_db(ours, ref=ours.max()), librosa.power_to_db(ref, ref=np.max, top_db=80),
-                       atol=1e-6)
-    assert np.allclose(power_to_db(ours, top_db=None), librosa.power_to_db(ref, top_db=None), atol=1e-6)
+    # dB of librosa's own spectrogram, so these compare the conversion alone
+    db_max = reference("power_to_db_max_80", lambda: librosa().power_to_db(ref, ref=np.max, top_db=80))
+    db_none = reference("power_to_db_none", lambda: librosa().power_to_db(ref, top_db=None))
+    assert np.allclose(power_to_db(ours, ref=ours.max()), db_max, atol=1e-6)
+    assert np.allclose(power_to_db(ours, top_db=None), db_none, atol=1e-6)

@@ -193,24 +193,25 @@ def _impacts_in_noise(rng, n_impacts: int, seconds: float = 3.0) -> np.ndarray:
 @pytest.mark.parametrize("seed", range(6))
 def test_onset_strength_and_peaks_are_librosas(seed):
     """The numpy onset envelope and peak picker against librosa's own (the reference they replace)."""
-    import librosa
-
+    from librosa_refs import librosa, reference
     from mov3d.tracking.onsets import detect_onsets, onset_strength, peak_pick
 
     rng = np.random.default_rng(seed)
     y = _impacts_in_noise(rng, int(rng.integers(1, 12)))
-    ref = librosa.onset.onset_strength(y=y, sr=44100, hop_length=256)
+    ref = reference(f"onset_strength_{seed}", lambda: librosa().onset.onset_strength(y=y, sr=44100, hop_length=256))
     ours = onset_strength(y, 44100, hop_length=256)
     assert ours.shape == ref.shape
     # librosa works in float32 here, ours in float64: dB differences of float32 rounding
     assert np.allclose(ours, ref, rtol=1e-4, atol=1e-4 * ref.max())
     env = rng.random(300)  # the picker alone, on one envelope, with librosa's onset_detect windows
     kw = dict(pre_max=5, post_max=1, pre_avg=17, post_avg=18, delta=0.07, wait=int(rng.integers(0, 9)))
-    assert np.array_equal(peak_pick(env, **kw), librosa.util.peak_pick(env, **kw))
+    picked = reference(f"peak_pick_{seed}", lambda: librosa().util.peak_pick(env, **kw))
+    assert np.array_equal(peak_pick(env, **kw), picked)
     # the whole detector: librosa's onset_detect on librosa's envelope finds the same onsets (float32
     # rounding could move a peak that ties within 1e-4; none of these signals has one)
-    frames = librosa.onset.onset_detect(onset_envelope=ref, sr=44100, hop_length=256, wait=8, delta=0.1)
-    assert np.allclose(detect_onsets(y, 44100), frames * 256 / 44100)
+    frames = reference(f"onset_detect_{seed}", lambda: librosa().onset.onset_detect(
+        onset_envelope=ref, sr=44100, hop_length=256, wait=8, delta=0.1))
+    assert len(frames) and np.allclose(detect_onsets(y, 44100), frames * 256 / 44100)
 
 
 def test_peak_pick_bad_input():
