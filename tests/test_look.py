@@ -91,6 +91,17 @@ def test_sensor_effects(rng):
     a = apply_sensor(frames, noisy, np.random.default_rng(1))
     assert np.array_equal(a, apply_sensor(frames, noisy, np.random.default_rng(1)))  # seeded
     assert abs((a.astype(float) - frames).std() - 0.02 * 255) < 1.0  # sigma as asked, in 8-bit levels
+    # frame by frame equals the whole clip at once: the same noise draws in the same order, the same pixels
+    import cv2
+
+    every = replace(neutral, blur_px=0.7, exposure=0.9, noise=0.03)
+    clip = frames.astype(np.float32)
+    for f in range(len(clip)):
+        clip[f] = cv2.GaussianBlur(clip[f], (0, 0), sigmaX=0.7, sigmaY=0.7, borderType=cv2.BORDER_REFLECT)
+    clip *= 0.9
+    clip += np.random.default_rng(4).standard_normal(clip.shape, dtype=np.float32) * np.float32(0.03 * 255.0)
+    whole = np.rint(np.clip(clip, 0, 255)).astype(np.uint8)
+    assert np.array_equal(apply_sensor(frames, every, np.random.default_rng(4)), whole)
 
 
 def test_floor_images_and_held_out_pictures(tmp_path, monkeypatch):

@@ -324,13 +324,14 @@ def test_pair_impulses_are_mj_contact_forces_summed(scene):
     """At every step of a 3-object scene, per pair of bodies: the impulse, force-weighted point and
     normal from the constraint forces at once equal those summed contact by contact from MuJoCo's own
     ``mj_contactForce`` (the reference)."""
-    from mov3d.scenes.simulate import import_mujoco, pair_impulses
+    from mov3d.scenes.simulate import import_mujoco, pair_codes, pair_impulses, pair_totals
 
     mujoco = import_mujoco()
     model = mujoco.MjModel.from_xml_string(scene[1].xml)
     data = mujoco.MjData(model)
     body_obj = {mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"obj{k}"): k for k in range(3)}
     geom_obj = np.array([body_obj.get(int(b), -1) for b in model.geom_bodyid])
+    codes = pair_codes(geom_obj)
     force, dt, touching = np.zeros(6), model.opt.timestep, 0
     for _ in range(400):
         mujoco.mj_step(model, data)
@@ -348,12 +349,43 @@ def test_pair_impulses_are_mj_contact_forces_summed(scene):
             acc[2] += force[0] * sign * np.asarray(con.frame[:3])
         got = pair_impulses(model, data, geom_obj)
         assert set(got) == set(ref)
+        totals = pair_totals(model, data, codes)  # the impulses alone, as the step loop asks for them
+        assert set(totals) == set(ref) and all(np.isclose(totals[k], ref[k][0], rtol=1e-12) for k in ref)
         for key, (imp, pw, nw) in ref.items():
             assert np.isclose(got[key][0], imp, rtol=1e-12)
             assert np.allclose(got[key][1], pw, rtol=1e-12, atol=1e-15)
             assert np.allclose(got[key][2], nw, rtol=1e-12, atol=1e-15)
         touching += len(ref)
     assert touching > 100  # the objects did land and touch
+
+
+@pytest.mark.parametrize("cone", ["pyramidal", "elliptic"])
+def test_normal_forces_are_mj_contact_forces_with_mixed_cones(cone):
+    """Contacts of four condims at once (1: frictionless, 3, 4, 6) and of one alone: each contact's normal
+    force from ``efc_force`` equals MuJoCo's ``mj_contactForce`` (the reference), with either friction cone."""
+    from mov3d.scenes.simulate import import_mujoco, normal_forces
+
+    mujoco = import_mujoco()
+    xml = f"""<mujoco><option timestep="0.002" cone="{cone}"/><worldbody>
+      <geom type="plane" size="1 1 0.1" condim="1"/>
+      <body pos="-0.3 0 0.1"><freejoint/><geom type="box" size="0.05 0.05 0.05" condim="1"/></body>
+      <body pos="0 0 0.1"><freejoint/><geom type="box" size="0.05 0.05 0.05" condim="3"/></body>
+      <body pos="0.3 0 0.1"><freejoint/><geom type="sphere" size="0.05" condim="4"/></body>
+      <body pos="0 0.3 0.1" euler="0.3 0.2 0"><freejoint/><geom type="box" size="0.05 0.04 0.03" condim="6"/></body>
+    </worldbody></mujoco>"""
+    model = mujoco.MjModel.from_xml_string(xml)
+    data = mujoco.MjData(model)
+    force, dims = np.zeros(6), set()
+    for _ in range(150):
+        mujoco.mj_step(model, data)
+        got = normal_forces(data, pyramidal=cone == "pyramidal")
+        ref = []
+        for c in range(data.ncon):
+            mujoco.mj_contactForce(model, data, c, force)
+            ref.append(force[0])
+            dims.add(int(data.contact[c].dim))
+        assert np.allclose(got, ref, rtol=1e-10, atol=1e-12)
+    assert dims == {1, 3, 4, 6}  # every cone appeared at once (the mixed path; one cone: the test above)
 
 
 def test_raw_segmentation_reads_what_the_renderer_gives(scene):

@@ -230,18 +230,26 @@ def apply_sensor(frames: np.ndarray, look: SceneLook, rng: np.random.Generator) 
         return frames
     import cv2
 
-    out = frames.astype(np.float32)  # in 0-255 units throughout
-    if look.blur_px > 0:  # per frame, in the image plane only (scipy.ndimage's "reflect" border)
-        for f in range(len(out)):
-            out[f] = cv2.GaussianBlur(out[f], (0, 0), sigmaX=look.blur_px, sigmaY=look.blur_px,
-                                      borderType=cv2.BORDER_REFLECT)
-    out *= look.exposure
-    if look.noise > 0:
-        noise = rng.standard_normal(out.shape, dtype=np.float32)
-        noise *= look.noise * 255.0
-        out += noise
-    np.clip(out, 0.0, 255.0, out=out)
-    return np.rint(out, out=out).astype(np.uint8)
+    # frame by frame through one float32 buffer (in 0-255 units) that stays in cache: the same pixels as
+    # the whole clip at once, and the noise the same draws in the same order (tested)
+    out = np.empty_like(frames)
+    buf = np.empty(frames.shape[1:], np.float32)
+    blurred = np.empty_like(buf)
+    noise = np.empty_like(buf)
+    for f in range(len(frames)):
+        np.copyto(buf, frames[f])
+        if look.blur_px > 0:  # in the image plane only (scipy.ndimage's "reflect" border)
+            cv2.GaussianBlur(buf, (0, 0), dst=blurred, sigmaX=look.blur_px, sigmaY=look.blur_px,
+                             borderType=cv2.BORDER_REFLECT)
+            buf, blurred = blurred, buf
+        buf *= look.exposure
+        if look.noise > 0:
+            rng.standard_normal(out=noise, dtype=np.float32)
+            noise *= look.noise * 255.0
+            buf += noise
+        np.clip(buf, 0.0, 255.0, out=buf)
+        out[f] = np.rint(buf, out=buf)
+    return out
 
 
 def floor_image_file(name: str) -> str:

@@ -11,6 +11,7 @@ steady impulse and no events.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -181,6 +182,7 @@ def simulate(xml: str, n_objects: int, *, duration_s: float, fps: int, width: in
     body_ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"obj{k}") for k in range(n_objects)]
     body_to_obj = {b: k for k, b in enumerate(body_ids)}
     geom_obj = np.array([body_to_obj.get(int(b), -1) for b in model.geom_bodyid])  # -1: world (floor)
+    codes = pair_codes(geom_obj)
     try:
         renderer = None
         if render:
@@ -209,14 +211,17 @@ def simulate(xml: str, n_objects: int, *, duration_s: float, fps: int, width: in
         if step:
             mujoco.mj_step(model, data)
         t = data.time
-        now = pair_impulses(model, data, geom_obj, pyramidal)
-        for key, (imp, pw, nw) in now.items():
+        now = pair_totals(model, data, codes, pyramidal)
+        sums = None  # the force-weighted points and normals, summed only on a step where an impact starts
+        for key, imp in now.items():
             before = prev.get(key, 0.0)
             event = open_events.get(key)
             if event is not None:  # inside an impact's window: gather its impulse
                 event["impulse"] += max(imp - event["base"], 0.0)
             elif (t >= quiet_until.get(key, -1.0) and imp > min_impulse_ns
                   and (before == 0.0 or imp > jump_ratio * before)):
+                sums = pair_impulses(model, data, geom_obj, pyramidal) if sums is None else sums
+                _, pw, nw = sums[key]
                 f_total = imp / dt
                 open_events[key] = {"step": step, "time": t, "base": before, "impulse": imp - before,
                                     "point": pw / f_total, "normal": nw / max(np.linalg.norm(nw), 1e-12),
@@ -226,7 +231,7 @@ def simulate(xml: str, n_objects: int, *, duration_s: float, fps: int, width: in
                 quiet_until[key] = t + cooldown_s
         for key in [k for k, ev in open_events.items() if step - ev["step"] >= window_steps - 1]:
             _emit(impacts, open_events.pop(key))
-        prev = {k: v[0] for k, v in now.items()}
+        prev = now
         timings["simulate_s"] += time.perf_counter() - clock
         while next_frame < n_frames and frame_steps[next_frame] == step:
             clock = time.perf_counter()
@@ -254,28 +259,63 @@ def simulate(xml: str, n_objects: int, *, duration_s: float, fps: int, width: in
     return Simulation(frames, np.arange(n_frames) / fps, seg, solo, poses, impacts, camera, timings)
 
 
-def normal_forces(data, pyramidal: bool = True) -> np.ndarray:
+def normal_forces(data, pyramidal: bool = True, contact=None) -> np.ndarray:
     """The normal force (N) of each of ``data``'s ``ncon`` contacts, as ``mj_contactForce``'s first
     component but for all at once: with a pyramidal friction cone the sum of the contact's pyramid-edge
     forces in ``efc_force`` (2 (dim - 1) of them; one for a frictionless contact), with an elliptic cone
-    the first of its rows; 0 for a contact with no constraint rows (excluded)."""
+    the first of its rows; 0 for a contact with no constraint rows (excluded). ``contact``: ``data.contact``
+    where the caller has it already."""
     n = data.ncon
     if n == 0:
         return np.zeros(0)
-    con = data.contact
+    con = data.contact if contact is None else contact
     adr = np.asarray(con.efc_address, np.int64)[:n]
     dim = np.asarray(con.dim, np.int64)[:n]
     force = np.asarray(data.efc_force)
-    out = np.zeros(n)
-    live = adr >= 0
     if not pyramidal:
+        out = np.zeros(n)
+        live = adr >= 0
         out[live] = force[adr[live]]
         return out
+    d = int(dim[0])
+    if adr.min() >= 0 and (dim == d).all():  # the usual step: every contact has rows, all of one cone
+        edges = 1 if d == 1 else 2 * (d - 1)
+        return force[adr] if edges == 1 else force[adr[:, None] + np.arange(edges)].sum(axis=1)
+    out = np.zeros(n)
+    live = adr >= 0
     count = np.where(dim == 1, 1, 2 * (dim - 1))[live]
     first = np.cumsum(count) - count
     rows = np.repeat(adr[live], count) + (np.arange(count.sum()) - np.repeat(first, count))
     out[live] = np.add.reduceat(force[rows], first) if len(rows) else 0.0
     return out
+
+
+def pair_codes(geom_obj: np.ndarray) -> np.ndarray:
+    """(ngeom, ngeom) table of the code of the pair of bodies two geoms belong to, for
+    :func:`pair_totals`: ``(lo + 1) * m + (hi + 1)`` with ``lo < hi`` their object indices (-1 the world)
+    and ``m = max(geom_obj) + 2``; ``m * m`` where both are of one body (a contact that is left out)."""
+    geom_obj = np.asarray(geom_obj, np.int64)
+    m = int(geom_obj.max()) + 2
+    code = (np.minimum.outer(geom_obj, geom_obj) + 1) * m + np.maximum.outer(geom_obj, geom_obj) + 1
+    code[geom_obj[:, None] == geom_obj[None, :]] = m * m
+    return code.astype(np.intp)
+
+
+def pair_totals(model, data, codes: np.ndarray, pyramidal: bool = True) -> dict[tuple[int, int], float]:
+    """This step's normal impulse (N·s) between each touching pair of bodies ``(a, b)``, a < b: the first
+    entry of :func:`pair_impulses`' values alone, in a few array operations (``codes``: :func:`pair_codes`
+    of the model's geoms) — the per-step test of impact tracking, ~4× cheaper than the full sums."""
+    n = data.ncon
+    if n == 0:
+        return {}
+    con = data.contact
+    geoms = np.asarray(con.geom)[:n]
+    dump = int(codes[0, 0])  # a geom and itself: one body, m * m
+    m = math.isqrt(dump)
+    fn = np.maximum(normal_forces(data, pyramidal, con), 0.0)  # a contact pushing nothing adds nothing
+    impulse = np.bincount(codes[geoms[:, 0], geoms[:, 1]], weights=fn, minlength=dump + 1)
+    dt = model.opt.timestep
+    return {(c // m - 1, c % m - 1): float(impulse[c]) * dt for c in np.flatnonzero(impulse[:-1]).tolist()}
 
 
 def pair_impulses(model, data, geom_obj: np.ndarray, pyramidal: bool = True) -> dict[tuple[int, int], list]:
@@ -289,7 +329,7 @@ def pair_impulses(model, data, geom_obj: np.ndarray, pyramidal: bool = True) -> 
     con = data.contact
     geoms = np.asarray(con.geom, np.int64)[:n]
     a, b = geom_obj[geoms[:, 0]], geom_obj[geoms[:, 1]]
-    fn = np.maximum(normal_forces(data, pyramidal), 0.0)
+    fn = np.maximum(normal_forces(data, pyramidal, con), 0.0)
     keep = (a != b) & (fn > 0)
     if not keep.any():
         return {}
@@ -461,14 +501,16 @@ class _FrameRenderer:
         finally:
             for k, v in zip(keys, before, strict=True):
                 flags[k] = v
-        rgb = self._rgb.astype(np.int32)
-        segid = rgb[..., 0] | (rgb[..., 1] << 8) | (rgb[..., 2] << 16)  # 0: nothing; a geom's segid + 1
-        lut = np.full(scene.ngeom + 2, -1, np.int16)
+        lut = np.full(max(scene.ngeom + 2, 256), -1, np.int16)
         for i in range(scene.ngeom):
             g = scene.geoms[i]
             if g.segid >= 0 and g.objtype == geom_type and 0 <= g.objid < len(self.geom_obj):
                 lut[g.segid + 1] = self.geom_obj[g.objid] if self.geom_obj[g.objid] >= 0 else -2
-        return lut[np.minimum(segid, scene.ngeom + 1)][::-1]  # EGL and OSMesa images are upside down
+        if scene.ngeom + 1 < 256:  # every id (segid + 1, 0: nothing) lies in the red byte; green and blue are 0
+            return lut[self._rgb[..., 0]][::-1]  # EGL and OSMesa images are upside down
+        rgb = self._rgb.astype(np.int32)
+        segid = rgb[..., 0] | (rgb[..., 1] << 8) | (rgb[..., 2] << 16)
+        return lut[np.minimum(segid, scene.ngeom + 1)][::-1]
 
     def __call__(self, data, cam_id: int, frames, seg, solo, f: int) -> None:
         renderer = self.renderer
