@@ -80,6 +80,8 @@ def run(argv: list[str]) -> dict:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--bank", default=None, help="a shape bank (mov3d synth bank): time scenes drawn from it "
                         "(warm: no modal solve, no shape making) against the bare loop")
+    parser.add_argument("--warmup", type=int, default=1, help="with --bank: scenes drawn first and not counted "
+                        "(a worker's first scene pays its imports and first reads once; default 1)")
     parser.add_argument("--decimation", action="store_true", help="with --bank: each scene drawn with every "
                         "triangle and with at most 2,000 (SceneConfig.render_faces), same physics: the render time "
                         "of each and how far their object masks and frames differ")
@@ -164,6 +166,11 @@ def _from_bank(args, scene_sample) -> dict:
                                       protocol="seen-shape")
     rows = []
     with tempfile.TemporaryDirectory() as out:
+        warm = time.perf_counter()  # a worker's first scene pays its imports and first reads once: not counted
+        for i in range(args.warmup):
+            scene_sample.write_scene(os.path.join(out, f"warmup{i}"),
+                                     scene_sample.generate_scene(config, scene_sample.sample_seed(args.seed + 1, i)))
+        warmup_s = time.perf_counter() - warm
         for i in range(args.scenes):
             start = time.perf_counter()
             result = scene_sample.generate_scene(config, scene_sample.sample_seed(args.seed, i))
@@ -176,7 +183,11 @@ def _from_bank(args, scene_sample) -> dict:
                        renderer_setup=_renderer_setup(result.xml, config.width, config.height))
             rows.append(row)
     mean = float(np.mean([r["total_s"] for r in rows]))
-    return {"benchmark": "scenes from a warm bank", "bank": str(bank.root), "scenes": rows,
+    ratios = [r["overhead_ratio"] for r in rows]
+    return {"benchmark": "scenes from a warm bank", "bank": str(bank.root), "warmup_scenes": args.warmup,
+            "warmup_s": round(warmup_s, 2), "scenes": rows, "overhead_ratio_by_scene": ratios,
+            "overhead_ratio_of_totals": round(sum(r["total_s"] for r in rows)
+                                              / sum(r["bare_mujoco_step_render_s"] for r in rows), 2),
             "mean_s": round(mean, 2), "mean_overhead_ratio": round(float(np.mean([r["overhead_ratio"] for r in rows])),
                                                                     2),
             "modal_solves": int(sum(r["modal_solves"] for r in rows)),

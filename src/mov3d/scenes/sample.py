@@ -311,7 +311,9 @@ def generate_scene(config: SceneConfig, seed: int) -> SceneResult:
     timings["simulate_s"] = sim.timings["simulate_s"]
     timings["render_s"] = sim.timings["render_s"]
     timings["mask_renders"] = sim.timings.get("alone_renders", 0)  # renders for amodal masks beside 2 a frame
+    clock = time.perf_counter()
     sim.frames = apply_sensor(sim.frames, look, look_rng)
+    timings["sensor_s"] = time.perf_counter() - clock
 
     # Sound: each object's modes excited by its impacts; the floor by its own.
     clock = time.perf_counter()
