@@ -417,6 +417,36 @@ def test_raw_segmentation_reads_what_the_renderer_gives(scene):
     assert -1 in seen and len(seen & {0, 1, 2}) >= 2  # background and objects appeared
 
 
+def test_raw_segmentation_with_more_ids_than_a_byte():
+    """A pass of more than 255 geoms (ids past the red byte: the three-byte decoding) reads what
+    mujoco.Renderer.render() gives, as the one-byte path does for smaller passes (the test above)."""
+    from mov3d.scenes.simulate import _FrameRenderer, import_mujoco
+
+    mujoco = import_mujoco()
+    boxes = {k: "".join(f'<geom type="box" size="0.012 0.012 0.012" pos="{-0.3 + 0.04 * (i % 16):.3f} 0 '
+                        f'{0.02 + 0.04 * (i // 16) + 0.5 * k:.3f}" group="{1 + k}"/>' for i in range(150))
+             for k in range(2)}
+    xml = f"""<mujoco><visual><quality offsamples="0"/></visual><worldbody>
+      <camera name="cam" pos="0 -1.6 0.5" xyaxes="1 0 0 0 0 1"/>
+      <body name="obj0">{boxes[0]}</body><body name="obj1">{boxes[1]}</body>
+    </worldbody></mujoco>"""
+    model = mujoco.MjModel.from_xml_string(xml)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    obj = {mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"obj{k}"): k for k in range(2)}
+    geom_obj = np.array([obj.get(int(b), -1) for b in model.geom_bodyid])
+    renderer = mujoco.Renderer(model, 96, 96)
+    try:
+        draw = _FrameRenderer(mujoco, model, renderer, geom_obj, 2)
+        raw = draw.segment(data, 0, draw.segment_option, raw=True)
+        ref = draw.segment(data, 0, draw.segment_option, raw=False)
+        assert renderer.scene.ngeom == 300
+    finally:
+        renderer.close()
+    assert np.array_equal(raw, ref), (raw != ref).sum()
+    assert {-1, 0, 1} <= set(np.unique(raw).tolist())  # both objects and the background in view
+
+
 def test_offscreen_renderer_draws_what_mujoco_renderer_draws(scene):
     """Scenes render on one kept GL context (simulate.OffscreenRenderer): the picture and the segmentation
     equal mujoco.Renderer's (its own new context) pixel for pixel, for two models rendered one after the
