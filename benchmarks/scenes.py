@@ -188,7 +188,6 @@ def _from_bank(args, scene_sample) -> dict:
             "warmup_s": round(warmup_s, 2), "scenes": rows, "overhead_ratio_by_scene": ratios,
             "overhead_ratio_of_totals": round(sum(r["total_s"] for r in rows)
                                               / sum(r["bare_mujoco_step_render_s"] for r in rows), 2),
-            "mean_s": round(mean, 2), "mean_overhead_ratio": round(float(np.mean([r["overhead_ratio"] for r in rows])),
-                                                                    2),
+            "mean_s": round(mean, 2), "mean_overhead_ratio": round(float(np.mean(ratios)), 2),
             "modal_solves": int(sum(r["modal_solves"] for r in rows)),
             "scenes_per_hour_one_process": round(3600 / mean), "scenes_per_hour_two_processes": round(7200 / mean)}
