@@ -10,6 +10,7 @@ from mov3d.shapes.voxelize import (
     mesh_inside_lattice,
     normalize_mesh,
     occupancy_to_mesh,
+    sdf_inside_extent,
     sdf_inside_lattice,
     sdf_to_mesh,
     tight_bounds,
@@ -59,6 +60,36 @@ def test_adaptive_lattice_matches_brute_force(rng):
     centres = lo + (np.indices(shape).reshape(3, -1).T + 0.5) * spacing
     expected = (prog(centres) < 0).reshape(shape)
     assert np.array_equal(got, expected)
+
+
+@pytest.mark.parametrize("which", ["mixed", "thin legs", "off the lattice", "empty"])
+def test_inside_extent_is_the_brute_force_lattices(which):
+    """The extremes found without the whole lattice equal the brute-force lattice's (every cell centre
+    evaluated): thin parts far apart (only they set the extremes), a lattice whose last blocks reach past it,
+    a solid partly outside the lattice, and nothing inside (None)."""
+    if which == "mixed":
+        prog = (Box((0.3, 0.2, 0.1)).rotate("z", 0.4) | Torus(0.25, 0.05).translate((0, 0, 0.2))) - Sphere(0.12)
+        lo, hi, shape = np.array([-0.5, -0.45, -0.4]), np.array([0.5, 0.4, 0.45]), (40, 37, 35)
+    elif which == "thin legs":  # four legs of a table, a few cells thick, and a thin top
+        legs = [Box((0.01, 0.012, 0.2)).translate((x, y, -0.1)) for x in (-0.4, 0.37) for y in (-0.3, 0.33)]
+        prog = Box((0.42, 0.35, 0.008)).translate((0, 0, 0.1))
+        for leg in legs:
+            prog = prog | leg
+        lo, hi, shape = np.full(3, -0.5), np.full(3, 0.5), (96, 96, 96)
+    elif which == "off the lattice":
+        prog = Sphere(0.3).translate((0.35, 0.0, -0.2))
+        lo, hi, shape = np.full(3, -0.5), np.array([0.5, 0.5, 0.2]), (33, 50, 21)
+    else:
+        prog = Sphere(0.1).translate((2.0, 0, 0))
+        lo, hi, shape = np.full(3, -0.5), np.full(3, 0.5), (24, 24, 24)
+    spacing = (hi - lo) / np.array(shape)
+    centres = lo + (np.indices(shape).reshape(3, -1).T + 0.5) * spacing
+    inside = np.argwhere((prog(centres) < 0).reshape(shape))
+    got = sdf_inside_extent(prog, lo, hi, shape)
+    if which == "empty":
+        assert len(inside) == 0 and got is None
+        return
+    assert np.array_equal(got[0], inside.min(axis=0)) and np.array_equal(got[1], inside.max(axis=0))
 
 
 def test_tight_bounds_of_a_rotated_cylinder():
