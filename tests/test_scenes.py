@@ -375,7 +375,7 @@ def test_normal_forces_are_mj_contact_forces_with_mixed_cones(cone):
     </worldbody></mujoco>"""
     model = mujoco.MjModel.from_xml_string(xml)
     data = mujoco.MjData(model)
-    force, dims = np.zeros(6), set()
+    force, dims, mixed = np.zeros(6), set(), 0
     for _ in range(150):
         mujoco.mj_step(model, data)
         got = normal_forces(data, pyramidal=cone == "pyramidal")
@@ -383,9 +383,11 @@ def test_normal_forces_are_mj_contact_forces_with_mixed_cones(cone):
         for c in range(data.ncon):
             mujoco.mj_contactForce(model, data, c, force)
             ref.append(force[0])
-            dims.add(int(data.contact[c].dim))
+        step_dims = {int(data.contact[c].dim) for c in range(data.ncon)}
+        dims |= step_dims
+        mixed += len(step_dims) > 1
         assert np.allclose(got, ref, rtol=1e-10, atol=1e-12)
-    assert dims == {1, 3, 4, 6}  # every cone appeared at once (the mixed path; one cone: the test above)
+    assert dims == {1, 3, 4, 6} and mixed >= 50  # cones side by side (the mixed path; one cone: the test above)
 
 
 def test_raw_segmentation_reads_what_the_renderer_gives(scene):
