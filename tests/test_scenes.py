@@ -361,7 +361,7 @@ def test_pair_impulses_are_mj_contact_forces_summed(scene):
 
 @pytest.mark.parametrize("cone", ["pyramidal", "elliptic"])
 def test_normal_forces_are_mj_contact_forces_with_mixed_cones(cone):
-    """Contacts of four condims at once (1: frictionless, 3, 4, 6) and of one alone: each contact's normal
+    """Contacts of four condims side by side (1: frictionless, 3, 4, 6): each contact's normal
     force from ``efc_force`` equals MuJoCo's ``mj_contactForce`` (the reference), with either friction cone."""
     from mov3d.scenes.simulate import import_mujoco, normal_forces
 

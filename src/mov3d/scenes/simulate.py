@@ -272,17 +272,15 @@ def normal_forces(data, pyramidal: bool = True, contact=None) -> np.ndarray:
     adr = np.asarray(con.efc_address, np.int64)[:n]
     dim = np.asarray(con.dim, np.int64)[:n]
     force = np.asarray(data.efc_force)
-    if not pyramidal:
-        out = np.zeros(n)
-        live = adr >= 0
-        out[live] = force[adr[live]]
-        return out
-    d = int(dim[0])
-    if adr.min() >= 0 and (dim == d).all():  # the usual step: every contact has rows, all of one cone
+    if pyramidal and adr.min() >= 0 and (dim == dim[0]).all():  # the usual step: all with rows, of one cone
+        d = int(dim[0])
         edges = 1 if d == 1 else 2 * (d - 1)
         return force[adr] if edges == 1 else force[adr[:, None] + np.arange(edges)].sum(axis=1)
     out = np.zeros(n)
     live = adr >= 0
+    if not pyramidal:
+        out[live] = force[adr[live]]
+        return out
     count = np.where(dim == 1, 1, 2 * (dim - 1))[live]
     first = np.cumsum(count) - count
     rows = np.repeat(adr[live], count) + (np.arange(count.sum()) - np.repeat(first, count))
