@@ -104,6 +104,22 @@ def test_stale_or_missing_copy_falls_back_or_fails(tmp_path, monkeypatch):
         runtime_choice()
 
 
+def test_predictor_is_loaded_once_per_file_version(tmp_path, monkeypatch):
+    weights = _checkpoint(tmp_path / "m.pt")
+    export_model_onnx(weights)
+    first, fields = load_predictor(weights)
+    fields["notes"].append("a caller's note")
+    again, fields_again = load_predictor(weights)
+    assert again is first and fields_again["notes"] == []  # the cached fields are not the caller's to change
+    monkeypatch.setenv("MOV3D_RUNTIME", "torch")
+    assert isinstance(load_predictor(weights)[0], TorchPredictor)
+    monkeypatch.delenv("MOV3D_RUNTIME")
+    os.utime(tmp_path / "m.onnx", ns=(1, 1))  # a new ONNX copy: built again
+    assert load_predictor(weights)[0] is not first
+    _checkpoint(weights, seed=1)  # retrained: its stale copy no longer runs
+    assert isinstance(load_predictor(weights)[0], TorchPredictor)
+
+
 def test_not_an_onnx_file(tmp_path, monkeypatch):
     weights = _checkpoint(tmp_path / "m.pt")
     (tmp_path / "m.onnx").write_bytes(b"not a model")

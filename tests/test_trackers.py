@@ -214,6 +214,39 @@ def test_track_inputs_crop_every_tracked_frame(scenes):
     assert all(o.audio_source == "none" and not o.patches.any() for o in silent)
 
 
+@pytest.mark.parametrize("loudness_ref", ["clip", "frames"])
+def test_tracks_hearing_the_mix_share_one_patch_computation(scenes, loudness_ref):
+    """The tracks on the mix get their patches from one computation over the union of their frames;
+    each track's rows are what frame_audio makes for its frames alone: a patch depends only on its
+    frame's time and the signal's loudness reference (up to a step of the float16 grid, where the
+    FFT's batching rounds a bin to the other side of a boundary)."""
+    from mov3d.acoustics.wav import read_wav
+    from mov3d.datasets.inputs import InputSpec, frame_audio
+    from mov3d.tracking.inputs import track_inputs
+    from mov3d.tracking.tracks import Track, TrackSet
+
+    video = sorted(scenes.glob("scene_*/video.mp4"))[0]
+    whole = track_video(video, "gt").tracks[0]
+    y, sr = read_wav(video.parent / "audio.wav")
+    early, late, odd = Track(1), Track(2), Track(3)  # overlapping frame sets, a sparse one, out of order
+    for f in whole.frames:
+        if f < 10:
+            early.add(f, whole.box_at(f), 1.0)
+        if f >= 5:
+            late.add(f, whole.box_at(f), 1.0)
+        if f % 3 == 1:
+            odd.add(f, whole.box_at(f), 1.0)
+    times = track_video(video, "gt").times
+    tracks = TrackSet([late, odd, early], times, (96, 96), "test", [])
+    spec = InputSpec(loudness_ref=loudness_ref)
+    objects = track_inputs(video, tracks, spec=spec, mix=(y, sr))
+    assert [o.track_id for o in objects] == [2, 3, 1]
+    for obj, t in zip(objects, tracks.tracks, strict=True):
+        alone = frame_audio((y, sr), np.asarray(times)[t.frames], spec, video_times_s=np.asarray(times))
+        assert obj.patches.shape == alone.shape == (len(t), 64, 25) and alone.max() > 0.5
+        assert np.allclose(obj.patches, alone, rtol=0, atol=2 ** -10) and np.mean(obj.patches == alone) > 0.999
+
+
 def test_detector_training_resumes_to_the_same_weights(scenes, tmp_path, monkeypatch):
     import mov3d.tracking.detector_training as dt
 

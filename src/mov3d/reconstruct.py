@@ -12,6 +12,7 @@ occupancy, material and category probabilities are averaged over the windows.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import time
@@ -86,10 +87,31 @@ def _checkpoint_fields(ckpt: dict) -> dict:
 def load_predictor(path: str | os.PathLike | None = None):
     """(predictor, checkpoint fields) of a 3D-MOV weights file: its ONNX copy when one runs
     (:func:`mov3d.runtime.onnx_copy`; then torch is never imported), else the torch model. The
-    fields are :data:`_CHECKPOINT_FIELDS` plus ``notes`` and ``runtime``."""
-    from mov3d.runtime import onnx_copy
+    fields are :data:`_CHECKPOINT_FIELDS` plus ``notes`` and ``runtime``. Loaded once per process,
+    version of the files (the weights' and their ONNX copy's path, size and modification time) and
+    ``MOV3D_RUNTIME``: a video after the first skips building the session (~0.2-0.3 s)."""
+    from mov3d.runtime import runtime_choice
 
     path = Path(path or default_model())
+    try:
+        stat = path.stat()
+    except OSError:
+        return _load_predictor(path)  # it says what is wrong
+    copy = path.with_suffix(".onnx")
+    copy_stat = (copy.stat().st_size, copy.stat().st_mtime_ns) if copy.is_file() else None
+    predictor, fields = _cached_predictor(str(path.resolve()), (stat.st_size, stat.st_mtime_ns), copy_stat,
+                                          runtime_choice())
+    return predictor, {**fields, "notes": list(fields["notes"])}
+
+
+@functools.lru_cache(maxsize=2)
+def _cached_predictor(path: str, version: tuple, copy_version: tuple | None, runtime: str):
+    return _load_predictor(Path(path))
+
+
+def _load_predictor(path: Path):
+    from mov3d.runtime import onnx_copy
+
     copy = onnx_copy(path)
     if copy is not None:
         meta = copy.metadata

@@ -47,14 +47,31 @@ def track_inputs(video: str | os.PathLike, tracks: TrackSet, *, spec: InputSpec 
             gray = to_gray(rgb)
             for k, row in wanted[f]:
                 crops[k][row] = crop_input(gray, tracks.tracks[k].boxes[row], spec)
-    out = []
     sources = sources or {}
     video_times = np.asarray(tracks.times, np.float64)
-    for k, t in enumerate(tracks.tracks):
+    picked = []  # per track: (frames, times, audio, kind)
+    for t in tracks.tracks:
         frames = np.asarray(t.frames, np.int64)
         times = video_times[frames] if len(frames) else np.zeros(0)
         audio, kind = (sources[t.id], "source") if t.id in sources else (mix, "mix") if mix is not None else (
             None, "none")
-        patches = frame_audio(audio, times, spec, video_times_s=video_times)
+        picked.append((frames, times, audio, kind))
+    # a frame's patch depends only on its time and the signal's loudness reference, so the tracks that
+    # hear one signal (the mix) share one computation over the union of their frames
+    union: dict[int, np.ndarray] = {}
+    for frames, _, audio, _ in picked:
+        if audio is not None:
+            key = id(audio)
+            union[key] = np.union1d(union.get(key, np.zeros(0, np.int64)), frames)
+    patches_of: dict[int, np.ndarray] = {}
+    for frames, _, audio, _ in picked:
+        if audio is not None and id(audio) not in patches_of:
+            patches_of[id(audio)] = frame_audio(audio, video_times[union[id(audio)]], spec, video_times_s=video_times)
+    out = []
+    for k, (t, (frames, times, audio, kind)) in enumerate(zip(tracks.tracks, picked, strict=True)):
+        if audio is None:
+            patches = frame_audio(None, times, spec)
+        else:
+            patches = patches_of[id(audio)][np.searchsorted(union[id(audio)], frames)]
         out.append(ObjectInputs(t.id, frames, times, crops[k], patches, kind))
     return out
