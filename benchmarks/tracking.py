@@ -63,8 +63,6 @@ def _occluded(meta: dict) -> bool:
 
 
 def run(argv: list[str]) -> dict:
-    import motmetrics as mm
-
     from mov3d.datasets.torch_data import read_manifest
     from mov3d.scenes.video import VideoReader
     from mov3d.tracking.mot import accumulate, match_tracks, summarize
@@ -128,9 +126,9 @@ def run(argv: list[str]) -> dict:
             hyp = track_video(video, tracker, weights=weights[tracker], associator_options=options,
                               score_threshold=args.score_threshold, fused_options=fused)
             seconds[tracker] += time.perf_counter() - clock
+            scene_acc = accumulate(gt, hyp)  # one accumulator a video: ids restart in each (mot.summarize)
             for key in keys:
-                groups[tracker][key] = accumulate(gt, hyp, groups[tracker].get(key) or mm.MOTAccumulator(
-                    auto_id=True))
+                groups[tracker].setdefault(key, []).append(scene_acc)
             for k, v in miss_phases(gt, hyp).items():
                 phases[tracker][k] += v
             if len(meta["objects"]) >= 2:

@@ -129,6 +129,28 @@ def test_clear_mot_perfect_and_swapped():
     assert match_tracks(gt, gt) == {1: "obj0", 2: "obj1"}
 
 
+def test_clear_mot_over_videos_keeps_each_videos_identities():
+    """Two videos, each tracked perfectly, whose hypotheses number the objects the other way round
+    from the ground truth in the second: ids restart in every video, so nothing is switched, IDF1 is
+    1 and the counts are the two videos' sums (in one shared accumulator the second video's objects
+    would continue the first's: two spurious switches and IDF1 0.5)."""
+    times = [i / 30 for i in range(10)]
+    gt = TrackSet([_moving(1, (0, 0), (2, 0), 10), _moving(2, (0, 60), (2, 0), 10)], times, (100, 100), "gt")
+    renumbered = TrackSet([_moving(2, (0, 0), (2, 0), 10), _moving(1, (0, 60), (2, 0), 10)], times, (100, 100))
+    row = summarize([accumulate(gt, gt), accumulate(gt, renumbered)])
+    assert row["idf1"] == pytest.approx(1.0) and row["num_switches"] == 0 and row["mota"] == pytest.approx(1.0)
+    assert row["num_objects"] == 40
+    shared = summarize(accumulate(gt, renumbered, accumulate(gt, gt)))  # the old way: one accumulator
+    assert shared["num_switches"] == 2 and shared["idf1"] == pytest.approx(0.5)
+    # a miss in one video counts once over both
+    half = TrackSet([_moving(1, (0, 0), (2, 0), 10)], times, (100, 100))
+    row = summarize([accumulate(gt, gt), accumulate(gt, half)])
+    assert row["num_misses"] == 10 and row["mota"] == pytest.approx(1 - 10 / 40)
+    assert row["idf1"] == pytest.approx(2 * 30 / (40 + 30))
+    with pytest.raises(ValueError):
+        summarize([])
+
+
 def test_onset_goes_to_the_track_that_changed_direction():
     times = [i / 30 for i in range(30)]
     still = _moving(1, (0, 0), (0, 0), 30)

@@ -64,7 +64,7 @@ def track_inputs(video: str | os.PathLike, tracks: TrackSet, *, spec: InputSpec 
             key = id(audio)
             union[key] = np.union1d(union.get(key, np.zeros(0, np.int64)), frames)
     patches_of: dict[int, np.ndarray] = {}
-    for frames, _, audio, _ in picked:
+    for _, _, audio, _ in picked:
         if audio is not None and id(audio) not in patches_of:
             patches_of[id(audio)] = frame_audio(audio, video_times[union[id(audio)]], spec, video_times_s=video_times)
     out = []

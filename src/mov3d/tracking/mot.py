@@ -11,7 +11,11 @@ from mov3d.tracking.tracks import TrackSet, boxes_per_frame
 
 
 def accumulate(gt: TrackSet, hyp: TrackSet, acc=None, *, min_iou: float = 0.5):
-    """Add one video to a ``motmetrics.MOTAccumulator`` (a new one when ``acc`` is None)."""
+    """Add one video to a ``motmetrics.MOTAccumulator`` (a new one when ``acc`` is None). One
+    accumulator holds one video: track ids restart in every video, so two videos in one accumulator
+    would be one long video in which object 1 of the first and object 1 of the second are the same
+    identity (spurious ID switches at the joint, IDF1 rewarding the numbering); pass the videos'
+    accumulators to :func:`summarize` as a list instead."""
     import motmetrics as mm
 
     acc = acc if acc is not None else mm.MOTAccumulator(auto_id=True)
@@ -28,11 +32,21 @@ def accumulate(gt: TrackSet, hyp: TrackSet, acc=None, *, min_iou: float = 0.5):
 
 
 def summarize(acc) -> dict:
+    """CLEAR-MOT and IDF1 of one accumulator, or over a list of them (one per video, each video's
+    identities its own: ``motmetrics``' overall row, whose counts are the videos' sums and whose IDF1
+    comes from the summed identity matches)."""
     import motmetrics as mm
 
     mh = mm.metrics.create()
-    s = mh.compute(acc, metrics=["mota", "motp", "idf1", "num_switches", "num_false_positives", "num_misses",
-                                 "num_objects"], name="all")
+    metrics = ["mota", "motp", "idf1", "num_switches", "num_false_positives", "num_misses", "num_objects"]
+    accs = list(acc) if isinstance(acc, (list, tuple)) else [acc]
+    if not accs:
+        raise ValueError("summarize needs at least one accumulator")
+    if len(accs) == 1:
+        s = mh.compute(accs[0], metrics=metrics, name="all")
+    else:
+        s = mh.compute_many(accs, metrics=metrics, names=[str(i) for i in range(len(accs))],
+                            generate_overall=True).loc[["OVERALL"]]
     row = {k: float(s[k].iloc[0]) for k in s.columns}
     row["box_iou"] = 1.0 - row.pop("motp") if np.isfinite(row["motp"]) else 0.0  # mean IoU of matched boxes
     return row
