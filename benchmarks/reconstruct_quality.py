@@ -8,7 +8,7 @@ material of the scenes' objects, chance, and for the IoU the best constant shape
 very objects' true voxels at the threshold best for them: an upper bound on any guess that ignores
 the video).
 
-    python -m benchmarks reconstruct_quality --data SCENES [--splits val,test] [--max-scenes 20]
+    python -m benchmarks reconstruct_quality --data SCENES [--splits val,test] [--max-scenes 20] [--frame-step K]
 """
 
 from __future__ import annotations
@@ -38,6 +38,7 @@ def run(argv: list[str]) -> dict:
     parser.add_argument("--splits", default="val,test")
     parser.add_argument("--max-scenes", type=int, default=20)
     parser.add_argument("--tracker", default="fused")
+    parser.add_argument("--frame-step", type=int, default=1, help="the fused tracker's frame step (reconstruct's)")
     parser.add_argument("--model", default=None, help="a 3D-MOV checkpoint (default: the shipped model)")
     args = parser.parse_args(argv)
     root = Path(args.data)
@@ -55,7 +56,7 @@ def run(argv: list[str]) -> dict:
             true_objects += len(meta["objects"])
             try:
                 result = reconstruct(scene / "video.mp4", scene / "out", model=args.model, tracker=args.tracker,
-                                     progress=False)
+                                     progress=False, frame_step=args.frame_step)
             except MovError:  # nothing tracked
                 missed += len(meta["objects"])
                 continue
@@ -85,7 +86,8 @@ def run(argv: list[str]) -> dict:
         return round(float(np.mean([r[key] == r["truth"] for r in subset])), 3) if subset else None
 
     return {"benchmark": "reconstruct_quality", "data": str(root), "splits": args.splits, "scenes": len(names),
-            "tracker": args.tracker, "true_objects": true_objects, "matched_objects": len(rows),
+            "tracker": args.tracker, "frame_step": args.frame_step, "true_objects": true_objects,
+            "matched_objects": len(rows),
             "objects_not_reconstructed": missed,
             "material_accuracy": acc("material", rows), "network_material_accuracy": acc("network", rows),
             "damping_decided_fraction": round(len(decided) / len(rows), 3) if rows else None,

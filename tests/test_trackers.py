@@ -156,6 +156,49 @@ def test_trackers_run_on_a_generated_video(scenes, weights, tracker):
         assert best > 0.5, f"{tracker}: {obj['name']} was never tracked (best IoU {best:.2f})"
 
 
+def test_tracks_found_on_every_other_frame_come_back_on_every_frame():
+    """_every_frame (the fused tracker's frame_step): kept frame j is video frame j·step; the frames
+    between two kept ones are interpolated, a longer gap (a missed kept frame) stays a gap, and a track
+    alive on the last kept frame holds its box to the end of the video."""
+    from mov3d.tracking.trackers import _every_frame
+    from mov3d.tracking.tracks import Track
+
+    alive, ended = Track(1), Track(2)
+    for j in (0, 1, 2, 4):  # kept frames 0, 2, 4, 8; kept frame 3 (video frame 6) missed
+        alive.add(j, [10.0 * j, 0.0, 10.0 * j + 4, 4.0], 0.9 - 0.1 * j)
+    for j in (1, 2):
+        ended.add(j, [0.0, 0.0, 2.0 * j, 2.0 * j], 0.8)
+    alive, ended = _every_frame([alive, ended], 2, 10)  # kept frames 0..4 of a 10-frame video
+    assert alive.frames == [0, 1, 2, 3, 4, 8, 9] and ended.frames == [2, 3, 4]
+    assert alive.boxes[1] == [5.0, 0.0, 9.0, 4.0] and alive.boxes[3] == [15.0, 0.0, 19.0, 4.0]
+    assert alive.boxes[-1] == alive.boxes[-2] == [40.0, 0.0, 44.0, 4.0]  # held to the end
+    assert alive.scores[1] == pytest.approx(0.8)  # the lower of its neighbours'
+    assert ended.boxes[1] == [0.0, 0.0, 3.0, 3.0]
+    same = Track(3)
+    same.add(0, [0, 0, 1, 1])
+    assert _every_frame([same], 1, 5)[0].frames == [0]  # step 1: unchanged
+
+
+def test_frame_step_option(scenes, weights, tmp_path, capsys):
+    """--frame-step reaches the fused tracker (a 15-frame clip at step 2: 8 frames detected), and is
+    refused where it does not apply, before anything is written."""
+    from mov3d.cli import main
+    from mov3d.tracking.trackers import fused_options
+
+    assert fused_options("fused", 1) is None and fused_options("fused", 3) == {"frame_step": 3}
+    for tracker, step in (("avot", 2), ("fused", 0), ("fused", 11), ("fused", 1.5), ("fused", True)):
+        with pytest.raises(ParameterError):
+            fused_options(tracker, step)
+    video = scenes / "scene_000000" / "video.mp4"
+    assert main(["track", str(video), "--out", str(tmp_path / "t"), "--weights", str(weights), "--quiet",
+                 "--frame-step", "2"]) == 0
+    summary = json.loads((tmp_path / "t" / "summary.json").read_text())
+    assert summary["frames"] == 15 and all(t["first"] % 2 == 0 for t in summary["tracks"])
+    assert main(["track", str(video), "--out", str(tmp_path / "a"), "--tracker", "avot", "--frame-step", "2",
+                 "--quiet"]) == 2
+    assert "fused tracker only" in capsys.readouterr().err and not (tmp_path / "a").exists()
+
+
 def test_track_cli_writes_everything(scenes, weights, tmp_path):
     from mov3d.cli import main
 

@@ -147,6 +147,12 @@ def test_clear_mot_over_videos_keeps_each_videos_identities():
     row = summarize([accumulate(gt, gt), accumulate(gt, half)])
     assert row["num_misses"] == 10 and row["mota"] == pytest.approx(1 - 10 / 40)
     assert row["idf1"] == pytest.approx(2 * 30 / (40 + 30))
+    # box IoU: the mean over every matched box, also when a video has no match at all
+    shifted = TrackSet([_moving(1, (0, 1), (2, 0), 10)], times, (100, 100))
+    iou = float(iou_matrix(np.asarray(shifted.tracks[0].boxes[:1]), np.asarray(gt.tracks[0].boxes[:1]))[0, 0])
+    empty = TrackSet([], times, (100, 100))
+    row = summarize([accumulate(gt, shifted), accumulate(gt, empty), accumulate(gt, gt)])
+    assert row["box_iou"] == pytest.approx((10 * iou + 20 * 1.0) / 30) and row["num_misses"] == 10 + 20
     with pytest.raises(ValueError):
         summarize([])
 

@@ -655,7 +655,8 @@ def cmd_track(args) -> int:
 
     tracks, summary = track_to_folder(args.video, args.out, tracker=args.tracker, weights=args.weights,
                                       use_audio=not args.no_audio, max_side=args.max_side,
-                                      score_threshold=args.score, progress=not args.quiet)
+                                      score_threshold=args.score, progress=not args.quiet,
+                                      frame_step=args.frame_step)
     for note in tracks.notes:
         print(f"note: {note}")
     print(f"{len(tracks.tracks)} track(s) over {tracks.n_frames} frames -> {args.out}/ "
@@ -680,6 +681,9 @@ def _video_arguments(parser, video_help: str) -> None:
                              "opencv (CSRT), gt (a generated sample's own boxes), motion (background "
                              "subtraction alone: no learned part; still cameras)")
     parser.add_argument("--weights", default=None, help="detector weights (default: the shipped ones)")
+    parser.add_argument("--frame-step", type=int, default=1, metavar="K",
+                        help="fused tracker: detect and associate on every K-th frame only, boxes interpolated "
+                             "in between (2: tracking ~2x faster for a little MOTA; figures in MODEL_CARD.md)")
     parser.add_argument("--max-side", type=int, default=1024, help="downscale frames to at most this many pixels")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -700,7 +704,8 @@ def cmd_reconstruct(args) -> int:
     from mov3d.reconstruct import reconstruct
 
     result = reconstruct(args.video, args.out, model=args.model, tracker=args.tracker, weights=args.weights,
-                         threshold=args.threshold, max_side=args.max_side, progress=not args.quiet)
+                         threshold=args.threshold, max_side=args.max_side, progress=not args.quiet,
+                         frame_step=args.frame_step)
     for note in result["notes"]:
         print(f"note: {note}")
     for obj in result["objects"]:

@@ -234,18 +234,21 @@ def _mesh_json(vertices, faces, color) -> str:
 
 def reconstruct(video: str | os.PathLike, out: str | os.PathLike, *, model: str | os.PathLike | None = None,
                 tracker: str = "fused", weights: str | os.PathLike | None = None, threshold: float | None = None,
-                max_side: int = 1024, progress: bool = True) -> dict:
-    """Run the whole pipeline on ``video`` and write ``out/``; returns the ``result.json`` content."""
+                max_side: int = 1024, progress: bool = True, frame_step: int = 1) -> dict:
+    """Run the whole pipeline on ``video`` and write ``out/``; returns the ``result.json`` content.
+    ``frame_step``: the fused tracker detects and associates on every k-th frame only, boxes
+    interpolated between (:func:`~mov3d.tracking.trackers.fused_options`)."""
     from mov3d.fileio import atomic_dir, check_writable_dir
     from mov3d.models.checkpoint import input_spec_of
     from mov3d.models.presets import frames_per_window
     from mov3d.scenes.video import VideoReader
     from mov3d.tracking.inputs import track_inputs
     from mov3d.tracking.onsets import assign_onsets, detect_onsets
-    from mov3d.tracking.trackers import find_meta, track_video
+    from mov3d.tracking.trackers import find_meta, fused_options, track_video
 
     video = Path(video)
     check_writable_dir(out)
+    tracking_options = fused_options(tracker, frame_step)
     timings: dict[str, float] = {}
     clock = time.perf_counter()
     net, ckpt = load_predictor(model)
@@ -257,7 +260,8 @@ def reconstruct(video: str | os.PathLike, out: str | os.PathLike, *, model: str 
     mix_signal = reader.audio(spec.sr)
     timings["decode_audio_s"] = time.perf_counter() - clock
     clock = time.perf_counter()
-    tracks = track_video(video, tracker, weights=weights, max_side=max_side, progress=progress, audio=mix_signal)
+    tracks = track_video(video, tracker, weights=weights, max_side=max_side, progress=progress, audio=mix_signal,
+                         fused_options=tracking_options)
     timings["tracking_s"] = time.perf_counter() - clock
     notes = list(ckpt["notes"]) + list(tracks.notes)
     if not tracks.tracks:
@@ -298,7 +302,8 @@ def reconstruct(video: str | os.PathLike, out: str | os.PathLike, *, model: str 
         timings["writing_s"] = time.perf_counter() - clock
         duration = tracks.times[-1] - tracks.times[0] + (1 / 30 if len(tracks.times) < 2 else
                                                         np.median(np.diff(tracks.times)))
-        result = {"video": str(video), "tracker": tracks.tracker, "model": str(model or default_model()),
+        result = {"video": str(video), "tracker": tracks.tracker, "frame_step": frame_step,
+                  "model": str(model or default_model()),
                   "runtime": ckpt["runtime"],
                   "threshold": level, "frames": tracks.n_frames, "duration_s": round(float(duration), 3),
                   "frame_size": list(tracks.size), "audio": mix_signal is not None, "notes": notes,

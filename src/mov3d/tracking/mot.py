@@ -38,17 +38,23 @@ def summarize(acc) -> dict:
     import motmetrics as mm
 
     mh = mm.metrics.create()
-    metrics = ["mota", "motp", "idf1", "num_switches", "num_false_positives", "num_misses", "num_objects"]
+    metrics = ["mota", "motp", "idf1", "num_switches", "num_false_positives", "num_misses", "num_objects",
+               "num_detections"]
     accs = list(acc) if isinstance(acc, (list, tuple)) else [acc]
     if not accs:
         raise ValueError("summarize needs at least one accumulator")
-    if len(accs) == 1:
-        s = mh.compute(accs[0], metrics=metrics, name="all")
-    else:
-        s = mh.compute_many(accs, metrics=metrics, names=[str(i) for i in range(len(accs))],
-                            generate_overall=True).loc[["OVERALL"]]
-    row = {k: float(s[k].iloc[0]) for k in s.columns}
-    row["box_iou"] = 1.0 - row.pop("motp") if np.isfinite(row["motp"]) else 0.0  # mean IoU of matched boxes
+    names = [str(i) for i in range(len(accs))]
+    table = mh.compute_many(accs, metrics=metrics, names=names, generate_overall=True)
+    row = {k: float(table.loc["OVERALL", k]) for k in metrics}
+    # the mean IoU of matched boxes over all matches: motmetrics' overall MOTP is NaN as soon as one
+    # video has no match (its NaN times 0 matches), so it is weighed here from the videos that have some
+    per_video = table.loc[names]
+    matched = per_video["num_detections"].to_numpy(float)
+    motp = per_video["motp"].to_numpy(float)
+    has = matched > 0
+    row["box_iou"] = 1.0 - float(np.sum(motp[has] * matched[has]) / matched[has].sum()) if has.any() else 0.0
+    row.pop("motp")
+    row.pop("num_detections")
     return row
 
 

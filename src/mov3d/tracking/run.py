@@ -14,19 +14,23 @@ from mov3d.tracking.tracks import TrackSet
 
 def track_to_folder(video: str | os.PathLike, out: str | os.PathLike, *, tracker: str = "fused",
                     weights: str | os.PathLike | None = None, use_audio: bool = True, max_side: int = 1024,
-                    score_threshold: float = 0.5, progress: bool = True) -> tuple[TrackSet, dict]:
-    """Track ``video`` into the folder ``out`` (written atomically); returns the tracks and the summary."""
+                    score_threshold: float = 0.5, progress: bool = True,
+                    frame_step: int = 1) -> tuple[TrackSet, dict]:
+    """Track ``video`` into the folder ``out`` (written atomically); returns the tracks and the summary.
+    ``frame_step``: the fused tracker detects and associates on every k-th frame only
+    (:func:`~mov3d.tracking.trackers.track_video`)."""
     from mov3d.datasets.inputs import InputSpec
     from mov3d.fileio import atomic_dir
     from mov3d.scenes.video import VideoReader
-    from mov3d.tracking.trackers import find_meta, track_video
+    from mov3d.tracking.trackers import find_meta, fused_options, track_video
 
     video = Path(video)
     sr = InputSpec().sr
     # the soundtrack, decoded once for tracking and onsets (gt tracks need neither)
     y = None if not use_audio or tracker == "gt" else VideoReader(video).audio(sr)
     tracks = track_video(video, tracker, weights=weights, use_audio=use_audio, max_side=max_side,
-                         score_threshold=score_threshold, progress=progress, audio=y)
+                         score_threshold=score_threshold, progress=progress, audio=y,
+                         fused_options=fused_options(tracker, frame_step))
     summary = {"video": str(video), "tracker": tracks.tracker, "frames": tracks.n_frames, "notes": tracks.notes,
                "tracks": [{"id": t.id, "frames": len(t), "first": t.frames[0], "last": t.frames[-1]}
                           for t in tracks.tracks]}

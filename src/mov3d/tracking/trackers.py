@@ -77,6 +77,18 @@ def track_video(video: str | os.PathLike, tracker: str = DEFAULT_TRACKER, *, wei
                             associator_options=associator_options, audio=audio, fused_options=fused_options)
 
 
+def fused_options(tracker: str, frame_step: int = 1) -> dict | None:
+    """The ``fused_options`` of :func:`track_video` for a ``frame_step`` (``mov3d track`` and
+    ``reconstruct``'s ``--frame-step``): None for the default, an error for a tracker it does not apply to."""
+    if isinstance(frame_step, bool) or not isinstance(frame_step, int) or not 1 <= frame_step <= 10:
+        raise ParameterError(f"frame_step must be an integer in 1-10, got {frame_step!r}")
+    if frame_step == 1:
+        return None
+    if tracker != "fused":
+        raise ParameterError(f"a frame step applies to the fused tracker only, not {tracker!r}")
+    return {"frame_step": frame_step}
+
+
 @contextlib.contextmanager
 def _one_thread_beside_torch():
     import cv2
