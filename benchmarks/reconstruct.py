@@ -4,7 +4,7 @@ crops and spectrograms, the model and writing; a cold start (a fresh process: im
 detector loading, first-call JIT) separately, as the ratio of the CLI's wall time to the warm run
 in this process.
 
-    python -m benchmarks reconstruct [--video V] [--tracker fused|avot|opencv|gt]
+    python -m benchmarks reconstruct [--video V] [--tracker fused|avot|opencv|gt] [--frame-step K]
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ def run(argv: list[str]) -> dict:
     parser.add_argument("--video", default=None)
     parser.add_argument("--tracker", default="fused")
     parser.add_argument("--seed", type=int, default=5)
+    parser.add_argument("--frame-step", type=int, default=1, help="the fused tracker's frame step (reconstruct's)")
     args = parser.parse_args(argv)
     work = Path(tempfile.mkdtemp(prefix="mov3d-bench-rec-"))
     video = Path(args.video) if args.video else None
@@ -33,16 +34,18 @@ def run(argv: list[str]) -> dict:
         video = work / "scene" / "video.mp4"
     clock = time.perf_counter()
     cold = subprocess.run([sys.executable, "-m", "mov3d", "reconstruct", str(video), "--out", str(work / "cold"),
-                           "--tracker", args.tracker, "--quiet"], capture_output=True, text=True)
+                           "--tracker", args.tracker, "--frame-step", str(args.frame_step), "--quiet"],
+                          capture_output=True, text=True)
     cold_s = time.perf_counter() - clock
     if cold.returncode:
         raise RuntimeError(cold.stderr)
-    reconstruct(video, work / "warm0", tracker=args.tracker, progress=False)  # warm up (JIT, caches)
+    reconstruct(video, work / "warm0", tracker=args.tracker, progress=False,  # warm up (JIT, caches)
+                frame_step=args.frame_step)
     clock = time.perf_counter()
-    result = reconstruct(video, work / "warm", tracker=args.tracker, progress=False)
+    result = reconstruct(video, work / "warm", tracker=args.tracker, progress=False, frame_step=args.frame_step)
     warm_s = time.perf_counter() - clock
     t = result["timings_s"]
-    return {"benchmark": "reconstruct", "video": str(video), "tracker": args.tracker,
+    return {"benchmark": "reconstruct", "video": str(video), "tracker": args.tracker, "frame_step": args.frame_step,
             "duration_s": result["duration_s"], "frames": result["frames"], "objects": len(result["objects"]),
             "warm_wall_s": round(warm_s, 2), "warm_real_time_factor": round(result["duration_s"] / warm_s, 3),
             "split_s": t, "split_fraction": {k: round(v / warm_s, 3) for k, v in t.items()},

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from mov3d.datasets.synth import synth
-from mov3d.errors import MovError
+from mov3d.errors import MovError, ParameterError
 from mov3d.reconstruct import predict_object, reconstruct
 from mov3d.scenes.sample import SceneConfig
 from mov3d.shapes.categories import category_names
@@ -127,6 +127,8 @@ def test_bad_model_and_unwritable_output(setup, tmp_path):
     (tmp_path / "file").write_text("x")
     with pytest.raises(MovError):
         _run(setup, tmp_path / "file" / "out")
+    with pytest.raises(ParameterError, match="fused tracker only"):  # refused before any work
+        reconstruct(video, tmp_path / "o", tracker="gt", frame_step=2, progress=False)
     assert not (tmp_path / "o").exists()
 
 
@@ -139,7 +141,7 @@ def test_reconstruct_a_video_it_did_not_make(setup, tmp_path):
     write_video(tmp_path / "mine.mp4", frames, fps=24)
     result = reconstruct(tmp_path / "mine.mp4", tmp_path / "out", model=setup / "run" / "checkpoints" / "last.pt",
                          progress=False)  # the shipped detector
-    assert result["objects"] and not result["audio"]
+    assert result["objects"] and not result["audio"] and result["frame_step"] == 1
     assert any("no audio" in n for n in result["notes"])
     assert all(o["audio"] == "none" and "ground_truth" not in o for o in result["objects"])
     assert (tmp_path / "out" / "report.html").is_file()
