@@ -123,13 +123,18 @@ def test_a_mesh_folder_with_broken_files(tmp_path):
     (folder / "notes.txt").write_text("not a mesh")
     files = mesh_files([folder])
     assert [p.split("/")[-1] for p in files] == ["broken.off", "mug.ply"]
-    summary = synth("bank", tmp_path / "bank", n=1, seed=0, config=BankConfig(**{**BANK, "meshes": files}),
+    # --n 0: the mesh files alone, no procedural shape
+    summary = synth("bank", tmp_path / "bank", n=0, seed=0, config=BankConfig(**{**BANK, "meshes": files}),
                     progress=False)
     assert list(summary["skipped"]) == [files[0]] and "broken.off" in files[0]
     manifest = json.loads((tmp_path / "bank" / "manifest.json").read_text())
     assert list(manifest["skipped"]) == [files[0]] and manifest["skipped"][files[0]]
     assert (tmp_path / "bank" / "mesh_000001" / "voxels.npz").is_file()  # the good mesh is in
     assert not (tmp_path / "bank" / "mesh_000000").exists()
+    assert sorted(manifest["splits"]) == ["mesh_000000", "mesh_000001"]
+    with pytest.raises(ParameterError, match="at least 1"):  # nothing at all to make
+        synth("bank", tmp_path / "nothing", n=0, seed=0, config=BankConfig(**BANK), progress=False)
+    assert not (tmp_path / "nothing").exists()
     empty = tmp_path / "empty"
     empty.mkdir()
     with pytest.raises(MovError, match="holds no mesh file"):

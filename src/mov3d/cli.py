@@ -398,7 +398,9 @@ def _add_synth(sub) -> None:
     synth.add_argument("kind", choices=["scenes", "single", "bank"],
                        help="scenes (video), single (views + sounds), or bank (shapes made and modally solved "
                             "once, for scenes and single-view data to draw from)")
-    synth.add_argument("--n", type=int, required=True, help="number of samples in the dataset")
+    synth.add_argument("--n", type=int, required=True,
+                       help="number of samples in the dataset (bank: procedural shapes beside the --meshes; "
+                            "0: the meshes alone)")
     synth.add_argument("--out", required=True, help="dataset folder (new, empty, or this dataset's own)")
     synth.add_argument("--seed", type=int, default=0, help="base seed (default: %(default)s)")
     synth.add_argument("--objects", type=_range, default=None, help="scenes: objects per scene, N or LOW-HIGH (1-3)")

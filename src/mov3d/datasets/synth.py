@@ -100,7 +100,10 @@ def prepare(out: Path, kind: str, n: int, seed: int, config) -> dict:
     """Create or check the dataset folder and its manifest; returns the manifest."""
     if kind not in KINDS:
         raise ParameterError(f"kind must be one of {KINDS}, got {kind!r}")
-    if n < 1:
+    if kind == "bank" and getattr(config, "meshes", None):
+        if n < 0:  # a bank of mesh files alone: --n 0
+            raise ParameterError(f"--n must be at least 0, got {n}")
+    elif n < 1:
         raise ParameterError(f"--n must be at least 1, got {n}")
     splits = {sample_name(kind, i, n): _split(kind, config, seed, i, n) for i in range(_count(kind, n, config))}
     from mov3d.datasets.bank import BANK_VERSION
