@@ -3,10 +3,11 @@
 # RUN/eval, which `mov3d eval --run RUN --out RUN/eval` writes) to RUN/exported.pt, then `mov3d reconstruct`
 # on the videos of three sets scored against their truth (benchmarks reconstruct_quality: tracked boxes, the
 # mix) and the model on ground-truth boxes with its own sound, the mix and silence (benchmarks
-# audio_inputs). Writes RUN/rq_seen.json, rq_unlike.json, rq_new.json, audio_inputs.json (each skipped when
-# there). The sets: ENGINE/seen (val+test, 60 scenes), ENGINE/unlike (40 scenes, `mov3d synth scenes --n 40
+# audio_inputs). Writes RUN/rq_seen.json, rq_unlike.json, rq_new.json, rq_real.json, audio_inputs.json (each
+# skipped when there, and each set skipped when it is not made). The sets: ENGINE/seen (val+test, 60 scenes), ENGINE/unlike (40 scenes, `mov3d synth scenes --n 40
 # --out ENGINE/unlike --seed 77 ...`, README "Data at scale") and ENGINE/newshapes (`mov3d synth scenes --n 30
-# --seed 91`, train+val: shapes no training set holds).
+# --seed 91`, train+val: shapes no training set holds) and ENGINE/realmesh (`bash scripts/make_real_meshes.sh
+# ENGINE`: 30 scenes of 27 meshes from pybullet_data, no one here made them).
 # Usage: [ENGINE=DIR] bash scripts/product_figures.sh RUN
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -25,7 +26,7 @@ export_checkpoint(run / "checkpoints" / "last.pt", run / "exported.pt", threshol
 PY
 fi
 figures() {  # NAME DATA SPLITS SCENES
-  if [ ! -f "$run/$1.json" ]; then
+  if [ ! -f "$run/$1.json" ] && [ -f "$2/manifest.json" ]; then
     $py -m benchmarks reconstruct_quality --data "$2" --splits "$3" --max-scenes "$4" --model "$run/exported.pt" \
       > "$run/$1.json.tmp"
     mv "$run/$1.json.tmp" "$run/$1.json"
@@ -34,12 +35,14 @@ figures() {  # NAME DATA SPLITS SCENES
 figures rq_seen "$engine/seen" val,test 60
 figures rq_unlike "$engine/unlike" train,val,test 40
 figures rq_new "$engine/newshapes" train,val 30
+figures rq_real "$engine/realmesh" train,val,test 30
 if [ ! -f "$run/audio_inputs.json" ]; then
   $py -m benchmarks audio_inputs --data "$engine/seen" --max-scenes 40 --model "$run/exported.pt" \
     > "$run/audio_inputs.json.tmp"
   mv "$run/audio_inputs.json.tmp" "$run/audio_inputs.json"
 fi
-for f in rq_seen rq_unlike rq_new; do
+for f in rq_seen rq_unlike rq_new rq_real; do
+  [ -f "$run/$f.json" ] || continue
   $py -c "import json,sys; d=json.load(open(sys.argv[1])); print(sys.argv[2], 'IoU', d['mean_iou'], 'best constant', \
 d['best_constant_shape']['iou'], 'material', d['material_accuracy'], 'objects', d['matched_objects'], '/', d['true_objects'])" \
     "$run/$f.json" "$f"
