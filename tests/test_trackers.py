@@ -179,17 +179,32 @@ def test_tracks_found_on_every_other_frame_come_back_on_every_frame():
     assert _every_frame([same], 1, 5)[0].frames == [0]  # step 1: unchanged
 
 
-def test_frame_step_option(scenes, weights, tmp_path, capsys):
-    """--frame-step reaches the fused tracker (a 15-frame clip at step 2: 8 frames detected), and is
-    refused where it does not apply, before anything is written."""
+def test_frame_step_option(scenes, weights, tmp_path, capsys, monkeypatch):
+    """--frame-step reaches the fused tracker (a 15-frame clip at step 2: 8 frames detected), whose
+    background model then warms up over the same span of video time (⌈3 / step⌉ kept frames); the option
+    is refused where it does not apply, before anything is written."""
+    import mov3d.tracking.motion as motion
     from mov3d.cli import main
     from mov3d.tracking.trackers import fused_options
+
+    made = []
+
+    class Recording(motion.MotionProposer):
+        def __init__(self, **kwargs):
+            made.append(kwargs.get("warmup", motion.MotionProposer.WARMUP))
+            super().__init__(**kwargs)
+
+    monkeypatch.setattr(motion, "MotionProposer", Recording)
+    video = scenes / "scene_000000" / "video.mp4"
+    for step in (1, 2, 3, 4):
+        track_video(video, "fused", weights=weights, fused_options=fused_options("fused", step) or {})
+    assert made == [3, 2, 1, 1]
+    monkeypatch.undo()
 
     assert fused_options("fused", 1) is None and fused_options("fused", 3) == {"frame_step": 3}
     for tracker, step in (("avot", 2), ("fused", 0), ("fused", 11), ("fused", 1.5), ("fused", True)):
         with pytest.raises(ParameterError):
             fused_options(tracker, step)
-    video = scenes / "scene_000000" / "video.mp4"
     assert main(["track", str(video), "--out", str(tmp_path / "t"), "--weights", str(weights), "--quiet",
                  "--frame-step", "2"]) == 0
     summary = json.loads((tmp_path / "t" / "summary.json").read_text())

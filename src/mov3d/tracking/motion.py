@@ -32,8 +32,10 @@ class MotionProposer:
             costs 1/k² (0 or a side larger than the frame: full size).
     """
 
+    WARMUP = 3  # the default warm-up, frames
+
     def __init__(self, *, history: int = 120, var_threshold: float = 25.0, min_area: float = 0.0015,
-                 warmup: int = 3, work_side: int = 128):
+                 warmup: int = WARMUP, work_side: int = 128):
         import cv2
 
         if isinstance(work_side, bool) or not isinstance(work_side, int) or work_side < 0:

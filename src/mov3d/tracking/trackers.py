@@ -312,12 +312,15 @@ def _fused(reader, detector, audio, score_threshold, progress, notes, options, *
     from mov3d.tracking.motion import MotionProposer, camera_moves
     from mov3d.tracking.onsets import detect_onsets
 
-    low_score = min(low_score, score_threshold)
-    assoc = Associator(**{"birth_score": low_score, **options})
-    propose = MotionProposer()
-    onsets = detect_onsets(audio, 44100) if audio is not None else np.zeros(0)
     if isinstance(frame_step, bool) or not isinstance(frame_step, int) or not 1 <= frame_step <= 10:
         raise ParameterError(f"frame_step must be an integer in 1-10, got {frame_step!r}")
+    low_score = min(low_score, score_threshold)
+    assoc = Associator(**{"birth_score": low_score, **options})
+    # the background model's warm-up is a span of video time: at a frame step it is fewer kept frames (at
+    # step 2 it had been 6 video frames before the first motion blob, so objects in view from the start were
+    # born 3 frames late)
+    propose = MotionProposer(warmup=-(-MotionProposer.WARMUP // frame_step))
+    onsets = detect_onsets(audio, 44100) if audio is not None else np.zeros(0)
     all_times: list[float] = []
     size = tuple(reader.out_size)
     moving_camera = False
