@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from mov3d.errors import MovError
+from mov3d.errors import MovError, ParameterError
 from mov3d.tracking.associate import Associator, appearance
 from mov3d.tracking.boxes import corners, decode, encode, iou_matrix, make_anchors, nms
 from mov3d.tracking.mot import accumulate, match_tracks, summarize
@@ -153,7 +153,7 @@ def test_clear_mot_over_videos_keeps_each_videos_identities():
     empty = TrackSet([], times, (100, 100))
     row = summarize([accumulate(gt, shifted), accumulate(gt, empty), accumulate(gt, gt)])
     assert row["box_iou"] == pytest.approx((10 * iou + 20 * 1.0) / 30) and row["num_misses"] == 10 + 20
-    with pytest.raises(ValueError):
+    with pytest.raises(ParameterError):
         summarize([])
 
 

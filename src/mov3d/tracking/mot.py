@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from mov3d.errors import ParameterError
 from mov3d.tracking.boxes import iou_matrix
 from mov3d.tracking.tracks import TrackSet, boxes_per_frame
 
@@ -42,7 +43,7 @@ def summarize(acc) -> dict:
                "num_detections"]
     accs = list(acc) if isinstance(acc, (list, tuple)) else [acc]
     if not accs:
-        raise ValueError("summarize needs at least one accumulator")
+        raise ParameterError("summarize needs at least one accumulator")
     names = [str(i) for i in range(len(accs))]
     table = mh.compute_many(accs, metrics=metrics, names=names, generate_overall=True)
     row = {k: float(table.loc["OVERALL", k]) for k in metrics}
