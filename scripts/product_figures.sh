@@ -1,13 +1,14 @@
 #!/usr/bin/env bash
 # What a trained AV run does as the product (#15): export it (float16, the validation-chosen threshold of
 # RUN/eval, which `mov3d eval --run RUN --out RUN/eval` writes) to RUN/exported.pt, then `mov3d reconstruct`
-# on the videos of three sets scored against their truth (benchmarks reconstruct_quality: tracked boxes, the
+# on the videos of four sets scored against their truth (benchmarks reconstruct_quality: tracked boxes, the
 # mix) and the model on ground-truth boxes with its own sound, the mix and silence (benchmarks
 # audio_inputs). Writes RUN/rq_seen.json, rq_unlike.json, rq_new.json, rq_real.json, audio_inputs.json (each
-# skipped when there, and each set skipped when it is not made). The sets: ENGINE/seen (val+test, 60 scenes), ENGINE/unlike (40 scenes, `mov3d synth scenes --n 40
-# --out ENGINE/unlike --seed 77 ...`, README "Data at scale") and ENGINE/newshapes (`mov3d synth scenes --n 30
-# --seed 91`, train+val: shapes no training set holds) and ENGINE/realmesh (`bash scripts/make_real_meshes.sh
-# ENGINE`: 30 scenes of 27 meshes from pybullet_data, no one here made them).
+# skipped when there, and each set skipped when it is not made). The sets: ENGINE/seen (val+test, 60 scenes),
+# ENGINE/unlike (40 scenes, `mov3d synth scenes --n 40 --out ENGINE/unlike --seed 77 ...`, README "Data at
+# scale"), ENGINE/newshapes (`mov3d synth scenes --n 30 --seed 91`, train+val: shapes no training set holds) and
+# ENGINE/realmesh (`bash scripts/make_real_meshes.sh ENGINE`: 30 scenes of 27 meshes from pybullet_data, which
+# no one here made).
 # Usage: [ENGINE=DIR] bash scripts/product_figures.sh RUN
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -685,7 +685,8 @@ def _video_arguments(parser, video_help: str) -> None:
     parser.add_argument("--weights", default=None, help="detector weights (default: the shipped ones)")
     parser.add_argument("--frame-step", type=int, default=1, metavar="K",
                         help="fused tracker: detect and associate on every K-th frame only, boxes interpolated "
-                             "in between (2: tracking ~2x faster for a little MOTA; figures in MODEL_CARD.md)")
+                             "in between (2: tracking ~1.7x faster; +0.01 MOTA on scenes like the training ones, -0.03 "
+                             "with a moving camera; figures in MODEL_CARD.md)")
     parser.add_argument("--max-side", type=int, default=1024, help="downscale frames to at most this many pixels")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 

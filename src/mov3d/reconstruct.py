@@ -97,9 +97,12 @@ def load_predictor(path: str | os.PathLike | None = None):
         stat = path.stat()
     except OSError:
         return _load_predictor(path)  # it says what is wrong
-    copy = path.with_suffix(".onnx")
-    copy_stat = (copy.stat().st_size, copy.stat().st_mtime_ns) if copy.is_file() else None
-    predictor, fields = _cached_predictor(str(path.resolve()), (stat.st_size, stat.st_mtime_ns), copy_stat,
+    try:
+        copy = path.with_suffix(".onnx").stat()
+        copy_version = (copy.st_size, copy.st_mtime_ns)
+    except OSError:  # no copy: torch runs it
+        copy_version = None
+    predictor, fields = _cached_predictor(str(path.resolve()), (stat.st_size, stat.st_mtime_ns), copy_version,
                                           runtime_choice())
     return predictor, {**fields, "notes": list(fields["notes"])}
 

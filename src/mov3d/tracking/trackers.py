@@ -77,11 +77,15 @@ def track_video(video: str | os.PathLike, tracker: str = DEFAULT_TRACKER, *, wei
                             associator_options=associator_options, audio=audio, fused_options=fused_options)
 
 
+def _check_frame_step(frame_step) -> None:
+    if isinstance(frame_step, bool) or not isinstance(frame_step, int) or not 1 <= frame_step <= 10:
+        raise ParameterError(f"frame_step must be an integer in 1-10, got {frame_step!r}")
+
+
 def fused_options(tracker: str, frame_step: int = 1) -> dict | None:
     """The ``fused_options`` of :func:`track_video` for a ``frame_step`` (``mov3d track`` and
     ``reconstruct``'s ``--frame-step``): None for the default, an error for a tracker it does not apply to."""
-    if isinstance(frame_step, bool) or not isinstance(frame_step, int) or not 1 <= frame_step <= 10:
-        raise ParameterError(f"frame_step must be an integer in 1-10, got {frame_step!r}")
+    _check_frame_step(frame_step)
     if frame_step == 1:
         return None
     if tracker != "fused":
@@ -312,8 +316,7 @@ def _fused(reader, detector, audio, score_threshold, progress, notes, options, *
     from mov3d.tracking.motion import MotionProposer, camera_moves
     from mov3d.tracking.onsets import detect_onsets
 
-    if isinstance(frame_step, bool) or not isinstance(frame_step, int) or not 1 <= frame_step <= 10:
-        raise ParameterError(f"frame_step must be an integer in 1-10, got {frame_step!r}")
+    _check_frame_step(frame_step)
     low_score = min(low_score, score_threshold)
     assoc = Associator(**{"birth_score": low_score, **options})
     # the background model's warm-up is a span of video time: at a frame step it is fewer kept frames (at
