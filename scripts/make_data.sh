@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# The data engine's standard sets (see README, "Data at scale"): two shape banks and two randomized scene
-# sets, one per protocol. Resumable: rerun the same command to continue where it stopped.
+# The data engine's standard sets (see README, "Data at scale"): three shape banks and three randomized
+# scene sets (seen-shape, generic objects, unseen-shape). Resumable: rerun the same command to continue where it stopped.
 # Usage: [SEEN_MORE=N] bash scripts/make_data.sh [WORKDIR] [WORKERS]   (default: data/engine, 2 workers)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -18,6 +18,13 @@ if [ "${SEEN_MORE:-0}" -gt 0 ]; then
   $mov3d synth scenes --n "$SEEN_MORE" --out "$work/seen-more" --bank "$work/bank40" --protocol seen-shape --seed 4 \
     --workers "$workers"
 fi
+# generic objects (session 17): 60 shapes of the six families no furniture category covers (balls, blobs,
+# rods, rings, blocks, compounds of primitives; 10 each, split by shape), and 300 scenes of them
+# (unseen-shape: val/test scenes hold only shapes no training scene has). Their training split joins the
+# seen set's in scripts/train_scale.sh's seen-generic-* runs: shapes of another kind than furniture
+$mov3d synth bank --n 60 --categories ball,blob,rod,ring,block,compound --out "$work/genbank" --seed 17 \
+  --workers "$workers" --quiet
+$mov3d synth scenes --n 300 --out "$work/generic" --bank "$work/genbank" --seed 19 --workers "$workers"
 # 400 procedural shapes of every category, each solved once (split by shape: ~320 train, 40 val, 40 test)
 $mov3d synth bank --n 400 --out "$work/bank" --seed 0 --workers "$workers" --quiet
 # unseen-shape: test scenes hold only shapes no training scene has

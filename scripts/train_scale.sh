@@ -25,6 +25,9 @@ prepare() {  # SET (seen or unseen)
   if [ "$1" = seen ] && [ -d "$engine/seen-more" ]; then  # SEEN_MORE=N bash scripts/make_data.sh
     .venv/bin/python -m mov3d.datasets.preprocess "$engine/seen-more" --workers "${WORKERS:-2}" --mix --quiet
   fi
+  if [ "$1" = seen ] && [ -d "$engine/generic" ]; then  # the generic objects of scripts/make_data.sh
+    .venv/bin/python -m mov3d.datasets.preprocess "$engine/generic" --workers "${WORKERS:-2}" --mix --quiet
+  fi
   if [ ! -f "$out" ]; then  # written whole or not at all (two runs may start at once)
     .venv/bin/python -m mov3d.evaluate.baselines "$data" > "$out.$$"
     mv "$out.$$" "$out"
@@ -52,6 +55,9 @@ declare -A grid=(
   # more scenes of the same shapes (SEEN_MORE=N bash scripts/make_data.sh): half of each epoch from each set
   [seen-tiny-e2e-strong-mix-lib-more-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --extra-data $engine/seen-more"
   [seen-mid-e2e-strong-mix-lib-s0]="--preset mid --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5"
+  # the shipped model fine-tuned (--init) with the generic objects' training scenes beside the seen set's, half of
+  # each epoch from each; the library grows to both sets' training shapes (session 17)
+  [seen-generic-ft-s0]="--preset best --epochs 0 0 2 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --lr 5e-4 --extra-data $engine/generic --init src/mov3d/weights/3d-mov-av.pt"
   # the unseen-shape protocol (scripts/make_data.sh's unseen set: test shapes in no training scene)
   [unseen-tiny-e2e-strong-mix-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5"
   [unseen-tiny-e2e-strong-mix-lib-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5"

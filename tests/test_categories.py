@@ -131,3 +131,24 @@ def test_seed_streams_are_independent_across_categories():
     assert category_stream_key("hollow_box") != category_stream_key("hollow_cup")
     assert category_stream_key("night_stand") != category_stream_key("night_table")
     assert 0 <= category_stream_key("chair") < 2**64
+
+
+def test_generic_families_keep_their_defining_form():
+    """Balls fill most of their box, rods are long, rings have a hole on their axis, and every generic
+    shape (compounds of primitives included) is one connected piece at 32³."""
+    from mov3d.shapes.categories import GENERIC
+
+    assert set(GENERIC) <= set(category_names())
+    assert category_names().index("ball") == 14  # appended: the heads of older models keep their labels
+    for name in GENERIC:
+        for seed in range(12):
+            occ = make_shape(name, seed).voxelize(32).occupancy
+            assert ndimage.label(occ)[1] == 1, f"{name} seed {seed} falls apart"
+            idx = np.argwhere(occ)
+            ext = np.sort(idx.max(0) - idx.min(0) + 1)
+            if name == "ball":  # an ellipsoid fills pi/6 = 0.52 of its box
+                assert occ.sum() / np.prod(ext) >= 0.45, f"ball seed {seed}"
+            elif name == "rod":
+                assert ext[2] >= 1.5 * ext[1], f"rod seed {seed}: {ext}"
+            elif name == "ring":  # lying in the xy-plane, centred by the normalisation
+                assert not occ[15:17, 15:17, :].any(), f"ring seed {seed}: its hole is filled"

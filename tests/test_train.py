@@ -292,3 +292,56 @@ def test_shape_library_is_the_training_shapes(data_root, tmp_path):
         TrainConfig(data=str(data_root), model="tl", shape_weight=1.0).validate()
     with pytest.raises(MovError, match="no shapes|no finished samples"):
         shape_library(data_root, "test")
+
+
+def test_init_starts_from_a_checkpoints_weights_and_keeps_the_new_library(data_root, tmp_path):
+    """--init copies every weight of the same name and shape; a shape library of another size and its head
+    start fresh, and the library holds this run's shapes, not the checkpoint's."""
+    from mov3d.train.trainer import init_from_checkpoint
+
+    train(_config(data_root, shape_weight=0.5), tmp_path / "a", progress=False)
+    first, ckpt = load_checkpoint(tmp_path / "a" / "checkpoints" / "last.pt")
+    trainer = Trainer.from_config(_config(data_root, shape_weight=0.5, seed=9, init=str(
+        tmp_path / "a" / "checkpoints" / "last.pt")), tmp_path / "b", progress=False)
+    fresh = Trainer.from_config(_config(data_root, shape_weight=0.5, seed=9), tmp_path / "c", progress=False)
+    started, new, old = trainer.model.state_dict(), fresh.model.state_dict(), first.state_dict()
+    for key, value in started.items():
+        if key == "library":
+            assert torch.equal(value, new[key])  # this run's shapes
+        else:
+            assert torch.equal(value, old[key]), key  # the same library size here: everything else copied
+            if value.is_floating_point() and value.numel() > 1:
+                assert not torch.equal(value, new[key]), key  # ...and it differs from a fresh draw
+    # a model whose library has another size: that head starts fresh, the rest is copied
+    from mov3d.models.mov3d_net import build_model
+
+    args = {**ckpt["model_args"], "n_shapes": ckpt["model_args"]["n_shapes"] + 3}
+    other = build_model("3d-mov", **args)
+    before = _weights(other)
+    parts = init_from_checkpoint(other, tmp_path / "a" / "checkpoints" / "last.pt", "3d-mov",
+                                 trainer.config.input_spec)
+    assert {"library", "shape_head.weight", "shape_head.bias"} <= set(parts["fresh"])
+    assert torch.equal(other.state_dict()["library"], before["library"])
+    # the head's rows of shapes both libraries hold are the checkpoint's (here: none, the library is empty)
+    assert parts["library_rows_kept"] == 0
+    for key in parts["fresh"]:
+        assert torch.equal(other.state_dict()[key], before[key]), key
+    lib = first.state_dict()["library"]
+    other.set_library(torch.cat([lib[1:2], torch.zeros(3, *lib.shape[1:], dtype=lib.dtype), lib[:1],
+                                 lib[2:]])[: len(before["library"])])
+    parts = init_from_checkpoint(other, tmp_path / "a" / "checkpoints" / "last.pt", "3d-mov",
+                                 trainer.config.input_spec)
+    assert parts["library_rows_kept"] == len(lib)  # zeros match no entry of the checkpoint's library
+    head, old_head = other.state_dict()["shape_head.weight"], old["shape_head.weight"]
+    assert torch.equal(head[0], old_head[1]) and torch.equal(head[4], old_head[0])
+    assert torch.equal(head[1], before["shape_head.weight"][1])  # a shape it did not know: fresh
+    assert "decoder" in " ".join(parts["copied"]) and torch.equal(
+        other.state_dict()[parts["copied"][0]], old[parts["copied"][0]])
+    # another network, or other inputs: clear errors
+    with pytest.raises(MovError, match="cannot start"):
+        init_from_checkpoint(other, tmp_path / "a" / "checkpoints" / "last.pt", "tl", trainer.config.input_spec)
+    from mov3d.datasets.inputs import InputSpec
+
+    with pytest.raises(MovError, match="other inputs"):
+        init_from_checkpoint(other, tmp_path / "a" / "checkpoints" / "last.pt", "3d-mov",
+                             InputSpec.from_dict({"n_mels": 32}))

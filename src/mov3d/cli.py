@@ -581,6 +581,9 @@ def _add_train(sub) -> None:
     tr.add_argument("--inputs", nargs="+", default=[], metavar="KEY=VALUE",
                     help="input spec fields other than the defaults (mov3d.datasets.inputs.InputSpec), e.g. "
                          "n_mels=32 loudness_ref=frames; stored in every checkpoint")
+    _field_flag(tr, TrainConfig, "init", "a checkpoint (.pt) whose weights start the model, to fine-tune it: "
+                "every weight of the same name and shape is copied, a shape library of another size and its "
+                "head start fresh (a resumed run continues from its own checkpoint instead)", metavar="CKPT")
     tr.add_argument("--quiet", action="store_true")
     tr.set_defaults(func=cmd_train)
 

@@ -1,4 +1,5 @@
-"""Procedural shape categories: the ten ModelNet10 classes plus hollow and concave objects.
+"""Procedural shape categories: the ten ModelNet10 classes, hollow and concave objects, and generic
+objects (balls, blobs, rods, rings, blocks, compounds of primitives).
 
 Each generator draws its parameters from a ``numpy.random.Generator`` and builds a signed-distance
 program in metres, z up, standing on z = 0. :func:`make_shape` then puts it in the canonical pose:
@@ -512,6 +513,117 @@ def _hollow_box(p: _Params) -> SDF:
     return shape.translate((0, 0, half[2]))
 
 
+# -- generic objects: what no furniture category covers -------------------------------------------
+# Balls, blobs, rods, rings, blocks and compounds of primitives: the shapes of toys, tools, stones and
+# most small sounding things, drawn wide (aspect ratios, part counts) rather than after any one object.
+
+def _ball(p: _Params) -> SDF:
+    r = p.uniform("radius", 0.02, 0.15)
+    ry = p.uniform("ratio_y", 0.6, 1.0) * r
+    rz = p.uniform("ratio_z", 0.45, 1.0) * r
+    style = p.choice("style", ["ellipsoid", "pebble", "capsule"], [0.5, 0.25, 0.25])
+    if style == "ellipsoid":
+        return Ellipsoid((r, ry, rz))
+    if style == "pebble":  # a rounded box: between a cube and a sphere
+        half = np.array([r, ry, rz])
+        return RoundedBox(half, p.uniform("roundness", 0.4, 0.9) * half.min())
+    return Capsule(min(ry, rz), p.uniform("length_ratio", 0.2, 0.8) * r).rotate("y", math.pi / 2)
+
+
+def _blob(p: _Params) -> SDF:
+    """An organic lump: a body and 1-5 lobes (head, limbs) touching it."""
+    size = p.uniform("size", 0.05, 0.3)
+    body = np.array([1.0, p.uniform("body_y", 0.5, 0.9), p.uniform("body_z", 0.45, 0.9)]) * size / 2
+    parts: list[SDF] = [Ellipsoid(body)]
+    for k in range(p.integer("lobes", 1, 5)):
+        d = p.rng.normal(size=3)
+        d[2] = abs(d[2]) if p.flag(f"lobe{k}_up", 0.6) else d[2]
+        d /= np.linalg.norm(d) + 1e-9
+        radii = np.array([p.uniform(f"lobe{k}_r{a}", 0.22, 0.6) for a in "xyz"]) * body.max()
+        at = d * body * p.uniform(f"lobe{k}_reach", 0.6, 0.95)  # the lobe's centre lies inside the body
+        parts.append(Ellipsoid(radii).translate(at))
+    return union(*parts)
+
+
+def _rod(p: _Params) -> SDF:
+    """A long bar (tool, handle, pen, stick), optionally with a head at one end."""
+    length = p.uniform("length", 0.1, 0.5)
+    radius = length / p.uniform("slenderness", 3.0, 9.0) / 2
+    section = p.choice("section", ["round", "square", "capsule"])
+    if section == "round":
+        rod = _cyl((0, 0, 0), radius, length / 2, axis="x")
+    elif section == "square":
+        rod = _box((0, 0, 0), (length / 2, radius, radius * p.uniform("flatness", 0.5, 1.0)))
+    else:
+        rod = Capsule(radius, max(length / 2 - radius, 0.2 * length)).rotate("y", math.pi / 2)
+    head = p.choice("head", ["none", "box", "ball", "disc"], [0.4, 0.25, 0.2, 0.15])
+    end = (length / 2, 0, 0)
+    hr = min(radius * p.uniform("head_ratio", 1.6, 3.0), 0.18 * length)  # a head, not a second body
+    if head == "box":
+        rod = union(rod, _box(end, (hr * 0.8, hr * p.uniform("head_y", 0.6, 1.6), hr * p.uniform("head_z", 0.6, 1.8))))
+    elif head == "ball":
+        rod = union(rod, Sphere(hr).translate(end))
+    elif head == "disc":
+        rod = union(rod, _cyl(end, hr * 1.3, max(radius * 0.6, 0.04 * length), axis="x"))
+    return rod
+
+
+def _ring(p: _Params) -> SDF:
+    """A torus (ring, tyre, bangle), round or flattened, with a tube at least 1/8 of its width."""
+    major = p.uniform("major_radius", 0.02, 0.15)
+    minor = p.uniform("tube_ratio", 0.25, 0.6) * major
+    ring = Torus(major, minor)
+    if p.flag("flattened", 0.4):
+        ring = ring & _box((0, 0, 0), (2 * major, 2 * major, minor * p.uniform("flat_height", 0.45, 0.8)))
+    return ring
+
+
+def _block(p: _Params) -> SDF:
+    """A brick, plank, tile or wedge: a box of any proportions down to a tenth, optionally rounded or cut."""
+    sx = p.uniform("length", 0.03, 0.4)
+    half = np.array([sx, p.uniform("width", 0.1, 1.0) * sx, p.uniform("height", 0.1, 1.0) * sx]) / 2
+    style = p.choice("style", ["box", "rounded", "wedge", "studded"], [0.35, 0.25, 0.25, 0.15])
+    if style == "rounded":
+        return RoundedBox(half, p.uniform("roundness", 0.2, 0.8) * half.min())
+    shape: SDF = Box(half)
+    if style == "wedge":  # cut by a slanted plane through two opposite edges' neighbourhoods
+        tilt = p.uniform("slope", 0.3, 1.0)
+        shape = shape & HalfSpace((tilt * half[2] / half[0], 0, 1), half[2] * p.uniform("cut", 0.0, 0.6))
+    elif style == "studded":  # a toy brick: studs on the top face
+        nx, ny = p.integer("studs_x", 1, 4), p.integer("studs_y", 1, 2)
+        r = min(half[0] / nx, half[1] / ny) * 0.55
+        studs = [_cyl((-half[0] + (i + 0.5) * 2 * half[0] / nx, -half[1] + (j + 0.5) * 2 * half[1] / ny,
+                       half[2] + r * 0.4), r, r * 0.4) for i in range(nx) for j in range(ny)]
+        shape = union(shape, *studs)
+    return shape
+
+
+def _compound(p: _Params) -> SDF:
+    """2-5 primitives (boxes, cylinders, balls) grown from each other: toys, tools, fittings."""
+    size = p.uniform("size", 0.05, 0.4)
+    parts: list[SDF] = []
+    anchors = [np.zeros(3)]
+    for k in range(p.integer("parts", 2, 5)):
+        kind = p.choice(f"part{k}", ["box", "cylinder", "ball"], [0.45, 0.35, 0.2])
+        dims = np.array([p.uniform(f"part{k}_{a}", 0.12, 0.5) for a in "xyz"]) * size / 2
+        base = anchors[int(p.rng.integers(len(anchors)))]
+        d = p.rng.normal(size=3)
+        d /= np.linalg.norm(d) + 1e-9
+        # closer to the anchor (a part's centre) than the new part's smallest half-extent: the parts touch
+        at = base + (d * dims.min() * p.uniform(f"part{k}_offset", 0.3, 0.95) if k else 0)
+        angle = p.uniform(f"part{k}_angle", 0.0, math.pi)
+        axis = p.choice(f"part{k}_axis", ["x", "y", "z"])
+        if kind == "box":
+            prim: SDF = Box(dims)
+        elif kind == "cylinder":
+            prim = Cylinder(dims[0], dims[2] * 1.5)
+        else:
+            prim = Sphere(dims.mean())
+        parts.append(prim.rotate(axis, angle).translate(at))
+        anchors.append(at)
+    return union(*parts)
+
+
 @dataclass(frozen=True)
 class Category:
     """A registered shape category.
@@ -546,7 +658,16 @@ CATEGORIES: dict[str, Category] = {c.name: c for c in [
     Category("mug", _mug, (0.09, 0.16), "open", "hollow cylinder or tapered cup with a handle"),
     Category("bottle", _bottle, (0.17, 0.36), "open", "hollow body, shoulder and neck, open at the top"),
     Category("hollow_box", _hollow_box, (0.1, 0.4), "closed", "sealed box with an invisible cavity"),
+    # generic objects (session 17), after the categories above so that older models' heads keep their labels
+    Category("ball", _ball, (0.04, 0.3), "solid", "sphere, ellipsoid, pebble or capsule"),
+    Category("blob", _blob, (0.05, 0.35), "solid", "organic lump: a body with 1-5 lobes (toy animals, stones)"),
+    Category("rod", _rod, (0.1, 0.5), "solid", "long round or square bar, optionally headed (tools, handles)"),
+    Category("ring", _ring, (0.05, 0.35), "solid", "torus, round or flattened (rings, tyres, bangles)"),
+    Category("block", _block, (0.03, 0.4), "solid", "brick, plank, tile, wedge or studded toy brick"),
+    Category("compound", _compound, (0.05, 0.4), "solid", "2-5 boxes, cylinders and balls grown together"),
 ]}
+
+GENERIC = ("ball", "blob", "rod", "ring", "block", "compound")  # the families beyond ModelNet10 and vessels
 
 
 def category_names() -> list[str]:

@@ -64,6 +64,7 @@ class TrainConfig:
     inputs: dict = field(default_factory=dict)  # InputSpec fields that differ from its defaults
     augment: str = "shift"  # training crops: none | shift | strong (datasets.torch_data.AUGMENTS)
     mix_audio: float = 0.0  # scene data: probability that a training window hears the scene's mix, not its own sound
+    init: str = ""  # a checkpoint whose weights start the model (fine-tuning; see init_from_checkpoint)
 
     def validate(self) -> TrainConfig:
         from mov3d.datasets.inputs import InputSpec
@@ -176,6 +177,44 @@ def model_args(config: TrainConfig, res: int, n_shapes: int = 0) -> dict:
         n_shapes=n_shapes, options=config.model_options)
 
 
+def init_from_checkpoint(model, path: str | os.PathLike, model_name: str, spec) -> dict[str, list[str]]:
+    """Start ``model`` from the weights of checkpoint ``path`` (fine-tuning): every parameter and buffer
+    whose name and shape agree is copied; the others keep their fresh values (a shape library of
+    another size and its head, a category head of another size). The shape library itself is never
+    copied: it holds this run's training shapes; where its size differs, the entries that both libraries
+    hold keep the checkpoint's rows of the library head. Returns ``{"copied": [...], "fresh": [...],
+    "library_rows_kept": n}`` (names, a count). A checkpoint of another model or trained on other inputs is an error, as is one that
+    shares nothing with the model."""
+    import torch
+
+    from mov3d.models.checkpoint import load_checkpoint
+
+    _, ckpt = load_checkpoint(path)
+    if ckpt["model_name"] != model_name:
+        raise MovError(f"--init {path}: a {ckpt['model_name']} checkpoint cannot start a {model_name} model")
+    if ckpt["input_spec"] != spec.to_dict():
+        raise MovError(f"--init {path} was trained on other inputs ({ckpt['input_spec']}); give the same --inputs")
+    source = ckpt["state_dict"]
+    own = model.state_dict()
+    copied = {k: source[k] for k, v in own.items()
+              if k != "library" and k in source and tuple(source[k].shape) == tuple(v.shape)}
+    if not copied:
+        raise MovError(f"--init {path}: no weight of it fits this model ({ckpt['model_args']})")
+    state = {**own, **{k: v.to(own[k].dtype) for k, v in copied.items()}}
+    # a library of another size: the entries both libraries hold keep the checkpoint's rows of the head
+    kept = 0
+    if "library" in own and "library" in source and "shape_head.weight" not in copied:
+        old = {bytes(g.flatten().to(torch.uint8).numpy()): j for j, g in enumerate(source["library"])}
+        for i, g in enumerate(own["library"]):
+            j = old.get(bytes(g.flatten().to(torch.uint8).numpy()))
+            if j is not None and "shape_head.weight" in source:
+                state["shape_head.weight"][i] = source["shape_head.weight"][j].to(own["shape_head.weight"].dtype)
+                state["shape_head.bias"][i] = source["shape_head.bias"][j].to(own["shape_head.bias"].dtype)
+                kept += 1
+    model.load_state_dict(state)
+    return {"copied": sorted(copied), "fresh": sorted(set(own) - set(copied)), "library_rows_kept": kept}
+
+
 def training_library(config: TrainConfig):
     """The distinct shapes of the training splits of ``data`` and ``extra_data`` (the shape
     library's entries), or None when ``config.shape_weight`` is 0."""
@@ -251,6 +290,8 @@ class Trainer:
         model = build_model(config.model, **args)
         if library is not None:
             model.set_library(library)
+        if config.init:
+            init_from_checkpoint(model, config.init, config.model, config.input_spec)
         return cls(config, out, model=model, model_name=config.model, model_args=args,
                    train_data=train_data, val_data=_dataset(config, "val"), dist=dist, progress=progress)
 
