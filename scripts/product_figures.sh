@@ -1,15 +1,17 @@
 #!/usr/bin/env bash
 # What a trained AV run does as the product (#15): export it (float16, the validation-chosen threshold of
 # RUN/eval, which `mov3d eval --run RUN --out RUN/eval` writes) to RUN/exported.pt, then `mov3d reconstruct`
-# on the videos of four sets scored against their truth (benchmarks reconstruct_quality: tracked boxes, the
+# on the videos of six sets scored against their truth (benchmarks reconstruct_quality: tracked boxes, the
 # mix) and the model on ground-truth boxes with its own sound, the mix and silence (benchmarks
-# audio_inputs). Writes RUN/rq_seen.json, rq_unlike.json, rq_new.json, rq_real.json, audio_inputs.json (each
-# skipped when there, and each set skipped when it is not made). The sets: ENGINE/seen (val+test, 60 scenes),
+# audio_inputs). Writes RUN/rq_seen.json, rq_unlike.json, rq_new.json, rq_real.json, rq_rs.json, rq_generic.json,
+# audio_inputs.json (each skipped when there, and each set skipped when it is not made). The sets: ENGINE/seen
+# (val+test, SEEN_SCENES=60 scenes),
 # ENGINE/unlike (40 scenes, `mov3d synth scenes --n 40 --out ENGINE/unlike --seed 77 ...`, README "Data at
 # scale"), ENGINE/newshapes (`mov3d synth scenes --n 30 --seed 91`, train+val: shapes no training set holds) and
 # ENGINE/realmesh (`bash scripts/make_real_meshes.sh ENGINE`: 30 scenes of 27 meshes from pybullet_data, which
-# no one here made).
-# Usage: [ENGINE=DIR] bash scripts/product_figures.sh RUN
+# no one here made), ENGINE/rsmesh (the same script: 20 scenes of robosuite's 7 household objects) and
+# ENGINE/generic (val+test, 30 scenes: generic-family shapes in no training scene; scripts/make_data.sh).
+# Usage: [ENGINE=DIR] [SEEN_SCENES=N] bash scripts/product_figures.sh RUN
 set -euo pipefail
 cd "$(dirname "$0")/.."
 run=${1:?usage: bash scripts/product_figures.sh RUN}
@@ -33,16 +35,18 @@ figures() {  # NAME DATA SPLITS SCENES
     mv "$run/$1.json.tmp" "$run/$1.json"
   fi
 }
-figures rq_seen "$engine/seen" val,test 60
+figures rq_seen "$engine/seen" val,test "${SEEN_SCENES:-60}"
 figures rq_unlike "$engine/unlike" train,val,test 40
 figures rq_new "$engine/newshapes" train,val 30
 figures rq_real "$engine/realmesh" train,val,test 30
+figures rq_rs "$engine/rsmesh" train,val,test 20
+figures rq_generic "$engine/generic" val,test 30
 if [ ! -f "$run/audio_inputs.json" ]; then
   $py -m benchmarks audio_inputs --data "$engine/seen" --max-scenes 40 --model "$run/exported.pt" \
     > "$run/audio_inputs.json.tmp"
   mv "$run/audio_inputs.json.tmp" "$run/audio_inputs.json"
 fi
-for f in rq_seen rq_unlike rq_new rq_real; do
+for f in rq_seen rq_unlike rq_new rq_real rq_rs rq_generic; do
   [ -f "$run/$f.json" ] || continue
   $py -c "import json,sys; d=json.load(open(sys.argv[1])); print(sys.argv[2], 'IoU', d['mean_iou'], 'best constant', \
 d['best_constant_shape']['iou'], 'material', d['material_accuracy'], 'objects', d['matched_objects'], '/', d['true_objects'])" \

@@ -550,13 +550,13 @@ def _rod(p: _Params) -> SDF:
     length = p.uniform("length", 0.1, 0.5)
     radius = length / p.uniform("slenderness", 3.0, 9.0) / 2
     section = p.choice("section", ["round", "square", "capsule"])
-    if section == "round":
-        rod = _cyl((0, 0, 0), radius, length / 2, axis="x")
+    if section == "round":  # a handle or a pen narrows toward one end
+        rod = Cone(radius, radius * p.uniform("taper", 0.55, 1.0), length / 2).rotate("y", math.pi / 2)
     elif section == "square":
         rod = _box((0, 0, 0), (length / 2, radius, radius * p.uniform("flatness", 0.5, 1.0)))
     else:
         rod = Capsule(radius, max(length / 2 - radius, 0.2 * length)).rotate("y", math.pi / 2)
-    head = p.choice("head", ["none", "box", "ball", "disc"], [0.4, 0.25, 0.2, 0.15])
+    head = p.choice("head", ["none", "box", "ball", "disc"], [0.3, 0.3, 0.2, 0.2])
     end = (length / 2, 0, 0)
     hr = min(radius * p.uniform("head_ratio", 1.6, 3.0), 0.18 * length)  # a head, not a second body
     if head == "box":

@@ -183,8 +183,8 @@ def init_from_checkpoint(model, path: str | os.PathLike, model_name: str, spec) 
     another size and its head, a category head of another size). The shape library itself is never
     copied: it holds this run's training shapes; where its size differs, the entries that both libraries
     hold keep the checkpoint's rows of the library head. Returns ``{"copied": [...], "fresh": [...],
-    "library_rows_kept": n}`` (names, a count). A checkpoint of another model or trained on other inputs is an error, as is one that
-    shares nothing with the model."""
+    "library_rows_kept": n}`` (names, a count). A checkpoint of another model or trained on other
+    inputs is an error, as is one that shares nothing with the model."""
     import torch
 
     from mov3d.models.checkpoint import load_checkpoint
