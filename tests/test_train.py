@@ -299,7 +299,7 @@ def test_init_starts_from_a_checkpoints_weights_and_keeps_the_new_library(data_r
     start fresh, and the library holds this run's shapes, not the checkpoint's."""
     from mov3d.train.trainer import init_from_checkpoint
 
-    train(_config(data_root, shape_weight=0.5), tmp_path / "a", progress=False)
+    train(_config(data_root, shape_weight=0.5, epochs=(0, 0, 1)), tmp_path / "a", progress=False)
     first, ckpt = load_checkpoint(tmp_path / "a" / "checkpoints" / "last.pt")
     trainer = Trainer.from_config(_config(data_root, shape_weight=0.5, seed=9, init=str(
         tmp_path / "a" / "checkpoints" / "last.pt")), tmp_path / "b", progress=False)
