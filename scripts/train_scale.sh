@@ -55,13 +55,16 @@ declare -A grid=(
   # more scenes of the same shapes (SEEN_MORE=N bash scripts/make_data.sh): half of each epoch from each set
   [seen-tiny-e2e-strong-mix-lib-more-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --extra-data $engine/seen-more"
   [seen-mid-e2e-strong-mix-lib-s0]="--preset mid --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5"
-  # the shipped model fine-tuned (--init) with the generic objects' training scenes beside the seen set's, half of
-  # each epoch from each; the library grows to both sets' training shapes (session 17)
-  [seen-generic-ft-s0]="--preset best --epochs 0 0 2 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --lr 5e-4 --extra-data $engine/generic --init src/mov3d/weights/3d-mov-av.pt"
+  # session 11's shipped model fine-tuned (--init; taken out of git) one epoch with the generic objects' training
+  # scenes beside the seen set's, half of the epoch from each; the library grows to both sets' training shapes
+  # (session 17: better on every set of shapes it never trained on, worse on the 40 seen-set shapes; not shipped)
+  [seen-generic-ft-s0]="--preset best --epochs 0 0 1 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --lr 5e-4 --extra-data $engine/generic --init $runs/3d-mov-av-session11.pt"
   # the unseen-shape protocol (scripts/make_data.sh's unseen set: test shapes in no training scene)
   [unseen-tiny-e2e-strong-mix-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5"
   [unseen-tiny-e2e-strong-mix-lib-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5"
 )
+# the starting point of the seen-generic-* runs: the AV model shipped from session 11 to 16, out of git
+[ -f "$runs/3d-mov-av-session11.pt" ] || git show 17252c9:src/mov3d/weights/3d-mov-av.pt > "$runs/3d-mov-av-session11.pt"
 declare -A prepared=()
 for name in ${ONLY:-${!grid[@]}}; do
   set_name=${name%%-*}  # seen-... or unseen-...
