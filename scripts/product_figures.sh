@@ -7,7 +7,8 @@
 # audio_inputs.json (each skipped when there, and each set skipped when it is not made). The sets: ENGINE/seen
 # (val+test, SEEN_SCENES=60 scenes),
 # ENGINE/unlike (40 scenes, `mov3d synth scenes --n 40 --out ENGINE/unlike --seed 77 ...`, README "Data at
-# scale"), ENGINE/newshapes (`mov3d synth scenes --n 30 --seed 91`, train+val: shapes no training set holds) and
+# scale"), ENGINE/newshapes (`mov3d synth scenes --n 30 --seed 91 --categories` the 14 of ModelNet10 and vessels since the
+# generic families exist, train+val: shapes no training set holds) and
 # ENGINE/realmesh (`bash scripts/make_real_meshes.sh ENGINE`: 30 scenes of 27 meshes from pybullet_data, which
 # no one here made), ENGINE/rsmesh (the same script: 20 scenes of robosuite's 7 household objects) and
 # ENGINE/generic (val+test, 30 scenes: generic-family shapes in no training scene; scripts/make_data.sh).
