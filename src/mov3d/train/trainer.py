@@ -177,7 +177,7 @@ def model_args(config: TrainConfig, res: int, n_shapes: int = 0) -> dict:
         n_shapes=n_shapes, options=config.model_options)
 
 
-def init_from_checkpoint(model, path: str | os.PathLike, model_name: str, spec) -> dict[str, list[str]]:
+def init_from_checkpoint(model, path: str | os.PathLike, model_name: str, spec) -> dict:
     """Start ``model`` from the weights of checkpoint ``path`` (fine-tuning): every parameter and buffer
     whose name and shape agree is copied; the others keep their fresh values (a shape library of
     another size and its head, a category head of another size). The shape library itself is never
