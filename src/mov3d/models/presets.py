@@ -22,10 +22,11 @@ PRESETS: dict[str, dict] = {
 }
 
 # Training recipes: `mov3d train --preset NAME` takes these TrainConfig settings wherever their flags are not
-# given. "best" is the recipe of the shipped model, chosen by the IoU of `mov3d reconstruct` itself (tracked
-# boxes, the mix; benchmarks/reconstruct_quality on three sets: src/mov3d/weights/MODEL_CARD.md): half the
-# windows hear the scene's mix, strong augmentation, a shape library of the training shapes (weight 0.5),
-# 8 epochs of 8,000 windows.
+# given. "best" is the recipe of the shipped model's base (session 11; the shipped model is it fine-tuned one
+# epoch with generic objects, scripts/train_scale.sh seen-generic-ft-s0), chosen by the IoU of `mov3d
+# reconstruct` itself (tracked boxes, the mix; benchmarks/reconstruct_quality on three sets:
+# src/mov3d/weights/MODEL_CARD.md): half the windows hear the scene's mix, strong augmentation, a shape library
+# of the training shapes (weight 0.5), 8 epochs of 8,000 windows.
 RECIPES: dict[str, dict] = {
     "best": {"epochs": (0, 0, 8), "augment": "strong", "mix_audio": 0.5, "shape_weight": 0.5, "max_items": 8000,
              "val_items": 2000},
