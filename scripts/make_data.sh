@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The data engine's standard sets (see README, "Data at scale"): three shape banks and three randomized
-# scene sets (seen-shape, generic objects, unseen-shape). Resumable: rerun the same command to continue where it stopped.
+# scene sets (seen-shape, generic objects, unseen-shape). Resumable: rerun the same command to continue where
+# it stopped.
 # Usage: [SEEN_MORE=N] bash scripts/make_data.sh [WORKDIR] [WORKERS]   (default: data/engine, 2 workers)
 set -euo pipefail
 cd "$(dirname "$0")/.."

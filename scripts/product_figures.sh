@@ -3,15 +3,15 @@
 # RUN/eval, which `mov3d eval --run RUN --out RUN/eval` writes) to RUN/exported.pt, then `mov3d reconstruct`
 # on the videos of six sets scored against their truth (benchmarks reconstruct_quality: tracked boxes, the
 # mix) and the model on ground-truth boxes with its own sound, the mix and silence (benchmarks
-# audio_inputs). Writes RUN/rq_seen.json, rq_unlike.json, rq_new.json, rq_real.json, rq_rs.json, rq_generic.json,
-# audio_inputs.json (each skipped when there, and each set skipped when it is not made). The sets: ENGINE/seen
-# (val+test, SEEN_SCENES=60 scenes),
-# ENGINE/unlike (40 scenes, `mov3d synth scenes --n 40 --out ENGINE/unlike --seed 77 ...`, README "Data at
-# scale"), ENGINE/newshapes (`mov3d synth scenes --n 30 --seed 91 --categories` the 14 of ModelNet10 and vessels since the
-# generic families exist, train+val: shapes no training set holds) and
-# ENGINE/realmesh (`bash scripts/make_real_meshes.sh ENGINE`: 30 scenes of 27 meshes from pybullet_data, which
-# no one here made), ENGINE/rsmesh (the same script: 20 scenes of robosuite's 7 household objects) and
-# ENGINE/generic (val+test, 30 scenes: generic-family shapes in no training scene; scripts/make_data.sh).
+# audio_inputs). Writes RUN/rq_seen.json, rq_unlike.json, rq_new.json, rq_real.json, rq_rs.json,
+# rq_generic.json, audio_inputs.json (each skipped when there, and each set skipped when it is not made). The
+# sets: ENGINE/seen (val+test, SEEN_SCENES=60 scenes), ENGINE/unlike (40 scenes, `mov3d synth scenes --n 40
+# --out ENGINE/unlike --seed 77 ...`, README "Data at scale"), ENGINE/newshapes (`mov3d synth scenes --n 30
+# --seed 91 --categories` the 14 of ModelNet10 and vessels since the generic families exist, train+val: shapes
+# no training set holds), ENGINE/realmesh (`bash scripts/make_real_meshes.sh ENGINE`: 30 scenes of 27 meshes
+# from pybullet_data, which no one here made), ENGINE/rsmesh (the same script: 20 scenes of robosuite's 7
+# household objects) and ENGINE/generic (val+test, 30 scenes: generic-family shapes in no training scene;
+# scripts/make_data.sh).
 # Usage: [ENGINE=DIR] [SEEN_SCENES=N] bash scripts/product_figures.sh RUN
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -25,9 +25,6 @@ prepare() {  # SET (seen or unseen)
   if [ "$1" = seen ] && [ -d "$engine/seen-more" ]; then  # SEEN_MORE=N bash scripts/make_data.sh
     .venv/bin/python -m mov3d.datasets.preprocess "$engine/seen-more" --workers "${WORKERS:-2}" --mix --quiet
   fi
-  if [ "$1" = seen ] && [ -d "$engine/generic" ]; then  # the generic objects of scripts/make_data.sh
-    .venv/bin/python -m mov3d.datasets.preprocess "$engine/generic" --workers "${WORKERS:-2}" --mix --quiet
-  fi
   if [ ! -f "$out" ]; then  # written whole or not at all (two runs may start at once)
     .venv/bin/python -m mov3d.evaluate.baselines "$data" > "$out.$$"
     mv "$out.$$" "$out"
@@ -63,13 +60,22 @@ declare -A grid=(
   [unseen-tiny-e2e-strong-mix-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5"
   [unseen-tiny-e2e-strong-mix-lib-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5"
 )
-# the starting point of the seen-generic-* runs: the AV model shipped from session 11 to 16, out of git
-[ -f "$runs/3d-mov-av-session11.pt" ] || git show 17252c9:src/mov3d/weights/3d-mov-av.pt > "$runs/3d-mov-av-session11.pt"
+# what the seen-generic-* runs need besides the seen set: the generic objects of scripts/make_data.sh in the
+# training cache, and their starting point, the AV model shipped from session 11 to 16, out of git (whole or not
+# at all)
+prepare_generic() {
+  .venv/bin/python -m mov3d.datasets.preprocess "$engine/generic" --workers "${WORKERS:-2}" --mix --quiet
+  if [ ! -f "$runs/3d-mov-av-session11.pt" ]; then
+    git show 17252c9:src/mov3d/weights/3d-mov-av.pt > "$runs/3d-mov-av-session11.pt.$$"
+    mv "$runs/3d-mov-av-session11.pt.$$" "$runs/3d-mov-av-session11.pt"
+  fi
+}
 declare -A prepared=()
 for name in ${ONLY:-${!grid[@]}}; do
   set_name=${name%%-*}  # seen-... or unseen-...
   [ -n "${prepared[$set_name]:-}" ] || prepare "$set_name"
   prepared[$set_name]=1
+  case $name in seen-generic-*) prepare_generic ;; esac
   # shellcheck disable=SC2086
   $mov3d train --data "$engine/$set_name" "${common[@]}" ${grid[$name]} --out "$runs/$name"
   [ -f "$runs/$name/eval/results.json" ] || $mov3d eval --run "$runs/$name" --out "$runs/$name/eval"

@@ -203,11 +203,11 @@ def init_from_checkpoint(model, path: str | os.PathLike, model_name: str, spec) 
     state = {**own, **{k: v.to(own[k].dtype) for k, v in copied.items()}}
     # a library of another size: the entries both libraries hold keep the checkpoint's rows of the head
     kept = 0
-    if "library" in own and "library" in source and "shape_head.weight" not in copied:
+    if "library" in own and "library" in source and "shape_head.weight" in source and "shape_head.weight" not in copied:
         old = {bytes(g.flatten().to(torch.uint8).numpy()): j for j, g in enumerate(source["library"])}
         for i, g in enumerate(own["library"]):
             j = old.get(bytes(g.flatten().to(torch.uint8).numpy()))
-            if j is not None and "shape_head.weight" in source:
+            if j is not None:
                 state["shape_head.weight"][i] = source["shape_head.weight"][j].to(own["shape_head.weight"].dtype)
                 state["shape_head.bias"][i] = source["shape_head.bias"][j].to(own["shape_head.bias"].dtype)
                 kept += 1
