@@ -586,7 +586,7 @@ def _block(p: _Params) -> SDF:
     if style == "rounded":
         return RoundedBox(half, p.uniform("roundness", 0.2, 0.8) * half.min())
     shape: SDF = Box(half)
-    if style == "wedge":  # cut by a slanted plane through two opposite edges' neighbourhoods
+    if style == "wedge":  # the top cut by a plane sloping down toward +x
         tilt = p.uniform("slope", 0.3, 1.0)
         shape = shape & HalfSpace((tilt * half[2] / half[0], 0, 1), half[2] * p.uniform("cut", 0.0, 0.6))
     elif style == "studded":  # a toy brick: studs on the top face
