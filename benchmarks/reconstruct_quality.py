@@ -29,6 +29,7 @@ def run(argv: list[str]) -> dict:
     from mov3d.datasets.torch_data import _manifest, _samples
     from mov3d.errors import MovError
     from mov3d.evaluate.baselines import best_constant
+    from mov3d.metrics.voxel import voxel_iou
     from mov3d.reconstruct import reconstruct
     from mov3d.scenes.sample import OBJECT_MATERIALS
     from mov3d.shapes.grid import VoxelGrid
@@ -40,6 +41,9 @@ def run(argv: list[str]) -> dict:
     parser.add_argument("--tracker", default="fused")
     parser.add_argument("--frame-step", type=int, default=1, help="the fused tracker's frame step (reconstruct's)")
     parser.add_argument("--model", default=None, help="a 3D-MOV checkpoint (default: the shipped model)")
+    parser.add_argument("--save-grids", default=None, metavar="NPZ",
+                        help="also write every matched object's predicted probabilities and true voxels here "
+                             "(arrays `probability`, `truth` (n, D, D, D)) for analysis without rerunning")
     args = parser.parse_args(argv)
     root = Path(args.data)
     manifest = _manifest(root, "scenes")
@@ -68,19 +72,33 @@ def run(argv: list[str]) -> dict:
                 seen.add(obj["ground_truth_object"])
                 sound = obj.get("material_from_sound") or {}
                 voxels = VoxelGrid.load(scene / "voxels" / f"{obj['ground_truth_object']}.npz").occupancy
+                probability = np.load(scene / "out" / f"{obj['name']}.npz")["probability"]
                 rows.append({"truth": gt["material"], "material": obj.get("material"),
                              "network": obj.get("material_network"), "sound": sound.get("material"),
-                             "iou": gt.get("iou"), "voxels": voxels})
+                             "iou": gt.get("iou"), "voxels": voxels, "probability": probability})
             missed += len(meta["objects"]) - len(seen)
             shutil.rmtree(scene / "out", ignore_errors=True)
     truth = [r["truth"] for r in rows]
     majority = Counter(truth).most_common(1)[0][0] if truth else None
     decided = [r for r in rows if r["sound"]]
 
-    constant = None
+    constant, by_threshold = None, None
     if rows:
-        constant = best_constant(np.stack([r["voxels"] for r in rows]).astype(bool))
+        truths = np.stack([r["voxels"] for r in rows]).astype(bool)
+        constant = best_constant(truths)
         constant["iou"] = round(constant["iou"], 3)
+        probabilities = np.stack([r["probability"] for r in rows])
+        # the same predictions cut at other levels: what reconstruct's threshold (chosen on the training
+        # set's validation scenes) costs on objects of another kind; a level chosen here would be tuned to
+        # this set, so it is reported, not used
+        levels = [round(float(t), 2) for t in np.arange(0.1, 0.65, 0.05)]
+        ious = voxel_iou(probabilities, truths, levels).mean(axis=0)
+        by_threshold = {f"{t:.2f}": round(float(v), 3) for t, v in zip(levels, ious, strict=True)}
+        if args.save_grids:
+            target = Path(args.save_grids)
+            tmp = target.with_name(target.name + ".partial.npz")
+            np.savez_compressed(tmp, probability=probabilities.astype(np.float16), truth=truths)
+            tmp.replace(target)
 
     def acc(key, subset):
         return round(float(np.mean([r[key] == r["truth"] for r in subset])), 3) if subset else None
@@ -96,4 +114,4 @@ def run(argv: list[str]) -> dict:
             "majority_material_accuracy": acc("majority", [{**r, "majority": majority} for r in rows]),
             "chance": round(1 / len(OBJECT_MATERIALS), 3),
             "mean_iou": round(float(np.mean([r["iou"] for r in rows if r["iou"] is not None])), 3) if rows else None,
-            "best_constant_shape": constant, "model": args.model or "shipped"}
+            "iou_by_threshold": by_threshold, "best_constant_shape": constant, "model": args.model or "shipped"}

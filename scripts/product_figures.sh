@@ -4,14 +4,16 @@
 # on the videos of six sets scored against their truth (benchmarks reconstruct_quality: tracked boxes, the
 # mix) and the model on ground-truth boxes with its own sound, the mix and silence (benchmarks
 # audio_inputs). Writes RUN/rq_seen.json, rq_unlike.json, rq_new.json, rq_real.json, rq_rs.json,
-# rq_generic.json, audio_inputs.json (each skipped when there, and each set skipped when it is not made). The
+# rq_generic.json, rq_generic_test.json, audio_inputs.json (each skipped when there, and each set skipped when
+# it is not made), and beside each rq_*.json its objects' predicted probabilities and true voxels (rq_*.npz,
+# benchmarks reconstruct_quality --save-grids) for analyses that need no rerun. The
 # sets: ENGINE/seen (val+test, SEEN_SCENES=60 scenes), ENGINE/unlike (40 scenes, `mov3d synth scenes --n 40
 # --out ENGINE/unlike --seed 77 ...`, README "Data at scale"), ENGINE/newshapes (`mov3d synth scenes --n 30
 # --seed 91 --categories` the 14 of ModelNet10 and vessels since the generic families exist, train+val: shapes
 # no training set holds), ENGINE/realmesh (`bash scripts/make_real_meshes.sh ENGINE`: 30 scenes of 27 meshes
 # from pybullet_data, which no one here made), ENGINE/rsmesh (the same script: 20 scenes of robosuite's 7
-# household objects) and ENGINE/generic (val+test, 30 scenes: generic-family shapes in no training scene;
-# scripts/make_data.sh).
+# household objects) and ENGINE/generic (generic-family shapes in no training scene, scripts/make_data.sh:
+# rq_generic its first 30 val+test scenes, all of them validation scenes; rq_generic_test its 34 test scenes).
 # Usage: [ENGINE=DIR] [SEEN_SCENES=N] bash scripts/product_figures.sh RUN
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -32,7 +34,7 @@ fi
 figures() {  # NAME DATA SPLITS SCENES
   if [ ! -f "$run/$1.json" ] && [ -f "$2/manifest.json" ]; then
     $py -m benchmarks reconstruct_quality --data "$2" --splits "$3" --max-scenes "$4" --model "$run/exported.pt" \
-      > "$run/$1.json.tmp"
+      --save-grids "$run/$1.npz" > "$run/$1.json.tmp"
     mv "$run/$1.json.tmp" "$run/$1.json"
   fi
 }
@@ -42,12 +44,13 @@ figures rq_new "$engine/newshapes" train,val 30
 figures rq_real "$engine/realmesh" train,val,test 30
 figures rq_rs "$engine/rsmesh" train,val,test 20
 figures rq_generic "$engine/generic" val,test 30
+figures rq_generic_test "$engine/generic" test 34
 if [ ! -f "$run/audio_inputs.json" ]; then
   $py -m benchmarks audio_inputs --data "$engine/seen" --max-scenes 40 --model "$run/exported.pt" \
     > "$run/audio_inputs.json.tmp"
   mv "$run/audio_inputs.json.tmp" "$run/audio_inputs.json"
 fi
-for f in rq_seen rq_unlike rq_new rq_real rq_rs rq_generic; do
+for f in rq_seen rq_unlike rq_new rq_real rq_rs rq_generic rq_generic_test; do
   [ -f "$run/$f.json" ] || continue
   $py -c "import json,sys; d=json.load(open(sys.argv[1])); print(sys.argv[2], 'IoU', d['mean_iou'], 'best constant', \
 d['best_constant_shape']['iou'], 'material', d['material_accuracy'], 'objects', d['matched_objects'], '/', d['true_objects'])" \

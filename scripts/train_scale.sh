@@ -56,6 +56,7 @@ declare -A grid=(
   # scenes beside the seen set's, half of the epoch from each; the library grows to both sets' training shapes
   # (session 17: ties or wins on every set of shapes it never trained on, loses on the 40 seen-set shapes; shipped)
   [seen-generic-ft-s0]="--preset best --epochs 0 0 1 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --lr 5e-4 --extra-data $engine/generic --init $runs/3d-mov-av-session11.pt"
+  [seen-generic-ft-s1]="--preset best --epochs 0 0 1 --seed 1 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --lr 5e-4 --extra-data $engine/generic --init $runs/3d-mov-av-session11.pt"
   # the unseen-shape protocol (scripts/make_data.sh's unseen set: test shapes in no training scene)
   [unseen-tiny-e2e-strong-mix-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5"
   [unseen-tiny-e2e-strong-mix-lib-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5"

@@ -171,3 +171,32 @@ def test_cli_reports_a_bad_video_in_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("mov3d: error:") and "clip.mp4" in err[0]
     assert not (tmp_path / "out").exists()
+
+
+def test_quality_benchmark_keeps_the_grids_it_scores(setup, tmp_path):
+    """``benchmarks reconstruct_quality --save-grids``: one row of probabilities and truth per matched
+    object, its IoU curve recomputed from them agreeing with each object's own IoU in result.json at
+    reconstruct's threshold, and the best constant refitted on the saved truth."""
+    import sys
+    from pathlib import Path
+
+    from mov3d.evaluate.baselines import best_constant
+    from mov3d.metrics.voxel import voxel_iou
+
+    repo = Path(__file__).resolve().parents[1]
+    grids = tmp_path / "grids.npz"
+    out = subprocess.run([sys.executable, "-m", "benchmarks", "reconstruct_quality", "--data", str(setup / "ds"),
+                          "--splits", "train", "--tracker", "gt", "--model",
+                          str(setup / "run" / "checkpoints" / "last.pt"), "--save-grids", str(grids)],
+                         cwd=repo, capture_output=True, text=True, check=True)
+    figures = json.loads(out.stdout)
+    with np.load(grids) as d:
+        p, truth = d["probability"].astype(np.float32), d["truth"]
+    assert len(p) == len(truth) == figures["matched_objects"] > 0 and truth.dtype == bool
+    assert p.shape[1:] == (16, 16, 16) and 0 <= p.min() and p.max() <= 1
+    assert not list(tmp_path.glob("*.partial*"))
+    curve = figures["iou_by_threshold"]
+    # reconstruct cuts at the checkpoint's threshold (0.4 for an unexported run)
+    assert curve["0.40"] == pytest.approx(figures["mean_iou"], abs=2e-3)
+    assert float(voxel_iou(p, truth, [0.4]).mean()) == pytest.approx(figures["mean_iou"], abs=2e-2)  # float16
+    assert figures["best_constant_shape"]["iou"] == pytest.approx(best_constant(truth)["iou"], abs=1e-3)
