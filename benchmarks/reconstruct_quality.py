@@ -32,7 +32,7 @@ def run(argv: list[str]) -> dict:
     from mov3d.metrics.voxel import voxel_iou
     from mov3d.reconstruct import reconstruct
     from mov3d.scenes.sample import OBJECT_MATERIALS
-    from mov3d.shapes.grid import VoxelGrid
+    from mov3d.shapes.grid import VoxelGrid, to_frame
 
     parser = argparse.ArgumentParser(prog="python -m benchmarks reconstruct_quality", description=__doc__)
     parser.add_argument("--data", required=True)
@@ -71,7 +71,9 @@ def run(argv: list[str]) -> dict:
                     continue
                 seen.add(obj["ground_truth_object"])
                 sound = obj.get("material_from_sound") or {}
-                voxels = VoxelGrid.load(scene / "voxels" / f"{obj['ground_truth_object']}.npz").occupancy
+                # the truth in the frame the model gives its shapes in (as reconstruct scores them)
+                voxels = to_frame(VoxelGrid.load(scene / "voxels" / f"{obj['ground_truth_object']}.npz").occupancy,
+                                  result.get("target_frame", "canonical"))
                 probability = np.load(scene / "out" / f"{obj['name']}.npz")["probability"]
                 rows.append({"truth": gt["material"], "material": obj.get("material"),
                              "network": obj.get("material_network"), "sound": sound.get("material"),

@@ -26,7 +26,12 @@ def test_spec_round_trip_and_bad_values():
     assert spec.key() != InputSpec().key() and InputSpec().key() == InputSpec().key()
     with pytest.raises(MovError, match="unknown input spec field"):
         InputSpec.from_dict({"crop": 84})
-    for bad in (dict(channels=3), dict(sr=100), dict(n_mels=100), dict(loudness_ref="peak"), dict(overlap=1.0)):
+    # the target frame is applied when an item is read: the cached arrays, and their key, are the same
+    framed = InputSpec(target_frame="extents")
+    assert framed.key() == InputSpec().key() and framed != InputSpec() and "target_frame" not in framed.inputs_dict()
+    assert InputSpec.from_dict(framed.to_dict()) == framed
+    for bad in (dict(channels=3), dict(sr=100), dict(n_mels=100), dict(loudness_ref="peak"), dict(overlap=1.0),
+                dict(target_frame="upright")):
         with pytest.raises(ParameterError):
             InputSpec(**bad)
 

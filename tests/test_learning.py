@@ -45,6 +45,12 @@ def test_tiny_models_clear_the_mean_shape_floor(seen_set, tmp_path):
     # one shape per category, seen in training: the category's mean is the shape itself
     assert baselines["category_mean"]["iou"] == pytest.approx(1.0)
     assert baselines["best_constant"]["iou"] >= baselines["mean_shape"]["iou"] - 1e-9  # an oracle on test
+    # in the extents frame (every shape reordered longest along x): the same objects, the category mean still
+    # the shape itself, and no constant is a worse fit than in the shapes' own frame's mean-shape
+    framed = constant_baselines(seen_set, target_frame="extents")
+    assert framed["target_frame"] == "extents" and framed["objects"] == baselines["objects"]
+    assert framed["category_mean"]["iou"] == pytest.approx(1.0)
+    assert framed["best_constant"]["iou"] >= framed["mean_shape"]["iou"] - 1e-9
     for variant in ("v", "av"):
         iou = _test_iou(seen_set, tmp_path / variant, variant=variant, epochs=(8, 16, 8))
         assert iou >= floor + MARGIN, (variant, iou, floor)

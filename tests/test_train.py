@@ -345,3 +345,34 @@ def test_init_starts_from_a_checkpoints_weights_and_keeps_the_new_library(data_r
     with pytest.raises(MovError, match="other inputs"):
         init_from_checkpoint(other, tmp_path / "a" / "checkpoints" / "last.pt", "3d-mov",
                              InputSpec.from_dict({"n_mels": 32}))
+    # another target frame on the same inputs: fine-tuning to it is allowed
+    init_from_checkpoint(other, tmp_path / "a" / "checkpoints" / "last.pt", "3d-mov",
+                         InputSpec(target_frame="extents"))
+
+
+def test_an_extents_frame_run_reads_its_shapes_in_that_frame(data_root, tmp_path):
+    """``--inputs target_frame=extents``: the items' voxels and the shape library are in the extents frame
+    (each the stored shape with its axes reordered), and an --init from a canonical-frame run starts it."""
+    from mov3d.datasets.build import build_dataset
+    from mov3d.datasets.inputs import InputSpec
+    from mov3d.datasets.torch_data import shape_library
+    from mov3d.shapes.grid import extent_order
+
+    spec = InputSpec(target_frame="extents")
+    raw = build_dataset(data_root, "train", window=4, augment=False)
+    framed = build_dataset(data_root, "train", window=4, augment=False, spec=spec)
+    turned = 0
+    for i in range(len(raw)):
+        a, b = raw[i]["voxels"].numpy() > 0.5, framed[i]["voxels"].numpy() > 0.5
+        assert a.sum() == b.sum() and extent_order(b) == (0, 1, 2)
+        assert np.array_equal(b, np.transpose(a, extent_order(a)))
+        turned += not np.array_equal(a, b)
+    library = shape_library(data_root, frame="extents")
+    assert all(extent_order(g) == (0, 1, 2) for g in library)
+    assert len(library) == len(shape_library(data_root))
+    train(_config(data_root, shape_weight=0.5, epochs=(0, 0, 1)), tmp_path / "a", progress=False)
+    trainer = Trainer.from_config(_config(data_root, shape_weight=0.5, inputs={"target_frame": "extents"},
+                                          init=str(tmp_path / "a" / "checkpoints" / "last.pt")),
+                                  tmp_path / "b", progress=False)
+    assert all(extent_order(g) == (0, 1, 2) for g in trainer.model.library.numpy())
+    assert turned  # the mugs and tables of this set are not all drawn longest along x

@@ -225,3 +225,30 @@ def test_bad_rule():
         voxelize_sdf(Sphere(0.3), 8, min_fraction=0)
     with pytest.raises(ParameterError):
         voxelize_mesh(trimesh.creation.box((0.5, 0.5, 0.5)), 8, fill="magic")
+
+
+def test_extents_frame_orders_the_axes_by_extent_and_forgets_the_pose():
+    """``to_frame(g, "extents")``: axes reordered so the extents descend; the same grid for any axis
+    permutation of a shape with distinct extents; idempotent; ``canonical`` is the identity."""
+    import itertools
+
+    from mov3d.errors import ParameterError
+    from mov3d.shapes.grid import extent_order, to_frame
+
+    g = np.zeros((16, 16, 16), bool)
+    g[5:11, 1:15, 3:13] = True  # extents 6, 14, 10
+    g[5, 1, 3] = False  # not symmetric
+    assert extent_order(g) == (1, 2, 0)
+    framed = to_frame(g, "extents")
+    assert [int(framed.any(axis=tuple(b for b in range(3) if b != a)).sum()) for a in range(3)] == [14, 10, 6]
+    assert framed.sum() == g.sum() and np.array_equal(to_frame(framed, "extents"), framed)
+    for perm in itertools.permutations(range(3)):
+        assert np.array_equal(to_frame(np.transpose(g, perm), "extents"), framed)
+    assert to_frame(g, "canonical") is g
+    p = g * 0.7  # probabilities follow the order of their own occupancy only when asked
+    assert np.array_equal(to_frame(p, "extents", order_of=g), framed * 0.7)
+    assert extent_order(np.zeros((4, 4, 4))) == (0, 1, 2)
+    with pytest.raises(ParameterError):
+        to_frame(g, "upright")
+    with pytest.raises(ParameterError):
+        extent_order(np.zeros((4, 4)))

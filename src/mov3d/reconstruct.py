@@ -286,12 +286,13 @@ def reconstruct(video: str | os.PathLike, out: str | os.PathLike, *, model: str 
     labels_of_heads = ckpt["labels"]
     gt_voxels = {}
     if meta is not None:
-        from mov3d.shapes.grid import VoxelGrid
+        from mov3d.shapes.grid import VoxelGrid, to_frame
 
         for o in meta["objects"]:
             path = video.parent / "voxels" / f"{o['name']}.npz"
             if path.is_file():
-                gt_voxels[o["name"]] = VoxelGrid.load(path).occupancy
+                # in the frame the model was asked for its shapes in (InputSpec.target_frame)
+                gt_voxels[o["name"]] = to_frame(VoxelGrid.load(path).occupancy, spec.target_frame)
     objects = []
     with atomic_dir(out) as tmp:
         for k, (obj, pred) in enumerate(zip(inputs, predictions, strict=True), 1):
@@ -308,7 +309,8 @@ def reconstruct(video: str | os.PathLike, out: str | os.PathLike, *, model: str 
         result = {"video": str(video), "tracker": tracks.tracker, "frame_step": frame_step,
                   "model": str(model or default_model()),
                   "runtime": ckpt["runtime"],
-                  "threshold": level, "frames": tracks.n_frames, "duration_s": round(float(duration), 3),
+                  "threshold": level, "target_frame": spec.target_frame,
+                  "frames": tracks.n_frames, "duration_s": round(float(duration), 3),
                   "frame_size": list(tracks.size), "audio": mix_signal is not None, "notes": notes,
                   "objects": objects,
                   "onsets": [{"time_s": round(a.time_s, 4), "track": a.track_id, "confidence": round(a.confidence, 3)}

@@ -1,7 +1,8 @@
 """One input spec, and one way to turn (frames, boxes, audio) into 3D-MOV's inputs.
 
 :class:`InputSpec` is every setting that shapes what the network sees: crop size and channels, the
-sample rate, the mel settings, the per-frame window and its overlap, and the loudness reference. It is
+sample rate, the mel settings, the per-frame window and its overlap, and the loudness reference (and
+the frame its target voxels are in). It is
 stored in every checkpoint and hashed into the preprocessing cache key, so the dataset cache, the
 trainer and ``mov3d reconstruct`` make the same arrays from the same video, and a change of settings
 makes a new cache instead of reusing stale arrays.
@@ -29,6 +30,7 @@ import numpy as np
 from mov3d.errors import MovError, ParameterError
 
 LOUDNESS_REFS = ("clip", "frames")
+TARGET_FRAMES = ("canonical", "extents")
 
 
 @dataclass(frozen=True)
@@ -61,6 +63,13 @@ class InputSpec:
     the whole signal (on a half-window grid), so a frame's patch does not depend on which frames are
     asked for; ``"frames"``: the loudest bin of the patches at every frame of the video (what models
     saved before the spec existed were trained with)."""
+    target_frame: str = "canonical"
+    """The frame the target voxels are asked for in (:func:`mov3d.shapes.grid.to_frame`) —
+    ``"canonical"``: the shape's own frame (the generator's or the mesh file's: z up, as the paper's
+    canonical pose); ``"extents"``: its axes reordered so that its extents descend (x longest, z
+    shortest), a frame a video of an object of any kind determines, where "up" needs the category.
+    Not an input, but made in the same place as the inputs for training and ``reconstruct``; it is
+    applied when an item is read, so it is not part of the cache key."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.crop_size, int) or not 16 <= self.crop_size <= 512:
@@ -75,6 +84,8 @@ class InputSpec:
             raise ParameterError("overlap must be in [0, 1), window_s at least 16 samples and top_db positive")
         if self.loudness_ref not in LOUDNESS_REFS:
             raise ParameterError(f"loudness_ref must be one of {', '.join(LOUDNESS_REFS)}, got {self.loudness_ref!r}")
+        if self.target_frame not in TARGET_FRAMES:
+            raise ParameterError(f"target_frame must be one of {', '.join(TARGET_FRAMES)}, got {self.target_frame!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -93,8 +104,16 @@ class InputSpec:
         return config_from_dict(cls, values)  # each field of its type (finite numbers), then the ranges
 
     def key(self) -> str:
-        """A short hash of every field (part of the preprocessing cache key)."""
-        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:12]
+        """A short hash of every field that shapes the cached arrays (part of the preprocessing cache
+        key): all but ``target_frame``, which is applied when an item is read."""
+        return hashlib.sha256(json.dumps(self.inputs_dict(), sort_keys=True).encode()).hexdigest()[:12]
+
+    def inputs_dict(self) -> dict:
+        """:meth:`to_dict` less ``target_frame``: what the network sees (a checkpoint another target
+        frame was trained for can start a run on the same inputs, ``mov3d train --init``)."""
+        values = self.to_dict()
+        values.pop("target_frame")
+        return values
 
 
 # What checkpoints saved before the spec existed were trained with (datasets/preprocess.py of then).

@@ -26,6 +26,7 @@ import numpy as np
 
 from mov3d.datasets.inputs import InputSpec, crops_from_uint8
 from mov3d.errors import MovError, ParameterError
+from mov3d.shapes.grid import to_frame
 
 
 def read_manifest(root: str | Path) -> dict:
@@ -261,7 +262,7 @@ class SceneDataset:
             patches = arrays["mix"][idx]
         audio = pad_to_image(patches.astype(np.float32), self.spec.crop_size)
         return {"frames": torch.from_numpy(crops[:, None]), "audio": torch.from_numpy(audio[:, None]),
-                "voxels": torch.from_numpy(arrays["voxels"][k].astype(np.float32)),
+                "voxels": torch.from_numpy(to_frame(arrays["voxels"][k], self.spec.target_frame).astype(np.float32)),
                 "material": torch.tensor(int(arrays["materials"][k])), "sample": name,
                 "category": self.categories[name, k],
                 "occluded": bool(self.visible[name, k][idx].min(initial=1.0) < 0.9)}  # partly hidden in the window
@@ -311,18 +312,19 @@ class SingleViewDataset:
             frames = crops_from_uint8(arrays["views"][chosen])
         audio = pad_to_image(arrays["patches"][chosen].astype(np.float32), self.spec.crop_size)
         return {"frames": torch.from_numpy(frames[:, None]), "audio": torch.from_numpy(audio[:, None]),
-                "voxels": torch.from_numpy(arrays["voxels"].astype(np.float32)),
+                "voxels": torch.from_numpy(to_frame(arrays["voxels"], self.spec.target_frame).astype(np.float32)),
                 "material": torch.tensor(int(arrays["material"])), "sample": name,
                 "category": self.categories[name], "occluded": False}
 
 
-def shape_library(roots, split: str = "train", *, max_samples: int = 0) -> np.ndarray:
+def shape_library(roots, split: str = "train", *, max_samples: int = 0, frame: str = "canonical") -> np.ndarray:
     """The distinct target shapes of ``split`` in the datasets ``roots`` (a folder or a list of them):
     (K, N, N, N) bool, in the order first met (samples in name order, objects in scene order).
 
     A scene set's objects and a single-view set's shapes count alike; two objects with the same
     occupancy are one entry (a seen-shape set's 40 bank shapes give 40). ``max_samples`` as in the
-    datasets: only each root's first that many samples of the split."""
+    datasets: only each root's first that many samples of the split. ``frame``: the target frame the
+    shapes are given in (``InputSpec.target_frame``, :func:`mov3d.shapes.grid.to_frame`)."""
     from mov3d.shapes.grid import VoxelGrid
 
     roots = [roots] if isinstance(roots, (str, Path)) else list(roots)
@@ -339,7 +341,7 @@ def shape_library(roots, split: str = "train", *, max_samples: int = 0) -> np.nd
             else:
                 files = [root / name / "voxels.npz"]
             for path in files:
-                occupancy = np.asarray(VoxelGrid.load(path).occupancy, bool)
+                occupancy = to_frame(np.asarray(VoxelGrid.load(path).occupancy, bool), frame)
                 shapes.setdefault(np.packbits(occupancy).tobytes() + bytes(occupancy.shape), occupancy)
     if not shapes:
         raise MovError(f"{', '.join(map(str, roots))}: no shapes in split {split!r}")

@@ -22,6 +22,7 @@ import sys
 import numpy as np
 
 from mov3d.metrics.accumulate import THRESHOLDS
+from mov3d.shapes.grid import to_frame
 
 
 def _items(data) -> tuple[np.ndarray, np.ndarray, list[str]]:
@@ -33,7 +34,7 @@ def _items(data) -> tuple[np.ndarray, np.ndarray, list[str]]:
         for name, k, _start, _stride in data.items:
             counts[name, k] = counts.get((name, k), 0) + 1
         for (name, k), n in counts.items():
-            grids.append(data._arrays(name)["voxels"][k])
+            grids.append(to_frame(data._arrays(name)["voxels"][k], data.spec.target_frame))
             weights.append(n)
             cats.append(data.categories[name, k])
     else:
@@ -72,18 +73,23 @@ def best_constant(targets: np.ndarray, weights: np.ndarray | None = None) -> dic
     return {"iou": float(curve[k]), "threshold": THRESHOLDS[k]}
 
 
-def constant_baselines(root, *, window: int = 10) -> dict:
-    """The baselines above for dataset ``root`` (its train, val and test splits)."""
+def constant_baselines(root, *, window: int = 10, target_frame: str = "canonical") -> dict:
+    """The baselines above for dataset ``root`` (its train, val and test splits), its shapes in
+    ``target_frame`` (``InputSpec.target_frame``: the frame a model is scored in)."""
     from mov3d.datasets.build import build_dataset
+    from mov3d.datasets.inputs import InputSpec
     from mov3d.evaluate.report import protocol_of
 
-    splits = {s: build_dataset(root, s, window=window, augment=False, required=True) for s in ("train", "val", "test")}
+    spec = InputSpec(target_frame=target_frame)
+    splits = {s: build_dataset(root, s, window=window, augment=False, required=True, spec=spec)
+              for s in ("train", "val", "test")}
     (train, w_train, train_c), (val, w_val, val_c), (test, w_test, test_c) = (
         _items(splits[s]) for s in ("train", "val", "test"))
 
     mean = _weighted_mean(train, w_train)
     t_val = int(np.argmax(_iou_curve(mean, val, w_val)))
-    figures = {"protocol": protocol_of(root), "objects": {"train": len(train), "val": len(val), "test": len(test)},
+    figures = {"protocol": protocol_of(root), "target_frame": target_frame,
+               "objects": {"train": len(train), "val": len(val), "test": len(test)},
                "items": {"train": int(w_train.sum()), "val": int(w_val.sum()), "test": int(w_test.sum())}}
     figures["mean_shape"] = {"iou": float(_iou_curve(mean, test, w_test)[t_val]), "threshold": THRESHOLDS[t_val]}
     figures["best_constant"] = {**best_constant(test, w_test),
@@ -108,8 +114,10 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m mov3d.evaluate.baselines", description=__doc__.split("\n\n")[0])
     ap.add_argument("data")
     ap.add_argument("--window", type=int, default=10)
+    ap.add_argument("--target-frame", default="canonical", choices=("canonical", "extents"),
+                    help="the frame the shapes are compared in (InputSpec.target_frame)")
     args = ap.parse_args(argv)
-    print(json.dumps(constant_baselines(args.data, window=args.window), indent=1))
+    print(json.dumps(constant_baselines(args.data, window=args.window, target_frame=args.target_frame), indent=1))
     return 0
 
 

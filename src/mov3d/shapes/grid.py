@@ -187,3 +187,30 @@ def point_to_index(points: np.ndarray, res: int, size_m: float = 1.0) -> np.ndar
     """Points (..., 3) in the object frame -> integer indices of the voxels holding them (may be
     outside ``[0, res)`` for points outside the grid)."""
     return np.floor((np.asarray(points, dtype=np.float64) / size_m + 0.5) * res).astype(np.int64)
+
+
+def extent_order(occupancy: np.ndarray) -> tuple[int, int, int]:
+    """The axes of a (N, N, N) occupancy by descending extent (the span of its occupied voxels along
+    each axis); ties keep the axes' order, an empty grid gives (0, 1, 2)."""
+    occupied = np.asarray(occupancy, bool)
+    if occupied.ndim != 3:
+        raise ParameterError(f"expected a (N, N, N) grid, got shape {occupied.shape}")
+    extents = []
+    for axis in range(3):
+        along = np.flatnonzero(occupied.any(axis=tuple(a for a in range(3) if a != axis)))
+        extents.append(int(along[-1] - along[0] + 1) if len(along) else 0)
+    return tuple(int(a) for a in np.argsort(-np.asarray(extents), kind="stable"))
+
+
+def to_frame(grid: np.ndarray, frame: str, *, order_of: np.ndarray | None = None) -> np.ndarray:
+    """``grid`` (N, N, N; occupancy or probabilities) in target frame ``frame`` (``InputSpec.target_frame``):
+    ``"canonical"`` returns it as it is; ``"extents"`` reorders its axes so that the extents of
+    ``order_of`` (default: ``grid`` itself) descend — a rotation or a reflection of the cube, so the
+    voxels themselves are unchanged; a grid already in that frame stays as it is."""
+    if frame == "canonical":
+        return grid
+    if frame != "extents":
+        raise ParameterError(f"unknown target frame {frame!r} (known: canonical, extents)")
+    order = extent_order(grid if order_of is None else order_of)
+    return grid if order == (0, 1, 2) else np.ascontiguousarray(np.transpose(grid, order))
+

@@ -187,12 +187,13 @@ def init_from_checkpoint(model, path: str | os.PathLike, model_name: str, spec) 
     inputs is an error, as is one that shares nothing with the model."""
     import torch
 
+    from mov3d.datasets.inputs import InputSpec
     from mov3d.models.checkpoint import load_checkpoint
 
     _, ckpt = load_checkpoint(path)
     if ckpt["model_name"] != model_name:
         raise MovError(f"--init {path}: a {ckpt['model_name']} checkpoint cannot start a {model_name} model")
-    if ckpt["input_spec"] != spec.to_dict():
+    if InputSpec.from_dict(ckpt["input_spec"]).inputs_dict() != spec.inputs_dict():  # its target frame may differ
         raise MovError(f"--init {path} was trained on other inputs ({ckpt['input_spec']}); give the same --inputs")
     source = ckpt["state_dict"]
     own = model.state_dict()
@@ -222,7 +223,8 @@ def training_library(config: TrainConfig):
         return None
     from mov3d.datasets.torch_data import shape_library
 
-    return shape_library([config.data, *config.extra_data], "train", max_samples=config.max_samples)
+    return shape_library([config.data, *config.extra_data], "train", max_samples=config.max_samples,
+                         frame=config.input_spec.target_frame)
 
 
 @dataclass(frozen=True)
