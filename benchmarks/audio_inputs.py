@@ -30,6 +30,7 @@ def run(argv: list[str]) -> dict:
     from mov3d.metrics.voxel import voxel_iou
     from mov3d.models.presets import frames_per_window
     from mov3d.reconstruct import load_predictor, predict_object
+    from mov3d.shapes.grid import to_frame
 
     parser = argparse.ArgumentParser(prog="python -m benchmarks audio_inputs", description=__doc__)
     parser.add_argument("--data", required=True)
@@ -57,7 +58,7 @@ def run(argv: list[str]) -> dict:
             if not len(visible):
                 continue
             crops = crops_from_uint8(arrays["crops"][k][visible])
-            truth = arrays["voxels"][k][None]
+            truth = to_frame(arrays["voxels"][k], spec.target_frame)[None]  # the frame the model answers in
             for key, patches in (("own", arrays["patches"][k][visible]), ("mix", mix[visible]),
                                  ("silence", np.zeros_like(mix[visible]))):
                 pred = predict_object(predictor, window, crops, patches.astype(np.float32))
