@@ -14,7 +14,7 @@
 # from pybullet_data, which no one here made), ENGINE/rsmesh (the same script: 20 scenes of robosuite's 7
 # household objects) and ENGINE/generic (generic-family shapes in no training scene, scripts/make_data.sh:
 # rq_generic its first 30 val+test scenes, all of them validation scenes; rq_generic_test its 34 test scenes).
-# Usage: [ENGINE=DIR] [SEEN_SCENES=N] bash scripts/product_figures.sh RUN
+# Usage: [ENGINE=DIR] [SEEN_SCENES=N] [AUDIO_INPUTS=0 (skip audio_inputs)] bash scripts/product_figures.sh RUN
 set -euo pipefail
 cd "$(dirname "$0")/.."
 run=${1:?usage: bash scripts/product_figures.sh RUN}
@@ -45,7 +45,7 @@ figures rq_real "$engine/realmesh" train,val,test 30
 figures rq_rs "$engine/rsmesh" train,val,test 20
 figures rq_generic "$engine/generic" val,test 30
 figures rq_generic_test "$engine/generic" test 34
-if [ ! -f "$run/audio_inputs.json" ]; then
+if [ "${AUDIO_INPUTS:-1}" = 1 ] && [ ! -f "$run/audio_inputs.json" ]; then
   $py -m benchmarks audio_inputs --data "$engine/seen" --max-scenes 40 --model "$run/exported.pt" \
     > "$run/audio_inputs.json.tmp"
   mv "$run/audio_inputs.json.tmp" "$run/audio_inputs.json"
