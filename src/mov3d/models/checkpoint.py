@@ -78,8 +78,8 @@ def load_checkpoint(path: str | os.PathLike):
         ckpt["input_spec"] = LEGACY_INPUT_SPEC.to_dict()
         notes.append(f"{Path(path).name} was saved before checkpoints recorded their input spec: assuming the "
                      "inputs of that time (8-bit crops, loudness referenced to the patches at every frame)")
-    try:
-        InputSpec.from_dict(ckpt["input_spec"])  # validates
+    try:  # validates; every field present (those a checkpoint predates take their defaults)
+        ckpt["input_spec"] = InputSpec.from_dict(ckpt["input_spec"]).to_dict()
     except MovError as exc:
         raise MovError(f"{path}: its input spec is invalid ({exc})") from None
     if "labels" not in ckpt:
