@@ -20,18 +20,19 @@ import argparse
 
 import numpy as np
 
+from benchmarks.reconstruct_quality import LEVELS
+
 WEIGHTS = tuple(round(a, 2) for a in np.arange(0.0, 1.01, 0.1))
-LEVELS = tuple(round(t, 2) for t in np.arange(0.1, 0.65, 0.05))
 
 
-def library_prior(checkpoint) -> np.ndarray:
-    """The mean occupancy (N, N, N) of a checkpoint's shape library, float32."""
+def library_prior(ckpt: dict, name) -> np.ndarray:
+    """The mean occupancy (N, N, N) of a loaded checkpoint's shape library (``name``: its file, for
+    the error), float32."""
     from mov3d.errors import ParameterError
-    from mov3d.models.checkpoint import load_checkpoint
 
-    state = load_checkpoint(checkpoint)[1]["state_dict"]
+    state = ckpt["state_dict"]
     if "library" not in state:
-        raise ParameterError(f"{checkpoint} has no shape library: its prior is not defined")
+        raise ParameterError(f"{name} has no shape library: its prior is not defined")
     return state["library"].float().mean(0).numpy()
 
 
@@ -52,8 +53,9 @@ def run(argv: list[str]) -> dict:
     parser.add_argument("--choose", required=True, help="grids of the set (a, t) are chosen on")
     parser.add_argument("--sets", nargs="*", default=[], metavar="NAME=NPZ", help="grids of the sets scored")
     args = parser.parse_args(argv)
-    prior = library_prior(args.model)
-    shipped_level = float(load_checkpoint(args.model)[1].get("threshold") or 0.4)
+    ckpt = load_checkpoint(args.model)[1]
+    prior = library_prior(ckpt, args.model)
+    shipped_level = float(ckpt.get("threshold") or 0.4)
 
     def load(path):
         with np.load(path) as d:
@@ -71,9 +73,10 @@ def run(argv: list[str]) -> dict:
            "chooser_curve": {f"{w:.1f}": [round(float(v), 3) for v in row]
                              for w, row in zip(WEIGHTS, curve, strict=True)},
            "levels": list(LEVELS), "sets": {}}
-    for name, path in [("chosen", args.choose)] + [s.split("=", 1) for s in args.sets]:
-        p, truth = load(path)
-        c = blend_curve(p, truth, prior)
+    scored = [("chosen", (p, truth, curve))] + [(name, (*load(path), None))
+                                               for name, path in (s.split("=", 1) for s in args.sets)]
+    for name, (p, truth, c) in scored:
+        c = blend_curve(p, truth, prior) if c is None else c
         out["sets"][name] = {"objects": len(p), "shipped": round(float(c[-1, k_shipped]), 3),
                              "model_at_chosen_threshold": round(float(c[-1, LEVELS.index(t_model)]), 3),
                              "blend": round(float(c[i, j]), 3), "prior": round(float(c[0, LEVELS.index(t_prior)]), 3),

@@ -22,6 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
+# the levels of iou_by_threshold (benchmarks prior_blend scores the saved grids at the same ones)
+LEVELS = tuple(round(float(t), 2) for t in np.arange(0.1, 0.65, 0.05))
+
 
 def run(argv: list[str]) -> dict:
     from tqdm import tqdm
@@ -93,9 +96,8 @@ def run(argv: list[str]) -> dict:
         # the same predictions cut at other levels: what reconstruct's threshold (chosen on the training
         # set's validation scenes) costs on objects of another kind; a level chosen here would be tuned to
         # this set, so it is reported, not used
-        levels = [round(float(t), 2) for t in np.arange(0.1, 0.65, 0.05)]
-        ious = voxel_iou(probabilities, truths, levels).mean(axis=0)
-        by_threshold = {f"{t:.2f}": round(float(v), 3) for t, v in zip(levels, ious, strict=True)}
+        ious = voxel_iou(probabilities, truths, LEVELS).mean(axis=0)
+        by_threshold = {f"{t:.2f}": round(float(v), 3) for t, v in zip(LEVELS, ious, strict=True)}
         if args.save_grids:
             target = Path(args.save_grids)
             tmp = target.with_name(target.name + ".partial.npz")

@@ -28,9 +28,9 @@ from dataclasses import asdict, dataclass, fields
 import numpy as np
 
 from mov3d.errors import MovError, ParameterError
+from mov3d.shapes.grid import TARGET_FRAMES
 
 LOUDNESS_REFS = ("clip", "frames")
-TARGET_FRAMES = ("canonical", "extents")
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,7 @@ import sys
 import numpy as np
 
 from mov3d.metrics.accumulate import THRESHOLDS
-from mov3d.shapes.grid import to_frame
+from mov3d.shapes.grid import TARGET_FRAMES, to_frame
 
 
 def _items(data) -> tuple[np.ndarray, np.ndarray, list[str]]:
@@ -114,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m mov3d.evaluate.baselines", description=__doc__.split("\n\n")[0])
     ap.add_argument("data")
     ap.add_argument("--window", type=int, default=10)
-    ap.add_argument("--target-frame", default="canonical", choices=("canonical", "extents"),
+    ap.add_argument("--target-frame", default="canonical", choices=TARGET_FRAMES,
                     help="the frame the shapes are compared in (InputSpec.target_frame)")
     args = ap.parse_args(argv)
     print(json.dumps(constant_baselines(args.data, window=args.window, target_frame=args.target_frame), indent=1))

@@ -189,6 +189,9 @@ def point_to_index(points: np.ndarray, res: int, size_m: float = 1.0) -> np.ndar
     return np.floor((np.asarray(points, dtype=np.float64) / size_m + 0.5) * res).astype(np.int64)
 
 
+TARGET_FRAMES = ("canonical", "extents")  # InputSpec.target_frame's choices, those of to_frame
+
+
 def extent_order(occupancy: np.ndarray) -> tuple[int, int, int]:
     """The axes of a (N, N, N) occupancy by descending extent (the span of its occupied voxels along
     each axis); ties keep the axes' order, an empty grid gives (0, 1, 2)."""
@@ -210,7 +213,7 @@ def to_frame(grid: np.ndarray, frame: str, *, order_of: np.ndarray | None = None
     if frame == "canonical":
         return grid
     if frame != "extents":
-        raise ParameterError(f"unknown target frame {frame!r} (known: canonical, extents)")
+        raise ParameterError(f"unknown target frame {frame!r} (known: {', '.join(TARGET_FRAMES)})")
     order = extent_order(grid if order_of is None else order_of)
     return grid if order == (0, 1, 2) else np.ascontiguousarray(np.transpose(grid, order))
 
