@@ -6,7 +6,8 @@
 # audio_inputs). Writes RUN/rq_seen.json, rq_unlike.json, rq_new.json, rq_real.json, rq_rs.json,
 # rq_generic.json, rq_generic_test.json, audio_inputs.json (each skipped when there, and each set skipped when
 # it is not made), and beside each rq_*.json its objects' predicted probabilities and true voxels (rq_*.npz,
-# benchmarks reconstruct_quality --save-grids) for analyses that need no rerun. The
+# benchmarks reconstruct_quality --save-grids) for analyses that need no rerun, and RUN/box_oracles.json
+# (benchmarks box_oracles on those grids). The
 # sets: ENGINE/seen (val+test, SEEN_SCENES=60 scenes), ENGINE/unlike (40 scenes, `mov3d synth scenes --n 40
 # --out ENGINE/unlike --seed 77 ...`, README "Data at scale"), ENGINE/newshapes (`mov3d synth scenes --n 30
 # --seed 91 --categories` the 14 of ModelNet10 and vessels since the generic families exist, train+val: shapes
@@ -49,6 +50,18 @@ if [ "${AUDIO_INPUTS:-1}" = 1 ] && [ ! -f "$run/audio_inputs.json" ]; then
   $py -m benchmarks audio_inputs --data "$engine/seen" --max-scenes 40 --model "$run/exported.pt" \
     > "$run/audio_inputs.json.tmp"
   mv "$run/audio_inputs.json.tmp" "$run/audio_inputs.json"
+fi
+# how much of each set's error is the objects' boxes (benchmarks box_oracles on the saved grids; seconds),
+# rewritten each time from the grids there
+sets=()
+for f in "$run"/rq_*.npz; do
+  [ -f "$f" ] || continue
+  name=$(basename "$f" .npz)
+  sets+=("${name#rq_}=$f")
+done
+if [ ${#sets[@]} -gt 0 ]; then
+  $py -m benchmarks box_oracles --model "$run/exported.pt" --sets "${sets[@]}" > "$run/box_oracles.json.tmp"
+  mv "$run/box_oracles.json.tmp" "$run/box_oracles.json"
 fi
 for f in rq_seen rq_unlike rq_new rq_real rq_rs rq_generic rq_generic_test; do
   [ -f "$run/$f.json" ] || continue
