@@ -111,3 +111,49 @@ def test_library_prior_needs_a_library():
     assert np.allclose(library_prior({"state_dict": {"library": lib}}, "m.pt"), 0.5)
     with pytest.raises(ParameterError, match="m.pt"):
         library_prior({"state_dict": {}}, "m.pt")
+
+
+def test_centred_boxes_are_centred_and_clipped():
+    from benchmarks.box_reader import centred_box
+
+    assert centred_box([32, 16, 9], 32) == ((0, 32), (8, 24), (11, 20))
+    assert centred_box([40, 0, 32], 32) == ((0, 32), (15, 16), (0, 32))
+
+
+def test_prior_in_boxes_puts_a_full_prior_exactly_in_each_box():
+    from benchmarks.box_reader import centred_box, prior_in_boxes
+
+    ratios = np.log(np.array([[16 / 32, 8 / 32], [1.0, 20 / 32]], np.float32))
+    placed = prior_in_boxes(np.ones((N, N, N), np.float32), ratios) >= 0.5
+    for grid, (e2, e3) in zip(placed, [(16, 8), (32, 20)], strict=True):
+        assert np.array_equal(grid, cuboid(*zip(*centred_box([32, e2, e3], N), strict=True)))
+
+
+def test_the_box_reader_learns_a_box_that_its_crops_show():
+    """Crops that draw a rectangle of the box's proportions: a few hundred steps bring the L1 error of the
+    log ratios well under that of the mean guess."""
+    import torch
+    from benchmarks.box_reader import box_net, predict, train
+
+    torch.manual_seed(0)
+    rng = np.random.default_rng(5)
+    ratios = np.log(rng.uniform(0.25, 1.0, (256, 2))).astype(np.float32)
+    crops = np.zeros((256, 2, 16, 16), np.uint8)
+    for c, (r2, r3) in zip(crops, np.exp(ratios), strict=True):
+        w, h = max(2, round(14 * r2)), max(2, round(14 * r3))
+        c[:, 8 - h // 2:8 - h // 2 + h, 8 - w // 2:8 - w // 2 + w] = 220
+    net = box_net()
+    train(net, crops[:192], ratios[:192], steps=150, seed=0)  # ~0.2 of the guess's error (3 s quiet)
+    err = np.abs(predict(net, crops[192:]) - ratios[192:]).mean()
+    guess = np.abs(ratios[:192].mean(0) - ratios[192:]).mean()
+    assert err < 0.5 * guess
+
+
+def test_box_reader_refuses_a_misspelt_set_before_loading_anything(tmp_path):
+    from benchmarks.box_reader import run
+
+    with pytest.raises(ParameterError, match="NAME=DATA:SPLITS"):
+        run(["--train", str(tmp_path), "--model", str(tmp_path / "m.pt"), "--sets", "real"])
+    with pytest.raises(ParameterError, match="--choose"):
+        run(["--train", str(tmp_path), "--model", str(tmp_path / "m.pt"), "--sets", f"a={tmp_path}:val",
+             "--choose", "b"])
