@@ -226,7 +226,8 @@ def test_checkpoints_carry_their_input_spec_and_labels(data_root, tmp_path):
         load_checkpoint(tmp_path / "bad.pt")
     # the shipped model carries both
     _, shipped = load_checkpoint(default_model())
-    assert shipped["notes"] == [] and shipped["input_spec"] == InputSpec().to_dict()  # retrained in session 7
+    # retrained in session 7; asked for its shapes in the extents frame since session 19
+    assert shipped["notes"] == [] and shipped["input_spec"] == InputSpec(target_frame="extents").to_dict()
     assert shipped["labels"]["materials"] == MATERIAL_NAMES[:12]
     # resuming a run with other inputs is refused
     with pytest.raises(MovError, match="other inputs"):
