@@ -84,6 +84,9 @@ def test_reconstruct_writes_every_object(setup, tmp_path):
         assert obj["occupied_voxels"] == int(predicted.sum())
     for name in ("report.html", "result.json", "viewer.js", "tracks.png", "tracks.txt"):
         assert (tmp_path / "out" / name).is_file()
+    # the page says which frame the shapes are drawn in (this model's: the default, canonical)
+    assert result["target_frame"] == "canonical"
+    assert "shapes in the canonical frame" in (tmp_path / "out" / "report.html").read_text()
     assert set(result["timings_s"]) >= {"tracking_s", "model_s", "writing_s"}
 
 

@@ -72,6 +72,9 @@ def write_report(folder: str | Path, result: dict) -> Path:
     timings = "".join(f"<tr><td>{html.escape(k)}</td><td>{v:.2f}</td></tr>" for k, v in result["timings_s"].items())
     notes = "".join(f"<li>{html.escape(n)}</li>" for n in result["notes"])
     title = html.escape(Path(result["video"]).name)
+    frame = f"shapes in the {html.escape(result.get('target_frame', 'canonical'))} frame"
+    if result.get("target_frame") == "extents":  # say what a user sees: no shape stands up
+        frame += " <small>(axes by descending extent: each shape lies longest along x, shortest along z)</small>"
     page = f"""<!doctype html>
 <html lang='en'><head><meta charset='utf-8'><title>mov3d reconstruction: {title}</title>
 <style>
@@ -85,7 +88,8 @@ small {{ color: #666; font-weight: normal; }} .none {{ color: #999; }}
 <h1>mov3d reconstruction</h1>
 <p>{html.escape(result['video'])} · {result['frames']} frames · {result['duration_s']:.2f} s ·
 tracker <b>{html.escape(result['tracker'])}</b> · {len(result['objects'])} object(s) ·
-occupancy threshold {result['threshold']:.2f} · real-time factor {result['real_time_factor']:.2f}</p>
+occupancy threshold {result['threshold']:.2f} · {frame} · real-time factor
+{result['real_time_factor']:.2f}</p>
 {f'<ul>{notes}</ul>' if notes else ''}
 <h2>tracks</h2>{_img('tracks.png', 'frames with tracks', 1000)}
 {''.join(parts)}
