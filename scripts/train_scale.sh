@@ -61,6 +61,8 @@ declare -A grid=(
   # extent, no "up"; session 18)
   [seen-generic-ext-ft-s0]="--preset best --epochs 0 0 1 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --lr 5e-4 --extra-data $engine/generic --init $runs/3d-mov-av-session11.pt --inputs target_frame=extents"
   [seen-generic-ext-ft-s1]="--preset best --epochs 0 0 1 --seed 1 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --lr 5e-4 --extra-data $engine/generic --init $runs/3d-mov-av-session11.pt --inputs target_frame=extents"
+  # a second epoch of the shipped one (seed 0) on other windows (--seed 2 draws them), at half the rate (session 19)
+  [seen-generic-ext-ft-e2]="--preset best --epochs 0 0 1 --seed 2 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --lr 2.5e-4 --extra-data $engine/generic --init $runs/seen-generic-ext-ft-s0/checkpoints/last.pt --inputs target_frame=extents"
   # the unseen-shape protocol (scripts/make_data.sh's unseen set: test shapes in no training scene)
   [unseen-tiny-e2e-strong-mix-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5"
   [unseen-tiny-e2e-strong-mix-lib-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5"
