@@ -156,8 +156,8 @@ def run(argv: list[str]) -> dict:
     parser.add_argument("--model", required=True, help="a checkpoint whose shape library is the prior")
     parser.add_argument("--sets", nargs="+", required=True, metavar="NAME=DATA:SPLITS", help="the sets scored")
     parser.add_argument("--choose", default=None, help="the set the prior's level is chosen on (default: the first)")
-    parser.add_argument("--steps", type=int, default=4000)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--steps", type=int, default=4000, help="training steps of 32 windows (default 4000)")
+    parser.add_argument("--seed", type=int, default=0, help="the network's initialisation and batches")
     parser.add_argument("--max-scenes", type=int, default=0, help="at most this many scenes per set (0: all)")
     parser.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     args = parser.parse_args(argv)
@@ -199,14 +199,13 @@ def run(argv: list[str]) -> dict:
     out = {"benchmark": "box_reader", "model": args.model, "train": [str(p) for p in args.train],
            "train_windows": len(train_crops), "steps": args.steps, "seed": args.seed, "chosen_on": choose,
            "seconds": {"load": round(loaded, 1), "train": round(trained, 1)}, "sets": {}}
-    curves = {}
-    for name, w in scored.items():
-        pred = predict(net, w["crops"])
-        curves[name] = voxel_iou(prior_in_boxes(prior, pred), w["truth"], LEVELS).mean(0)
+    preds = {name: predict(net, w["crops"]) for name, w in scored.items()}
+    curves = {name: voxel_iou(prior_in_boxes(prior, preds[name]), w["truth"], LEVELS).mean(0)
+              for name, w in scored.items()}
     level = LEVELS[int(np.argmax(curves[choose]))]
     out["level"] = level
     for name, w in scored.items():
-        pred, y = predict(net, w["crops"]), w["ratios"]
+        pred, y = preds[name], w["ratios"]
         rel = np.abs(np.exp(pred - y) - 1)
         rel_mean = np.abs(np.exp(mean_ratio[None] - y) - 1)
         true_curve = voxel_iou(prior_in_boxes(prior, y), w["truth"], LEVELS).mean(0)
