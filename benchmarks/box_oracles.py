@@ -25,20 +25,11 @@ import argparse
 
 import numpy as np
 
+from benchmarks.prior_blend import library_shapes
 from benchmarks.reconstruct_quality import LEVELS
+from mov3d.shapes.grid import bounding_box
 
 Box = tuple[tuple[int, int], tuple[int, int], tuple[int, int]]
-
-
-def bounding_box(grid: np.ndarray) -> Box | None:
-    """The occupied voxels' box of a (N, N, N) bool grid: per axis (first, last + 1); None when empty."""
-    box = []
-    for axis in range(3):
-        occupied = np.flatnonzero(grid.any(axis=tuple(a for a in range(3) if a != axis)))
-        if occupied.size == 0:
-            return None
-        box.append((int(occupied[0]), int(occupied[-1]) + 1))
-    return tuple(box)
 
 
 def restretch(values: np.ndarray, source: Box, target: Box) -> np.ndarray:
@@ -133,13 +124,11 @@ def run(argv: list[str]) -> dict:
     parser.add_argument("--sets", nargs="+", required=True, metavar="NAME=NPZ", help="grids of the sets scored")
     args = parser.parse_args(argv)
     ckpt = load_checkpoint(args.model)[1]
-    state = ckpt["state_dict"]
-    if "library" not in state:
-        raise ParameterError(f"{args.model} has no shape library: the prior is not defined")
-    prior = box_normalised_mean(state["library"].numpy().astype(bool))
+    library = library_shapes(ckpt, args.model)
+    prior = box_normalised_mean(library)
     threshold = float(ckpt.get("threshold") or 0.4)
     out = {"benchmark": "box_oracles", "model": args.model, "threshold": threshold,
-           "library_shapes": int(state["library"].shape[0]), "sets": {}}
+           "library_shapes": len(library), "sets": {}}
     for item in args.sets:
         if "=" not in item:
             raise ParameterError(f"--sets takes NAME=NPZ, got {item!r}")

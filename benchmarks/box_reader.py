@@ -27,7 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.box_oracles import Box, bounding_box, box_normalised_mean, restretch
+from benchmarks.box_oracles import Box, box_normalised_mean, restretch
+from benchmarks.prior_blend import library_shapes
+from mov3d.shapes.grid import bounding_box
 
 WINDOW, STRIDE, PER_OBJECT = 10, 3, 4
 LEVELS = (0.3, 0.35, 0.4, 0.45, 0.5)
@@ -149,6 +151,7 @@ def run(argv: list[str]) -> dict:
     from mov3d.evaluate.baselines import best_constant
     from mov3d.metrics.voxel import voxel_iou
     from mov3d.models.checkpoint import load_checkpoint
+    from mov3d.shapes.grid import extent_order
 
     parser = argparse.ArgumentParser(prog="python -m benchmarks box_reader", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -174,12 +177,8 @@ def run(argv: list[str]) -> dict:
     choose = args.choose or next(iter(sets))
     if choose not in sets:
         raise ParameterError(f"--choose {choose!r} is not one of --sets ({', '.join(sets)})")
-    state = load_checkpoint(args.model)[1]["state_dict"]
-    if "library" not in state:
-        raise ParameterError(f"{args.model} has no shape library: the prior is not defined")
-    library = state["library"].numpy().astype(bool)
-    if not all(b is not None and [hi - lo for lo, hi in b] == sorted([hi - lo for lo, hi in b], reverse=True)
-               for b in map(bounding_box, library)):
+    library = library_shapes(load_checkpoint(args.model)[1], args.model)
+    if not all(bounding_box(shape) is not None and extent_order(shape) == (0, 1, 2) for shape in library):
         raise ParameterError(f"{args.model}'s library is not in the extents frame (train with "
                              "--inputs target_frame=extents)")
     prior = box_normalised_mean(library)

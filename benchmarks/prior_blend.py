@@ -25,15 +25,20 @@ from benchmarks.reconstruct_quality import LEVELS
 WEIGHTS = tuple(round(a, 2) for a in np.arange(0.0, 1.01, 0.1))
 
 
-def library_prior(ckpt: dict, name) -> np.ndarray:
-    """The mean occupancy (N, N, N) of a loaded checkpoint's shape library (``name``: its file, for
-    the error), float32."""
+def library_shapes(ckpt: dict, name) -> np.ndarray:
+    """The shapes (K, N, N, N) bool of a loaded checkpoint's shape library (``name``: its file, for the
+    error)."""
     from mov3d.errors import ParameterError
 
     state = ckpt["state_dict"]
     if "library" not in state:
         raise ParameterError(f"{name} has no shape library: its prior is not defined")
-    return state["library"].float().mean(0).numpy()
+    return state["library"].numpy().astype(bool)
+
+
+def library_prior(ckpt: dict, name) -> np.ndarray:
+    """The mean occupancy (N, N, N) of a loaded checkpoint's shape library, float32."""
+    return library_shapes(ckpt, name).mean(0, dtype=np.float32)
 
 
 def blend_curve(p: np.ndarray, truth: np.ndarray, prior: np.ndarray) -> np.ndarray:

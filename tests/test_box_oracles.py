@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from benchmarks.box_oracles import bounding_box, box_normalised_mean, restretch, score_set
+from benchmarks.box_oracles import box_normalised_mean, restretch, score_set
 from benchmarks.prior_blend import WEIGHTS, blend_curve, library_prior
 from benchmarks.reconstruct_quality import LEVELS
 
 from mov3d.errors import ParameterError
 from mov3d.metrics.voxel import voxel_iou
+from mov3d.shapes.grid import bounding_box
 
 N = 32
 

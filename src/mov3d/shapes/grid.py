@@ -192,16 +192,27 @@ def point_to_index(points: np.ndarray, res: int, size_m: float = 1.0) -> np.ndar
 TARGET_FRAMES = ("canonical", "extents")  # InputSpec.target_frame's choices, those of to_frame
 
 
-def extent_order(occupancy: np.ndarray) -> tuple[int, int, int]:
-    """The axes of a (N, N, N) occupancy by descending extent (the span of its occupied voxels along
-    each axis); ties keep the axes' order, an empty grid gives (0, 1, 2)."""
+def bounding_box(occupancy: np.ndarray) -> tuple[tuple[int, int], tuple[int, int], tuple[int, int]] | None:
+    """The box of a (N, N, N) occupancy's occupied voxels: per axis (first, last + 1); None when empty."""
     occupied = np.asarray(occupancy, bool)
     if occupied.ndim != 3:
         raise ParameterError(f"expected a (N, N, N) grid, got shape {occupied.shape}")
-    extents = []
+    box = []
     for axis in range(3):
         along = np.flatnonzero(occupied.any(axis=tuple(a for a in range(3) if a != axis)))
-        extents.append(int(along[-1] - along[0] + 1) if len(along) else 0)
+        if along.size == 0:
+            return None
+        box.append((int(along[0]), int(along[-1]) + 1))
+    return tuple(box)
+
+
+def extent_order(occupancy: np.ndarray) -> tuple[int, int, int]:
+    """The axes of a (N, N, N) occupancy by descending extent (the span of its occupied voxels along
+    each axis, :func:`bounding_box`); ties keep the axes' order, an empty grid gives (0, 1, 2)."""
+    box = bounding_box(occupancy)
+    if box is None:
+        return (0, 1, 2)
+    extents = [hi - lo for lo, hi in box]
     return tuple(int(a) for a in np.argsort(-np.asarray(extents), kind="stable"))
 
 
