@@ -42,7 +42,13 @@ def main(argv: list[str] | None = None) -> int:
     if name not in names:
         print(f"benchmarks: unknown benchmark {name!r}; known: {', '.join(names)}", file=sys.stderr)
         return 2
+    from mov3d.errors import MovError
+
     module = importlib.import_module(f"benchmarks.{name}")
-    figures = module.run(rest)
+    try:
+        figures = module.run(rest)
+    except MovError as exc:  # bad input: one line, as the mov3d command prints it
+        print(f"benchmarks {name}: error: {exc}", file=sys.stderr)
+        return 2
     print(json.dumps(figures, indent=2))
     return 0

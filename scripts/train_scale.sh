@@ -64,6 +64,11 @@ declare -A grid=(
   # a second epoch of the shipped one (seed 0) on other windows (--seed 2 draws them), at half the rate (session 19)
   [seen-generic-ext-ft-e2]="--preset best --epochs 0 0 1 --seed 2 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --lr 2.5e-4 --extra-data $engine/generic --init $runs/seen-generic-ext-ft-s0/checkpoints/last.pt --inputs target_frame=extents"
   # the unseen-shape protocol (scripts/make_data.sh's unseen set: test shapes in no training scene)
+  # the model shipped in session 19 (extents frame) fine-tuned one epoch on the unseen set's training scenes: ~320
+  # shapes of the 14 categories instead of the seen set's 40 (does shape variety read boxes of kinds it never saw?
+  # session 20); its library becomes those training shapes
+  [unseen-ext-ft-s0]="--preset best --epochs 0 0 1 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --lr 5e-4 --init $runs/3d-mov-av-session19.pt --inputs target_frame=extents"
+  [unseen-ext-ft-s1]="--preset best --epochs 0 0 1 --seed 1 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --lr 5e-4 --init $runs/3d-mov-av-session19.pt --inputs target_frame=extents"
   [unseen-tiny-e2e-strong-mix-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5"
   [unseen-tiny-e2e-strong-mix-lib-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5"
 )
@@ -77,12 +82,18 @@ prepare_generic() {
     mv "$runs/3d-mov-av-session11.pt.$$" "$runs/3d-mov-av-session11.pt"
   fi
 }
+prepare_shipped19() {  # the AV model shipped in session 19, out of git (whole or not at all)
+  if [ ! -f "$runs/3d-mov-av-session19.pt" ]; then
+    git show e2faf9e:src/mov3d/weights/3d-mov-av.pt > "$runs/3d-mov-av-session19.pt.$$"
+    mv "$runs/3d-mov-av-session19.pt.$$" "$runs/3d-mov-av-session19.pt"
+  fi
+}
 declare -A prepared=()
 for name in ${ONLY:-${!grid[@]}}; do
   set_name=${name%%-*}  # seen-... or unseen-...
   [ -n "${prepared[$set_name]:-}" ] || prepare "$set_name"
   prepared[$set_name]=1
-  case $name in seen-generic-*) prepare_generic ;; esac
+  case $name in seen-generic-*) prepare_generic ;; unseen-ext-*) prepare_shipped19 ;; esac
   # shellcheck disable=SC2086
   $mov3d train --data "$engine/$set_name" "${common[@]}" ${grid[$name]} --out "$runs/$name"
   [ -f "$runs/$name/eval/results.json" ] || $mov3d eval --run "$runs/$name" --out "$runs/$name/eval"

@@ -142,6 +142,15 @@ def test_bench_list(capsys, monkeypatch):
     assert code == 0 and "voxelize" in out
 
 
+def test_benchmark_bad_input_is_one_line_without_traceback(tmp_path):
+    root = __import__("pathlib").Path(__file__).parents[1]
+    proc = subprocess.run([sys.executable, "-m", "benchmarks", "box_oracles", "--model", str(tmp_path / "nope.pt"),
+                           "--sets", "real"], capture_output=True, text=True, timeout=120, cwd=root)
+    assert proc.returncode == 2
+    assert proc.stderr.startswith("benchmarks box_oracles: error: ") and "nope.pt" in proc.stderr
+    assert "Traceback" not in proc.stderr and proc.stdout == ""
+
+
 # -- sound ----------------------------------------------------------------------------------------
 
 def _slab_file(tmp_path):
