@@ -12,6 +12,8 @@ an L1 loss. Then, on every scored set's windows, beside a constant guess of the 
 - ``correlation`` and ``median_relative_error`` of the predicted extents ``e2``, ``e3``;
 - ``prior_in_predicted_box``: the prior placed in the predicted box, cut at the level chosen on the
   ``--choose`` set (the one method here: it reads the video and no test truth);
+- ``pooled``: the same with each object's predictions averaged (in log ratio) over its windows, which are
+  spread over the whole time it is in view — does reading more views of one object read its box better?
 - ``prior_in_true_box`` (an oracle) and ``best_constant_oracle`` (one shape fitted on the set's windows).
 
 python -m benchmarks box_reader --train ENGINE/seen ENGINE/generic --model M
@@ -47,7 +49,8 @@ def centred_box(extents, n: int) -> Box:
 
 def windows(root: Path, splits: set[str], max_scenes: int = 0) -> dict:
     """Every scene's windows of ``splits`` (at most ``max_scenes`` scenes; 0: all): crops (k, WINDOW, S/2,
-    S/2) uint8, truth (k, N, N, N) bool in the extents frame, and their log box ratios (k, 2)."""
+    S/2) uint8, truth (k, N, N, N) bool in the extents frame, their log box ratios (k, 2) and which object
+    each is of (k,)."""
     from mov3d.datasets.preprocess import scene_arrays
     from mov3d.datasets.torch_data import read_manifest, read_meta
     from mov3d.errors import ParameterError
@@ -59,7 +62,7 @@ def windows(root: Path, splits: set[str], max_scenes: int = 0) -> dict:
     names = [n for n, s in sorted(manifest["splits"].items()) if s in splits and (root / n).is_dir()]
     if max_scenes:
         names = names[:max_scenes]
-    crops, truth, ratios = [], [], []
+    crops, truth, ratios, objects = [], [], [], []
     span = (WINDOW - 1) * STRIDE + 1
     for name in names:
         meta = read_meta(root / name, kind="scenes")
@@ -76,9 +79,18 @@ def windows(root: Path, splits: set[str], max_scenes: int = 0) -> dict:
                 crops.append(arrays["crops"][k, s:s + span:STRIDE, ::2, ::2])
                 truth.append(grid)
                 ratios.append(np.log(e[1:] / e[0]))
+                objects.append(f"{name}/{k}")
     if not crops:
         raise ParameterError(f"{root}: no windows in splits {sorted(splits)}")
-    return {"crops": np.stack(crops), "truth": np.stack(truth), "ratios": np.stack(ratios).astype(np.float32)}
+    return {"crops": np.stack(crops), "truth": np.stack(truth), "ratios": np.stack(ratios).astype(np.float32),
+            "object": np.unique(objects, return_inverse=True)[1]}
+
+
+def pooled(pred: np.ndarray, objects: np.ndarray) -> np.ndarray:
+    """Each row of ``pred`` (k, d) replaced by the mean of the rows of its object (``objects``, (k,) ids)."""
+    sums = np.zeros((objects.max() + 1, pred.shape[1]))
+    np.add.at(sums, objects, pred)
+    return (sums / np.bincount(objects)[:, None])[objects].astype(pred.dtype)
 
 
 def box_net():
@@ -203,6 +215,11 @@ def run(argv: list[str]) -> dict:
               for name, w in scored.items()}
     level = LEVELS[int(np.argmax(curves[choose]))]
     out["level"] = level
+    pools = {name: pooled(preds[name], w["object"]) for name, w in scored.items()}
+    pool_curves = {name: voxel_iou(prior_in_boxes(prior, pools[name]), w["truth"], LEVELS).mean(0)
+                   for name, w in scored.items()}
+    pool_level = LEVELS[int(np.argmax(pool_curves[choose]))]
+    out["pooled_level"] = pool_level
     for name, w in scored.items():
         pred, y = preds[name], w["ratios"]
         rel = np.abs(np.exp(pred - y) - 1)
@@ -217,5 +234,11 @@ def run(argv: list[str]) -> dict:
             "prior_in_predicted_box": round(float(curves[name][LEVELS.index(level)]), 3),
             "prior_in_mean_box": round(float(mean_curve[LEVELS.index(level)]), 3),
             "prior_in_true_box": round(float(true_curve.max()), 3),
-            "best_constant_oracle": round(float(best_constant(w["truth"])["iou"]), 3)}
+            "best_constant_oracle": round(float(best_constant(w["truth"])["iou"]), 3),
+            "objects": int(w["object"].max() + 1),
+            "pooled": {
+                "correlation": [round(float(np.corrcoef(pools[name][:, j], y[:, j])[0, 1]), 3) for j in range(2)],
+                "median_relative_error": [round(float(v), 3)
+                                          for v in np.median(np.abs(np.exp(pools[name] - y) - 1), 0)],
+                "prior_in_predicted_box": round(float(pool_curves[name][LEVELS.index(pool_level)]), 3)}}
     return out

@@ -4,7 +4,7 @@
 # on the videos of six sets scored against their truth (benchmarks reconstruct_quality: tracked boxes, the
 # mix) and the model on ground-truth boxes with its own sound, the mix and silence (benchmarks
 # audio_inputs). Writes RUN/rq_seen.json, rq_unlike.json, rq_new.json, rq_real.json, rq_rs.json,
-# rq_generic.json, rq_generic_test.json, audio_inputs.json (each skipped when there, and each set skipped when
+# rq_generic.json, rq_generic_test.json, rq_unseen.json, audio_inputs.json (each skipped when there, and each set skipped when
 # it is not made), and beside each rq_*.json its objects' predicted probabilities and true voxels (rq_*.npz,
 # benchmarks reconstruct_quality --save-grids) for analyses that need no rerun, and RUN/box_oracles.json
 # (benchmarks box_oracles on those grids). The
@@ -14,7 +14,9 @@
 # no training set holds), ENGINE/realmesh (`bash scripts/make_real_meshes.sh ENGINE`: 30 scenes of 27 meshes
 # from pybullet_data, which no one here made), ENGINE/rsmesh (the same script: 20 scenes of robosuite's 7
 # household objects) and ENGINE/generic (generic-family shapes in no training scene, scripts/make_data.sh:
-# rq_generic its first 30 val+test scenes, all of them validation scenes; rq_generic_test its 34 test scenes).
+# rq_generic its first 30 val+test scenes, all of them validation scenes; rq_generic_test its 34 test scenes)
+# and ENGINE/unseen (scripts/make_data.sh's unseen-shape set of the 400-shape bank: rq_unseen its first 40 test
+# scenes, whose shapes no training scene of that set holds).
 # Usage: [ENGINE=DIR] [SEEN_SCENES=N] [AUDIO_INPUTS=0 (skip audio_inputs)] bash scripts/product_figures.sh RUN
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -46,6 +48,7 @@ figures rq_real "$engine/realmesh" train,val,test 30
 figures rq_rs "$engine/rsmesh" train,val,test 20
 figures rq_generic "$engine/generic" val,test 30
 figures rq_generic_test "$engine/generic" test 34
+figures rq_unseen "$engine/unseen" test 40
 if [ "${AUDIO_INPUTS:-1}" = 1 ] && [ ! -f "$run/audio_inputs.json" ]; then
   $py -m benchmarks audio_inputs --data "$engine/seen" --max-scenes 40 --model "$run/exported.pt" \
     > "$run/audio_inputs.json.tmp"
@@ -63,7 +66,7 @@ if [ ${#sets[@]} -gt 0 ]; then
   $py -m benchmarks box_oracles --model "$run/exported.pt" --sets "${sets[@]}" > "$run/box_oracles.json.tmp"
   mv "$run/box_oracles.json.tmp" "$run/box_oracles.json"
 fi
-for f in rq_seen rq_unlike rq_new rq_real rq_rs rq_generic rq_generic_test; do
+for f in rq_seen rq_unlike rq_new rq_real rq_rs rq_generic rq_generic_test rq_unseen; do
   [ -f "$run/$f.json" ] || continue
   $py -c "import json,sys; d=json.load(open(sys.argv[1])); print(sys.argv[2], 'IoU', d['mean_iou'], 'best constant', \
 d['best_constant_shape']['iou'], 'material', d['material_accuracy'], 'objects', d['matched_objects'], '/', d['true_objects'])" \

@@ -130,6 +130,16 @@ def test_prior_in_boxes_puts_a_full_prior_exactly_in_each_box():
         assert np.array_equal(grid, cuboid(*zip(*centred_box([32, e2, e3], N), strict=True)))
 
 
+def test_pooling_averages_each_objects_windows_and_nothing_else():
+    from benchmarks.box_reader import pooled
+
+    pred = np.array([[0.0, 1.0], [2.0, 3.0], [10.0, 10.0], [4.0, -1.0]], np.float32)
+    objects = np.array([0, 0, 1, 0])
+    out = pooled(pred, objects)
+    assert np.allclose(out[[0, 1, 3]], [2.0, 1.0]) and np.allclose(out[2], [10.0, 10.0])
+    assert out.dtype == pred.dtype and np.allclose(pooled(pred, np.arange(4)), pred)
+
+
 def test_the_box_reader_learns_a_box_that_its_crops_show():
     """Crops that draw a rectangle of the box's proportions: a few hundred steps bring the L1 error of the
     log ratios well under that of the mean guess."""
