@@ -20,12 +20,14 @@ from pathlib import Path
 def run(argv: list[str]) -> dict:
     from mov3d.reconstruct import reconstruct
     from mov3d.scenes.sample import SceneConfig, generate_scene, write_scene
+    from mov3d.tracking.trackers import parse_frame_step
 
     parser = argparse.ArgumentParser(prog="python -m benchmarks reconstruct", description=__doc__)
     parser.add_argument("--video", default=None)
     parser.add_argument("--tracker", default="fused")
     parser.add_argument("--seed", type=int, default=5)
-    parser.add_argument("--frame-step", type=int, default=1, help="the fused tracker's frame step (reconstruct's)")
+    parser.add_argument("--frame-step", type=parse_frame_step, default=1,
+                        help="the fused tracker's frame step (reconstruct's): K or auto")
     args = parser.parse_args(argv)
     work = Path(tempfile.mkdtemp(prefix="mov3d-bench-rec-"))
     video = Path(args.video) if args.video else None

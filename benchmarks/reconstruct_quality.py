@@ -36,13 +36,15 @@ def run(argv: list[str]) -> dict:
     from mov3d.reconstruct import reconstruct
     from mov3d.scenes.sample import OBJECT_MATERIALS
     from mov3d.shapes.grid import VoxelGrid, to_frame
+    from mov3d.tracking.trackers import parse_frame_step
 
     parser = argparse.ArgumentParser(prog="python -m benchmarks reconstruct_quality", description=__doc__)
     parser.add_argument("--data", required=True)
     parser.add_argument("--splits", default="val,test")
     parser.add_argument("--max-scenes", type=int, default=20)
     parser.add_argument("--tracker", default="fused")
-    parser.add_argument("--frame-step", type=int, default=1, help="the fused tracker's frame step (reconstruct's)")
+    parser.add_argument("--frame-step", type=parse_frame_step, default=1,
+                        help="the fused tracker's frame step (reconstruct's): K or auto")
     parser.add_argument("--model", default=None, help="a 3D-MOV checkpoint (default: the shipped model)")
     parser.add_argument("--save-grids", default=None, metavar="NPZ",
                         help="also write every matched object's predicted probabilities and true voxels here "

@@ -214,6 +214,61 @@ def test_frame_step_option(scenes, weights, tmp_path, capsys, monkeypatch):
     assert "fused tracker only" in capsys.readouterr().err and not (tmp_path / "a").exists()
 
 
+class _Frames:
+    """A reader of frames made in memory (what probe_frame_step reads)."""
+
+    def __init__(self, frames):
+        self._frames = frames
+
+    def frames(self):
+        yield from ((i / 30, f) for i, f in enumerate(self._frames))
+
+
+def _texture(h=96, w=160, seed=0):
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    return cv2.resize(rng.integers(0, 256, (h // 8, w // 8, 3), dtype=np.uint8), (w, h),
+                      interpolation=cv2.INTER_NEAREST)
+
+
+def test_auto_frame_step_is_two_for_a_still_camera_and_one_for_a_panning_one():
+    """A textured still background with a small square sliding over it: the camera is still (step 2);
+    the same texture shifted 4 px a frame (a pan): step 1. Only the first PROBE_FRAMES frames are read."""
+    from mov3d.tracking.trackers import AUTO_STILL_STEP, PROBE_FRAMES, probe_frame_step
+
+    still = []
+    for i in range(40):
+        f = _texture().copy()
+        f[30:50, 10 + 3 * i:30 + 3 * i] = 255
+        still.append(f)
+    step, why = probe_frame_step(_Frames(still))
+    assert step == AUTO_STILL_STEP == 2 and "still" in why
+    big = _texture(96, 400)
+    pan = [np.ascontiguousarray(big[:, 4 * i:4 * i + 160]) for i in range(PROBE_FRAMES)]
+    pan.append(None)  # never read: a probe that read past its frames would fail here
+    step, why = probe_frame_step(_Frames(pan))
+    assert step == 1 and "moves" in why
+
+
+def test_auto_frame_step_reaches_the_fused_tracker(scenes, weights, tmp_path):
+    """``--frame-step auto`` on a generated (still-camera) scene: the note says which step was taken, and
+    tracks start on kept frames; a misspelt value is refused by the command line."""
+    from mov3d.cli import main
+    from mov3d.tracking.trackers import fused_options, parse_frame_step
+
+    video = scenes / "scene_000000" / "video.mp4"
+    tracks = track_video(video, "fused", weights=weights, fused_options=fused_options("fused", "auto"))
+    assert any(n.startswith("frame step 2 (auto") for n in tracks.notes)
+    assert tracks.tracks and all(t.frames[0] % 2 == 0 for t in tracks.tracks)
+    assert parse_frame_step("auto") == "auto" and parse_frame_step("3") == 3
+    with pytest.raises(ParameterError):
+        parse_frame_step("two")
+    with pytest.raises(SystemExit):
+        main(["track", str(video), "--out", str(tmp_path / "x"), "--frame-step", "two"])
+    assert not (tmp_path / "x").exists()
+
+
 def test_track_cli_writes_everything(scenes, weights, tmp_path):
     from mov3d.cli import main
 

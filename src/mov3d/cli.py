@@ -673,6 +673,15 @@ def cmd_track(args) -> int:
     return 0
 
 
+def _frame_step(text: str):
+    from mov3d.tracking.trackers import parse_frame_step
+
+    try:
+        return parse_frame_step(text)
+    except ParameterError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def _video_arguments(parser, video_help: str) -> None:
     """What every command that tracks a video takes: the video, --out, the tracker and its weights,
     the frame size, --quiet."""
@@ -686,10 +695,11 @@ def _video_arguments(parser, video_help: str) -> None:
                              "opencv (CSRT), gt (a generated sample's own boxes), motion (background "
                              "subtraction alone: no learned part; still cameras)")
     parser.add_argument("--weights", default=None, help="detector weights (default: the shipped ones)")
-    parser.add_argument("--frame-step", type=int, default=1, metavar="K",
+    parser.add_argument("--frame-step", type=_frame_step, default=1, metavar="K",
                         help="fused tracker: detect and associate on every K-th frame only, boxes interpolated "
                              "in between (2: tracking ~1.7x faster; +0.01 MOTA on scenes like the training ones, -0.03 "
-                             "with a moving camera; figures in MODEL_CARD.md)")
+                             "with a moving camera; figures in MODEL_CARD.md); auto: 2 where the camera is still "
+                             "in the first half second, else 1")
     parser.add_argument("--max-side", type=int, default=1024, help="downscale frames to at most this many pixels")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 

@@ -77,14 +77,49 @@ def track_video(video: str | os.PathLike, tracker: str = DEFAULT_TRACKER, *, wei
                             associator_options=associator_options, audio=audio, fused_options=fused_options)
 
 
+# frame_step="auto": the first PROBE_FRAMES frames decide (0.5 s at 30 fps); a still camera gets AUTO_STILL_STEP
+PROBE_FRAMES = 15
+AUTO_STILL_STEP = 2
+
+
 def _check_frame_step(frame_step) -> None:
+    if frame_step == "auto":
+        return
     if isinstance(frame_step, bool) or not isinstance(frame_step, int) or not 1 <= frame_step <= 10:
-        raise ParameterError(f"frame_step must be an integer in 1-10, got {frame_step!r}")
+        raise ParameterError(f"frame_step must be an integer in 1-10 or 'auto', got {frame_step!r}")
 
 
-def fused_options(tracker: str, frame_step: int = 1) -> dict | None:
+def parse_frame_step(text: str) -> int | str:
+    """``--frame-step``'s value: ``auto`` or a whole number (checked by the tracker)."""
+    if text == "auto":
+        return text
+    try:
+        return int(text)
+    except ValueError:
+        raise ParameterError(f"--frame-step takes a whole number in 1-10 or 'auto', got {text!r}") from None
+
+
+def probe_frame_step(reader, frames: int = PROBE_FRAMES) -> tuple[int, str]:
+    """The frame step ``auto`` picks, and why: background subtraction on the video's first ``frames``
+    frames; a camera that moves there (:func:`~mov3d.tracking.motion.camera_moves`) gets step 1 (with a
+    moving camera, interpolating between kept frames misses where it turns: MODEL_CARD.md), a still one
+    ``AUTO_STILL_STEP``. Costs the decoding and subtraction of those frames (~1/6 of a 3 s video's)."""
+    from mov3d.tracking.motion import MotionProposer, camera_moves
+
+    propose = MotionProposer()
+    for i, (_, rgb) in enumerate(reader.frames()):
+        propose(rgb)
+        if i + 1 >= frames:
+            break
+    if camera_moves(propose.foreground_fraction):
+        return 1, "frame step 1 (auto: the camera moves in the first frames)"
+    return AUTO_STILL_STEP, f"frame step {AUTO_STILL_STEP} (auto: the camera is still in the first frames)"
+
+
+def fused_options(tracker: str, frame_step: int | str = 1) -> dict | None:
     """The ``fused_options`` of :func:`track_video` for a ``frame_step`` (``mov3d track`` and
-    ``reconstruct``'s ``--frame-step``): None for the default, an error for a tracker it does not apply to."""
+    ``reconstruct``'s ``--frame-step``; an integer or ``"auto"``): None for the default, an error for a
+    tracker it does not apply to."""
     _check_frame_step(frame_step)
     if frame_step == 1:
         return None
@@ -310,13 +345,17 @@ def _fused(reader, detector, audio, score_threshold, progress, notes, options, *
     association lost its object for a moment (:func:`~mov3d.tracking.associate.stitch_tracks`), before
     short tracks are dropped. ``frame_step``: detect, subtract background and associate on every k-th
     frame only, then interpolate the tracks' boxes in between (:func:`_every_frame`); the associator's
-    frame counts (``max_age``...) are then in kept frames, ``min_frames`` stays in video frames."""
+    frame counts (``max_age``...) are then in kept frames, ``min_frames`` stays in video frames.
+    ``"auto"``: 2 where the camera is still in the first frames, else 1 (:func:`probe_frame_step`)."""
     from mov3d.tracking.associate import Associator, appearance
     from mov3d.tracking.boxes import box_area, intersection_matrix, iou_matrix
     from mov3d.tracking.motion import MotionProposer, camera_moves
     from mov3d.tracking.onsets import detect_onsets
 
     _check_frame_step(frame_step)
+    if frame_step == "auto":
+        frame_step, why = probe_frame_step(reader)
+        notes.append(why)
     low_score = min(low_score, score_threshold)
     assoc = Associator(**{"birth_score": low_score, **options})
     # the background model's warm-up is a span of video time: at a frame step it is fewer kept frames (at
