@@ -9,8 +9,12 @@ bash scripts/setup.sh
 work=${1:-data/engine}
 workers=${2:-2}
 mov3d=.venv/bin/mov3d
+# the 14 furniture and vessel categories, named: without --categories a bank draws every category, which since
+# session 17 includes the six generic families, and the 40-shape bank every seen-set model trained on was drawn
+# from these 14 (a bank made with the default instead is another bank: other shapes, other figures)
+furniture=bathtub,bed,chair,desk,dresser,monitor,night_stand,sofa,table,toilet,bowl,mug,bottle,hollow_box
 # Sound20K's seen-shape protocol: a fixed set of 40 shapes shared by every split, scenes split by scene
-$mov3d synth bank --n 40 --out "$work/bank40" --seed 1 --workers "$workers" --quiet
+$mov3d synth bank --n 40 --categories "$furniture" --out "$work/bank40" --seed 1 --workers "$workers" --quiet
 $mov3d synth scenes --n 2000 --out "$work/seen" --bank "$work/bank40" --protocol seen-shape --seed 2 \
   --workers "$workers"
 # SEEN_MORE=N: N more scenes of the same 40 shapes (another seed), whose training split is added to the seen set's
@@ -26,7 +30,9 @@ fi
 $mov3d synth bank --n 60 --categories ball,blob,rod,ring,block,compound --out "$work/genbank" --seed 17 \
   --workers "$workers" --quiet
 $mov3d synth scenes --n 300 --out "$work/generic" --bank "$work/genbank" --seed 19 --workers "$workers"
-# 400 procedural shapes of every category, each solved once (split by shape: ~320 train, 40 val, 40 test)
-$mov3d synth bank --n 400 --out "$work/bank" --seed 0 --workers "$workers" --quiet
+# 400 procedural shapes of all 20 categories (the 14 and the six generic families, named so that a later default
+# does not change the bank), each solved once (split by shape: ~320 train, 40 val, 40 test)
+$mov3d synth bank --n 400 --categories "$furniture,ball,blob,rod,ring,block,compound" --out "$work/bank" --seed 0 \
+  --workers "$workers" --quiet
 # unseen-shape: test scenes hold only shapes no training scene has
 $mov3d synth scenes --n 5000 --out "$work/unseen" --bank "$work/bank" --seed 3 --workers "$workers"
