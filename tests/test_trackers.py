@@ -252,15 +252,19 @@ def test_auto_frame_step_is_two_for_a_still_camera_and_one_for_a_panning_one():
 
 
 def test_auto_frame_step_reaches_the_fused_tracker(scenes, weights, tmp_path):
-    """``--frame-step auto`` on a generated (still-camera) scene: the note says which step was taken, and
-    tracks start on kept frames; a misspelt value is refused by the command line."""
+    """``--frame-step auto`` on a generated (still-camera) scene: the note says which step was taken, the
+    tracks are those of an explicit step 2 and start on kept frames; a misspelt value is refused by the
+    command line. (Whether the test's briefly trained detector finds this scene's objects depends on the
+    machine's arithmetic; that auto is step 2 here does not.)"""
     from mov3d.cli import main
     from mov3d.tracking.trackers import fused_options, parse_frame_step
 
     video = scenes / "scene_000000" / "video.mp4"
     tracks = track_video(video, "fused", weights=weights, fused_options=fused_options("fused", "auto"))
     assert any(n.startswith("frame step 2 (auto") for n in tracks.notes)
-    assert tracks.tracks and all(t.frames[0] % 2 == 0 for t in tracks.tracks)
+    two = track_video(video, "fused", weights=weights, fused_options=fused_options("fused", 2))
+    assert [(t.frames, t.boxes) for t in tracks.tracks] == [(t.frames, t.boxes) for t in two.tracks]
+    assert all(t.frames[0] % 2 == 0 for t in tracks.tracks)
     assert parse_frame_step("auto") == "auto" and parse_frame_step("3") == 3
     with pytest.raises(ParameterError):
         parse_frame_step("two")
