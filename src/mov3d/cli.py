@@ -384,6 +384,8 @@ def cmd_synth(args) -> int:
           f"{summary['seconds']:.1f} s -> {args.out}/ ({summary['modal_solves']} modal solves)")
     for path, reason in summary["skipped"].items():
         print(f"skipped {path}: {reason}")
+    if summary["worker_deaths"]:
+        print(f"a worker process died {summary['worker_deaths']} time(s); the samples it held were made again")
     if stages:
         print(f"per stage (summed over samples): {stages}")
     if summary.get("counts"):
