@@ -700,8 +700,9 @@ def _video_arguments(parser, video_help: str) -> None:
     parser.add_argument("--frame-step", type=_frame_step, default=1, metavar="K",
                         help="fused tracker: detect and associate on every K-th frame only, boxes interpolated "
                              "in between (2: tracking ~1.7x faster; +0.01 MOTA on scenes like the training ones, -0.03 "
-                             "with a moving camera; figures in MODEL_CARD.md); auto: 2 where the camera is still "
-                             "in the first half second, else 1")
+                             "with a moving camera; figures in MODEL_CARD.md); auto: 1 where background "
+                             "subtraction sees most of the picture change in the first half second (a fast pan, "
+                             "strong shake), else 2 (a slow orbit reads as still)")
     parser.add_argument("--max-side", type=int, default=1024, help="downscale frames to at most this many pixels")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
