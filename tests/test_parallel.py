@@ -1,12 +1,12 @@
-"""synth's worker pool (datasets.synth.run_parallel): a worker that dies in native code (os._exit stands in
-for a segfault) costs a restart, not a hang; a job's own error is raised as it is."""
+"""The worker pool of synth and preprocess (datasets.parallel.run_parallel): a worker that dies in native
+code (os._exit stands in for a segfault) costs a restart, not a hang; a job's own error is raised as it is."""
 
 import os
 from pathlib import Path
 
 import pytest
 
-from mov3d.datasets.synth import run_parallel
+from mov3d.datasets.parallel import run_parallel
 from mov3d.errors import MovError
 
 

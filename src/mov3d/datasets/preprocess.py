@@ -163,11 +163,9 @@ def preprocess_dataset(root: str | Path, spec: InputSpec | None = None, *, worke
     processes, so that training starts with every sample decoded; returns the number of samples.
     Samples already cached are only checked (their cache file opened). ``mix``: also the mix's
     patches (:func:`scene_mix_arrays`, for ``mov3d train --mix-audio``)."""
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-
     from tqdm import tqdm
 
+    from mov3d.datasets.parallel import run_parallel
     from mov3d.datasets.torch_data import _manifest, _samples
 
     root, spec = Path(root), spec or InputSpec()
@@ -181,10 +179,10 @@ def preprocess_dataset(root: str | Path, spec: InputSpec | None = None, *, worke
                 _scene_job(job)
                 bar.update(1)
         else:
-            # spawn, as synth does: a fork of a process that has started torch's or OpenMP's threads can hang
-            with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
-                for _ in pool.map(_scene_job, jobs, chunksize=4):
-                    bar.update(1)
+            # spawned processes, as synth's: a fork of a process that has started torch's or OpenMP's threads
+            # can hang; a worker that dies costs a new pool for the scenes not yet cached (a cache file is
+            # written whole, so redoing one is only time)
+            run_parallel(_scene_job, jobs, workers, lambda _: bar.update(1))
     return len(jobs)
 
 

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mov3d.datasets.parallel import run_parallel
 from mov3d.errors import MovError, ParameterError
 from mov3d.fileio import atomic_file
 from mov3d.scenes.sample import GENERATOR_VERSION, SceneConfig, _scene_split, sample_seed
@@ -224,56 +225,10 @@ def synth(kind: str, out: str | Path, *, n: int, seed: int = 0, config=None, wor
             "counts": {k: int(v) for k, v in sorted(totals.items()) if not k.endswith("_s")}}
 
 
-# how many times run_parallel starts a new pool after a worker died
-MAX_RESTARTS = 3
-
-
 def _job_made(job: tuple) -> bool:
     """Whether a job's sample is on disk (written whole: a sample folder appears by one rename)."""
     kind, out, _, _, index, n = job
     return (Path(out) / sample_name(kind, index, n)).is_dir()
-
-
-def run_parallel(func, jobs: list, workers: int, on_result, *, made=None, max_restarts: int = MAX_RESTARTS) -> int:
-    """``func(job)`` for every job on ``workers`` spawned processes, ``on_result(result)`` in this process as
-    each finishes (in any order); returns how many times a worker died (each time, its pool is given up).
-
-    A worker can die without a Python error (a crash in native code: one llvmpipe segfault was seen in ~3,000
-    scenes); ``multiprocessing.Pool`` then waits forever for the job it took with it. Here the pool reports it
-    (``BrokenProcessPool``) and the jobs not finished — those whose result did not arrive and, where ``made``
-    says so, whose sample is not on disk — go to a new pool, at most ``max_restarts`` times; then MovError.
-    A job's own exception is raised as it is, after the jobs not yet started are cancelled."""
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-    from concurrent.futures.process import BrokenProcessPool
-
-    pending = list(jobs)
-    deaths = 0
-    while pending:
-        pool = ProcessPoolExecutor(min(workers, len(pending)), mp_context=mp.get_context("spawn"))
-        futures = {pool.submit(func, job): k for k, job in enumerate(pending)}
-        done: set[int] = set()
-        try:
-            for future in as_completed(futures):
-                result = future.result()  # a job's own error, or BrokenProcessPool
-                done.add(futures[future])
-                on_result(result)
-        except BrokenProcessPool:
-            deaths += 1
-            for future, k in futures.items():  # results that had arrived before the break
-                if k not in done and future.done() and not future.cancelled() and future.exception() is None:
-                    done.add(k)
-                    on_result(future.result())
-        except BaseException:
-            pool.shutdown(wait=False, cancel_futures=True)
-            raise
-        pool.shutdown(wait=True, cancel_futures=True)
-        pending = [job for k, job in enumerate(pending) if k not in done and not (made and made(job))]
-        if pending and deaths > max_restarts:
-            raise MovError(f"a worker process died {deaths} times (a crash in native code, not a Python "
-                           f"error); {len(pending)} samples were not made. Rerun the same command to continue, "
-                           "or with --workers 1 to see where it fails")
-    return deaths
 
 
 @contextlib.contextmanager
