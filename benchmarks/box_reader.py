@@ -210,35 +210,36 @@ def run(argv: list[str]) -> dict:
     out = {"benchmark": "box_reader", "model": args.model, "train": [str(p) for p in args.train],
            "train_windows": len(train_crops), "steps": args.steps, "seed": args.seed, "chosen_on": choose,
            "seconds": {"load": round(loaded, 1), "train": round(trained, 1)}, "sets": {}}
+    def curve(ratios, w):  # the prior placed in boxes of these log ratios, IoU at every level
+        return voxel_iou(prior_in_boxes(prior, ratios), w["truth"], LEVELS).mean(0)
+
+    def median_error(pred, y):  # median |predicted extent / true extent - 1| per free axis
+        return [round(float(v), 3) for v in np.median(np.abs(np.exp(pred - y) - 1), 0)]
+
+    def extent_figures(pred, y):  # how well predicted log ratios match the truth's, per free axis
+        return {"correlation": [round(float(np.corrcoef(pred[:, j], y[:, j])[0, 1]), 3) for j in range(2)],
+                "median_relative_error": median_error(pred, y)}
+
     preds = {name: predict(net, w["crops"]) for name, w in scored.items()}
-    curves = {name: voxel_iou(prior_in_boxes(prior, preds[name]), w["truth"], LEVELS).mean(0)
-              for name, w in scored.items()}
+    curves = {name: curve(preds[name], w) for name, w in scored.items()}
     level = LEVELS[int(np.argmax(curves[choose]))]
     out["level"] = level
     pools = {name: pooled(preds[name], w["object"]) for name, w in scored.items()}
-    pool_curves = {name: voxel_iou(prior_in_boxes(prior, pools[name]), w["truth"], LEVELS).mean(0)
-                   for name, w in scored.items()}
+    pool_curves = {name: curve(pools[name], w) for name, w in scored.items()}
     pool_level = LEVELS[int(np.argmax(pool_curves[choose]))]
     out["pooled_level"] = pool_level
     for name, w in scored.items():
-        pred, y = preds[name], w["ratios"]
-        rel = np.abs(np.exp(pred - y) - 1)
-        rel_mean = np.abs(np.exp(mean_ratio[None] - y) - 1)
-        true_curve = voxel_iou(prior_in_boxes(prior, y), w["truth"], LEVELS).mean(0)
-        mean_curve = voxel_iou(prior_in_boxes(prior, np.broadcast_to(mean_ratio, y.shape)), w["truth"], LEVELS).mean(0)
+        y = w["ratios"]
+        mean_box = np.broadcast_to(mean_ratio, y.shape)
         out["sets"][name] = {
             "windows": len(y),
-            "correlation": [round(float(np.corrcoef(pred[:, j], y[:, j])[0, 1]), 3) for j in range(2)],
-            "median_relative_error": [round(float(v), 3) for v in np.median(rel, 0)],
-            "median_relative_error_mean_box": [round(float(v), 3) for v in np.median(rel_mean, 0)],
+            **extent_figures(preds[name], y),
+            "median_relative_error_mean_box": median_error(mean_box, y),
             "prior_in_predicted_box": round(float(curves[name][LEVELS.index(level)]), 3),
-            "prior_in_mean_box": round(float(mean_curve[LEVELS.index(level)]), 3),
-            "prior_in_true_box": round(float(true_curve.max()), 3),
+            "prior_in_mean_box": round(float(curve(mean_box, w)[LEVELS.index(level)]), 3),
+            "prior_in_true_box": round(float(curve(y, w).max()), 3),
             "best_constant_oracle": round(float(best_constant(w["truth"])["iou"]), 3),
             "objects": int(w["object"].max() + 1),
-            "pooled": {
-                "correlation": [round(float(np.corrcoef(pools[name][:, j], y[:, j])[0, 1]), 3) for j in range(2)],
-                "median_relative_error": [round(float(v), 3)
-                                          for v in np.median(np.abs(np.exp(pools[name] - y) - 1), 0)],
-                "prior_in_predicted_box": round(float(pool_curves[name][LEVELS.index(pool_level)]), 3)}}
+            "pooled": {**extent_figures(pools[name], y),
+                       "prior_in_predicted_box": round(float(pool_curves[name][LEVELS.index(pool_level)]), 3)}}
     return out
