@@ -1,6 +1,7 @@
 """Which objects the detector misses, per frame: recall (a box of score >= the threshold at IoU >= 0.5
 with the object's visible box) by the object's visible area, by how much of it is hidden, by whether it
-is moving or at rest, and by how many objects the scene holds. It says what limits tracking recall
+is moving or at rest, and by how many objects the scene holds (on a set whose meta has no visible
+fraction, such as ``scripts/foreign_scenes.py``'s, the hidden-fraction rows are empty). It says what limits tracking recall
 (the tracker cannot follow what the detector does not see; `benchmarks/tracking.py`).
 
     python -m benchmarks detector_misses --data SCENES [--splits val,test] [--max-scenes 30]
@@ -59,7 +60,7 @@ def run(argv: list[str]) -> dict:
                 for t in thresholds:
                     n_detections[t] += int((scores >= t).sum())
                 for obj in meta["objects"]:
-                    if frame >= len(obj["boxes"]) or not obj["in_view"][frame]:
+                    if frame >= len(obj["boxes"]) or not obj.get("in_view", obj["boxes"])[frame]:
                         continue
                     box = np.asarray(obj["boxes"][frame], float)
                     area = max(box[2] - box[0], 0) * max(box[3] - box[1], 0)
@@ -70,7 +71,8 @@ def run(argv: list[str]) -> dict:
                     moving = float(np.abs(nxt - prev).max()) > 1.0  # a pixel in two frames
                     ious = iou_matrix(box[None], boxes)[0] if len(boxes) else np.zeros(0)
                     best = [float(ious[scores >= t].max(initial=0.0)) for t in thresholds]
-                    hidden = 1.0 - float(obj["visible_fraction"][frame])
+                    # a set without amodal masks (scripts/foreign_scenes.py) does not know what is hidden
+                    hidden = 1.0 - float(obj["visible_fraction"][frame]) if "visible_fraction" in obj else np.nan
                     rows.append((area, hidden, moving, len(meta["objects"]), best))
                 frame += 1
         n_frames += frame

@@ -2,7 +2,8 @@
 ``motmetrics``) and matched-box IoU for ``gt`` (the ceiling), ``avot``, ``avot-noaudio``, ``motion`` and
 ``opencv``; by number of objects (1, 2, 3) and by whether the objects' boxes overlap in some frame
 (collisions and occlusions, where the paper says audio helps); onset-to-track association
-accuracy on scenes with 2-3 objects; frames per second of each tracker against the video's own
+accuracy on scenes with 2-3 objects; how often a tracker finds as many tracks as there are objects in view (the
+object count ``mov3d reconstruct`` reports); frames per second of each tracker against the video's own
 frame rate (real-time factor), measured in the same run; where the misses lie in each object's time
 (:func:`miss_phases`: never tracked, before its track starts, in gaps, after its track's last frame).
 
@@ -104,7 +105,9 @@ def run(argv: list[str]) -> dict:
     frames = 0
     onsets = {t: {"matched": 0, "correct": 0, "onsets": 0} for t in trackers}
     phases = {t: {"never": 0, "before": 0, "gap": 0, "after": 0} for t in trackers}
+    counts = {t: {"right": 0, "too_many": 0, "too_few": 0} for t in trackers}  # tracks against objects in view
     decode_s = 0.0
+    video_s = 0.0  # the videos' own length (their frame rates may differ)
     for tracker in trackers:  # warm up, untimed: loading the weights, torch's first calls (a cold start is
         # benchmarks/reconstruct.py's business); the speed below is a running process's
         track_video(root / names[0] / "video.mp4", tracker, weights=weights[tracker], associator_options=options,
@@ -114,6 +117,7 @@ def run(argv: list[str]) -> dict:
         meta = json.loads((root / name / "meta.json").read_text())
         gt = from_meta(meta)
         frames += meta["n_frames"]
+        video_s += meta["n_frames"] / meta["fps"]
         clock = time.perf_counter()
         for _ in VideoReader(video).frames():
             pass
@@ -129,29 +133,33 @@ def run(argv: list[str]) -> dict:
             scene_acc = accumulate(gt, hyp)  # one accumulator a video: ids restart in each (mot.summarize)
             for key in keys:
                 groups[tracker].setdefault(key, []).append(scene_acc)
+            n_true, n_found = sum(1 for g in gt.tracks if g.frames), len(hyp.tracks)
+            counts[tracker]["right" if n_found == n_true else "too_many" if n_found > n_true else "too_few"] += 1
             for k, v in miss_phases(gt, hyp).items():
                 phases[tracker][k] += v
             if len(meta["objects"]) >= 2:
                 acc = onset_accuracy(assign_onsets(hyp, onset_times), meta, match_tracks(gt, hyp))
                 for k in ("matched", "correct", "onsets"):
                     onsets[tracker][k] += acc[k]
-    fps = meta["fps"] if names else 30
     table = []
     for tracker in trackers:
         for key, acc in sorted(groups[tracker].items()):
             row = summarize(acc)
             table.append({"tracker": tracker, "scenes": key, **{k: round(v, 4) for k, v in row.items()}})
     speed = {t: {"frames_per_s": round(frames / max(seconds[t], 1e-9), 1),
-                 "real_time_factor": round(frames / max(seconds[t], 1e-9) / fps, 2)} for t in trackers}
+                 "real_time_factor": round(video_s / max(seconds[t], 1e-9), 2)} for t in trackers}
     speed["decode only"] = {"frames_per_s": round(frames / max(decode_s, 1e-9), 1),
-                            "real_time_factor": round(frames / max(decode_s, 1e-9) / fps, 2)}
+                            "real_time_factor": round(video_s / max(decode_s, 1e-9), 2)}
     for t in trackers:
         o = onsets[t]
         o["accuracy"] = round(o["correct"] / o["matched"], 4) if o["matched"] else None
     out = {"benchmark": "tracking", "data": str(root), "scenes": len(names), "frames": frames,
            "score_threshold": args.score_threshold, "fused_options": fused or {},
            "size": list(meta["config"]["width"] for _ in [0]) + [meta["config"]["height"]] if names else None,
-           "table": table, "onset_association": onsets, "misses_by_phase": phases, "speed": speed}
+           "table": table, "onset_association": onsets, "misses_by_phase": phases,
+           "object_count": {t: {**c, "right_share": round(c["right"] / max(len(names), 1), 4)}
+                            for t, c in counts.items()},
+           "speed": speed}
     if args.still and names:
         out["silent_videos"] = _silent_videos(root / names[0] / "video.mp4", [t for t in trackers if t != "gt"],
                                               weights, options)

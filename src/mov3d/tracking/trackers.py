@@ -329,10 +329,13 @@ def _motion(reader, progress, notes, options) -> TrackSet:
 def _fused(reader, detector, audio, score_threshold, progress, notes, options, *, low_score: float = 0.5,
            onset_frames: int = 2, min_overlap: float = 0.05, require_sound: bool = False,
            min_frames: int = 5, max_foreground: float = 0.25,
-           onset_blobs: bool = False, stitch: bool = True, frame_step: int = 1) -> TrackSet:
+           onset_blobs: bool = False, stitch: bool = True, frame_step: int = 1,
+           birth_score: float = AVOT_BIRTH) -> TrackSet:
     """Detector, motion and sound together: avot's tracks, less those that never move. Every detection
     down to ``low_score`` may continue a live track (objects at rest stay tracked), but a track is
-    born only from a detection avot would start (score >= ``AVOT_BIRTH``) that is *moving*: it holds
+    born only from a detection avot would start (score >= ``birth_score``, avot's 0.6, and >= the score
+    threshold; a ``birth_score`` below ``low_score`` lets a moving box that weak start a track, where a
+    still one that weak is dropped) that is *moving*: it holds
     a background-subtraction blob (at least half of the blob inside it, covering ``min_overlap`` of
     its area). So fused never starts a track avot would not, and a still distractor, a floor pattern
     or a still video start none. With a moving camera background subtraction sees everything move:
@@ -357,7 +360,8 @@ def _fused(reader, detector, audio, score_threshold, progress, notes, options, *
         frame_step, why = probe_frame_step(reader)
         notes.append(why)
     low_score = min(low_score, score_threshold)
-    assoc = Associator(**{"birth_score": low_score, **options})
+    births_from = max(score_threshold, birth_score) if birth_score >= low_score else birth_score
+    assoc = Associator(**{"birth_score": min(low_score, births_from), **options})
     # the background model's warm-up is a span of video time: at a frame step it is fewer kept frames (at
     # step 2 it had been 6 video frames before the first motion blob, so objects in view from the start were
     # born 3 frames late)
@@ -368,7 +372,7 @@ def _fused(reader, detector, audio, score_threshold, progress, notes, options, *
     moving_camera = False
     frame = -1
     chunks = _frames_with_audio(reader, audio, detector.input_size, progress, frame_step, all_times)
-    for times, rgbs, dets in _detected(chunks, detector, audio, size, low_score):
+    for times, rgbs, dets in _detected(chunks, detector, audio, size, min(low_score, births_from)):
         for t, rgb, (boxes, scores) in zip(times, rgbs, dets, strict=True):
             frame += 1
             blobs = propose(rgb)
@@ -389,7 +393,7 @@ def _fused(reader, detector, audio, score_threshold, progress, notes, options, *
                 moving = (inside & covers).any(axis=1)
                 # births: what avot would start (score >= its birth score), and only where it moves, so
                 # that fused never starts more tracks than avot
-                can_birth = moving & (scores >= max(score_threshold, AVOT_BIRTH))
+                can_birth = moving & (scores >= births_from)
                 near_onset = onset_blobs and len(onsets) and np.min(np.abs(onsets - t)) * _fps(reader) <= onset_frames
                 if near_onset and len(blobs) and not frame_moves:  # a blob no detection covers
                     covered = iou_matrix(blobs, boxes).max(1, initial=0) > 0.3 if len(boxes) else np.zeros(
@@ -398,6 +402,9 @@ def _fused(reader, detector, audio, score_threshold, progress, notes, options, *
                     boxes = np.concatenate([boxes, extra])
                     scores = np.concatenate([scores, np.full(len(extra), max(low_score, 0.5))])
                     can_birth = np.concatenate([can_birth, np.ones(len(extra), bool)])
+            if births_from < low_score:  # a box below low_score is here only to start a track, never to continue one
+                keep = (scores >= low_score) | can_birth
+                boxes, scores, can_birth = boxes[keep], scores[keep], can_birth[keep]
             assoc.update(frame, boxes, scores, [appearance(rgb, b) for b in boxes], can_birth=can_birth)
     if moving_camera:
         notes.append("the camera moves: the motion cue was dropped (tracks born from the detector's score alone)")
