@@ -1,8 +1,8 @@
 """Which objects the detector misses, per frame: recall (a box of score >= the threshold at IoU >= 0.5
 with the object's visible box) by the object's visible area, by how much of it is hidden, by whether it
 is moving or at rest, and by how many objects the scene holds (on a set whose meta has no visible
-fraction, such as ``scripts/foreign_scenes.py``'s, the hidden-fraction rows are empty). It says what limits tracking recall
-(the tracker cannot follow what the detector does not see; `benchmarks/tracking.py`).
+fraction, such as ``scripts/foreign_scenes.py``'s, the hidden-fraction rows are empty). It says what limits
+tracking recall (the tracker cannot follow what the detector does not see; `benchmarks/tracking.py`).
 
     python -m benchmarks detector_misses --data SCENES [--splits val,test] [--max-scenes 30]
         [--weights W] [--scores 0.5,0.3]

@@ -11,10 +11,11 @@ distractor that never moves nor sounds.
 
 Each scene is written in mov3d's scene layout so that ``python -m benchmarks tracking`` scores any tracker
 on it: ``video.mp4`` (H.264 + AAC) and ``meta.json`` (per sounding object its visible box in every frame,
-from Bullet's segmentation, and its impacts; the distractors apart), and a ``manifest.json`` that puts
-every scene in ``test``. There are no voxels: this set measures tracking and counting objects, not shape.
+from Bullet's segmentation, its position and its impacts; the camera's path; the distractors apart), and a
+``manifest.json`` that puts every scene in ``test``. There are no voxels: this set measures tracking and
+counting objects, not shape.
 
-    python scripts/foreign_scenes.py --out DIR [--n 24] [--seed 0]
+    python scripts/foreign_scenes.py --out DIR [--n 24] [--seed 0] [--size 256]
 
 Needs ``pip install pybullet==3.2.7`` (``scripts/make_foreign_videos.sh`` installs it). Resumable: a
 scene already on disk is kept; each is written to a temporary folder and renamed whole. Deterministic
@@ -32,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-GENERATOR = "pybullet-tinyrenderer-1"
+GENERATOR = "pybullet-tinyrenderer-2"
 PHYSICS_HZ = 240
 
 # (urdf in pybullet_data, scale range, whether to recolour it: the textured ones keep their texture); the scales
@@ -64,8 +65,11 @@ def _load(p, client, data: Path, urdf: str, scale: float, pos, orn, fixed: bool 
     verts = np.array([line.split()[1:4] for line in (data / urdf).read_text().splitlines()
                       if line.startswith("v ")], float)
     s = scale / float(np.ptp(verts, axis=0).max())
-    col = p.createCollisionShape(p.GEOM_MESH, fileName=str(data / urdf), meshScale=[s] * 3, physicsClientId=client)
-    vis = p.createVisualShape(p.GEOM_MESH, fileName=str(data / urdf), meshScale=[s] * 3, physicsClientId=client)
+    shift = (-(verts.min(0) + verts.max(0)) / 2 * s).tolist()  # the body's origin at the mesh's centre
+    col = p.createCollisionShape(p.GEOM_MESH, fileName=str(data / urdf), meshScale=[s] * 3,
+                                 collisionFramePosition=shift, physicsClientId=client)
+    vis = p.createVisualShape(p.GEOM_MESH, fileName=str(data / urdf), meshScale=[s] * 3,
+                              visualFramePosition=shift, physicsClientId=client)
     return p.createMultiBody(0.0 if fixed else 0.1 * (scale / 0.1) ** 3, col, vis, pos, orn,
                              physicsClientId=client)
 
@@ -183,7 +187,7 @@ def make_scene(out: Path, seed: int, index: int, size: int = 256, duration_s: fl
             lo_xyz, hi_xyz = p.getAABB(uid, physicsClientId=client)
             size_m = float(np.max(np.subtract(hi_xyz, lo_xyz)))
             objects.append({"name": f"obj{k}", "source": urdf, "scale": round(scale, 3), "size_m": round(size_m, 3),
-                            "boxes": [], "amodal_boxes": [], "impacts": []})
+                            "boxes": [], "amodal_boxes": [], "positions": [], "impacts": []})
             bodies.append(uid)
         distractors = []
         if rng.random() < 0.4:  # a static distractor away from the drop zone: never moves, never sounds
@@ -192,8 +196,9 @@ def make_scene(out: Path, seed: int, index: int, size: int = 256, duration_s: fl
                 j = int(rng.integers(1000))
                 urdf = f"random_urdfs/{j:03d}/{j:03d}.urdf"
             ang = rng.uniform(0, 2 * np.pi)
-            uid = _load(p, client, data, urdf, float(rng.uniform(lo, hi)), [0.35 * np.cos(ang), 0.35 * np.sin(ang), 0.05],
-                        [0, 0, 0, 1], fixed=True)
+            scale = float(rng.uniform(lo, hi))
+            uid = _load(p, client, data, urdf, scale, [0.35 * np.cos(ang), 0.35 * np.sin(ang), 0.05], [0, 0, 0, 1],
+                        fixed=True)
             distractors.append({"source": urdf, "uid": uid, "boxes": []})
         fps = int(rng.choice([30, 30, 25]))
         n_frames = int(round(duration_s * fps))
@@ -203,7 +208,8 @@ def make_scene(out: Path, seed: int, index: int, size: int = 256, duration_s: fl
         motion = str(rng.choice(["static", "static", "static", "orbit", "shake"]))
         sweep = float(rng.uniform(-35, 35))
         light = {"direction": rng.uniform([-1, -1, 0.5], [1, 1, 2.0]).round(3).tolist(),
-                 "colour": rng.uniform(0.7, 1.0, 3).round(3).tolist(), "ambient": round(float(rng.uniform(0.3, 0.8)), 3),
+                 "colour": rng.uniform(0.7, 1.0, 3).round(3).tolist(),
+                 "ambient": round(float(rng.uniform(0.3, 0.8)), 3),
                  "diffuse": round(float(rng.uniform(0.3, 0.8)), 3), "specular": round(float(rng.uniform(0.0, 0.6)), 3),
                  "shadow": int(rng.random() < 0.6)}
         sr = 48000
@@ -215,6 +221,7 @@ def make_scene(out: Path, seed: int, index: int, size: int = 256, duration_s: fl
         dv_last: dict[tuple[int, int], float] = {}
         last_hit: dict[tuple[int, int], float] = {}
         frames = np.zeros((n_frames, size, size, 3), np.uint8)
+        camera_path: list[list[float]] = []  # per frame: yaw (degrees) and the target the camera looks at
         steps = PHYSICS_HZ * duration_s
         frame_at = {int(round(f * PHYSICS_HZ / fps)): f for f in range(n_frames)}
         for step in range(int(steps)):
@@ -233,8 +240,11 @@ def make_scene(out: Path, seed: int, index: int, size: int = 256, duration_s: fl
                     lightSpecularCoeff=light["specular"], physicsClientId=client)
                 frames[f] = np.asarray(rgb, np.uint8).reshape(size, size, 4)[..., :3]
                 seg = np.asarray(seg).reshape(size, size)
+                camera_path.append([round(yaw, 3), *np.round(target, 5).tolist()])
                 for uid, o in zip(bodies, objects, strict=True):
                     o["boxes"].append(_boxes(seg, uid))
+                    o["positions"].append(np.round(p.getBasePositionAndOrientation(uid, physicsClientId=client)[0],
+                                                   5).tolist())
                 for d in distractors:
                     d["boxes"].append(_boxes(seg, d["uid"]))
             p.stepSimulation(physicsClientId=client)
@@ -269,7 +279,8 @@ def make_scene(out: Path, seed: int, index: int, size: int = 256, duration_s: fl
         meta = {"generator": GENERATOR, "seed": seed, "index": index, "fps": fps, "n_frames": n_frames,
                 "duration_s": duration_s, "config": {"width": size, "height": size, "audio_sr": sr},
                 "camera": {"distance": round(distance, 3), "yaw": round(yaw0, 2), "pitch": round(pitch, 2),
-                           "fov_deg": round(fov, 2), "motion": motion, "sweep_deg": round(sweep, 2)},
+                           "fov_deg": round(fov, 2), "motion": motion, "sweep_deg": round(sweep, 2),
+                           "path": camera_path},
                 "light": light, "look": look, "objects": objects,
                 "distractors": [{"source": d["source"], "boxes": d["boxes"]} for d in distractors]}
         part = out.with_name(out.name + ".part")
