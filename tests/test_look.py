@@ -185,3 +185,27 @@ def test_a_static_camera_is_unchanged_by_the_option():
     a = generate_scene(SceneConfig(**kw), 4)
     b = generate_scene(SceneConfig(**kw, camera_motion="static"), 4)
     assert np.array_equal(a.frames, b.frames) and "path" not in a.meta["camera"]
+
+
+def test_pattern_floors_are_busy_fixed_pictures(tmp_path, monkeypatch):
+    from PIL import Image
+
+    from mov3d.errors import ParameterError
+    from mov3d.scenes.look import PATTERN_IMAGES, TRAIN_IMAGES, floor_image_file, pattern_image
+    from mov3d.scenes.sample import SceneConfig
+
+    a = pattern_image(3)
+    assert a.shape == (512, 512, 3) and a.dtype == np.uint8
+    assert np.array_equal(a, pattern_image(3)) and not np.array_equal(a, pattern_image(4))  # fixed, and distinct
+    # busy: many distinct colours and sharp edges (a flat or gradient floor has few of either)
+    colours = np.unique(a.reshape(-1, 3), axis=0)
+    edges = (np.abs(np.diff(a.astype(int), axis=1)).max(-1) > 40).mean()
+    assert len(colours) >= 30 and edges > 0.01
+    monkeypatch.setenv("MOV3D_CACHE", str(tmp_path))
+    path = floor_image_file("pattern-3")
+    assert np.array_equal(np.asarray(Image.open(path)), a)  # PNG: lossless
+    with pytest.raises(ParameterError, match="unknown floor image"):
+        floor_image_file(f"pattern-{len(PATTERN_IMAGES)}")
+    SceneConfig(floor_images=list(TRAIN_IMAGES + PATTERN_IMAGES)).validate()  # valid names
+    with pytest.raises(ParameterError, match="unknown floor image"):
+        SceneConfig(floor_images=["pattern-99"]).validate()

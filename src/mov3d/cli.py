@@ -356,9 +356,10 @@ def cmd_synth(args) -> int:
     if args.floor_images is not None:
         if args.kind != "scenes":
             raise ParameterError("--floor-images is for `synth scenes`")
-        from mov3d.scenes.look import HELD_OUT_IMAGES, TRAIN_IMAGES
+        from mov3d.scenes.look import HELD_OUT_IMAGES, PATTERN_IMAGES, TRAIN_IMAGES
 
-        named = {"train": list(TRAIN_IMAGES), "held-out": list(HELD_OUT_IMAGES), "none": []}
+        named = {"train": list(TRAIN_IMAGES), "held-out": list(HELD_OUT_IMAGES), "none": [],
+                 "train+patterns": list(TRAIN_IMAGES + PATTERN_IMAGES)}
         data["floor_images"] = named.get(args.floor_images, args.floor_images.split(","))
     if args.camera_motion is not None:
         if args.kind != "scenes":
@@ -419,7 +420,9 @@ def _add_synth(sub) -> None:
     synth.add_argument("--floor-images", default=None, metavar="SET",
                        help="scenes: the pictures (skimage.data) a random floor may show: train (default: brick, "
                             "grass, gravel, moon, camera), held-out (coffee, chelsea, rocket, astronaut, coins: "
-                            "for a test set unlike the training data), none, or comma-separated names")
+                            "for a test set unlike the training data), train+patterns (train and 16 busy procedural floors, "
+                            "pattern-0 ... pattern-15: for a detector that must not box a floor), none, or "
+                            "comma-separated names")
     synth.add_argument("--each-ratio", action="store_true",
                        help="bank: solve each shape at every material's own Poisson ratio (exact) instead of once "
                             "at one reference ratio for all (default; frequencies within 0.5%% median, 5%% worst)")

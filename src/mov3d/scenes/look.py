@@ -24,6 +24,9 @@ FLOOR_TEXTURES = ("checker", "gradient", "flat", "noise", "image")
 # training data, another kept out of it for test sets unlike the training data
 TRAIN_IMAGES = ("brick", "grass", "gravel", "moon", "camera")
 HELD_OUT_IMAGES = ("coffee", "chelsea", "rocket", "astronaut", "coins")
+# busy procedural floors (`pattern_image`): many small, saturated, sharp-edged shapes, the kind of floor a
+# detector trained on calmer ones boxes as objects (another renderer's test-pattern textures did)
+PATTERN_IMAGES = tuple(f"pattern-{i}" for i in range(16))
 # see-through materials keep their alpha (mov3d's fixed look: 0.3 glass, 0.55 polycarbonate)
 ALPHA = {"glass": (0.25, 0.4), "polycarbonate": (0.45, 0.65)}
 # (specular, shininess, reflectance) ranges by how a material treats light
@@ -252,6 +255,44 @@ def apply_sensor(frames: np.ndarray, look: SceneLook, rng: np.random.Generator) 
     return out
 
 
+def pattern_image(index: int, size: int = 512) -> np.ndarray:
+    """Procedural floor picture ``pattern-<index>`` (RGB uint8, ``size``²; the same pixels for an index on
+    every machine): a background of one or two colours (plain, stripes or tiles), then 40-160 disks,
+    rectangles, triangles and bars of saturated colours, 2-12% of the side each."""
+    from PIL import Image, ImageDraw
+
+    rng = np.random.default_rng([7919, index])
+
+    def colour():
+        h, sat, v = rng.random(), rng.uniform(0.5, 1.0), rng.uniform(0.4, 1.0)
+        return tuple(int(round(255 * c)) for c in colorsys.hsv_to_rgb(h, sat, v))
+
+    img = Image.new("RGB", (size, size), colour())
+    draw = ImageDraw.Draw(img)
+    style, other, step = int(rng.integers(3)), colour(), int(rng.integers(size // 16, size // 4))
+    for k in range(0, size, step):
+        if style == 1 and (k // step) % 2:  # stripes
+            draw.rectangle([k, 0, k + step - 1, size], fill=other)
+        elif style == 2:  # tiles
+            for m in range(0, size, step):
+                if (k // step + m // step) % 2:
+                    draw.rectangle([k, m, k + step - 1, m + step - 1], fill=other)
+    for _ in range(int(rng.integers(40, 161))):
+        x, y = rng.uniform(0, size, 2)
+        r = rng.uniform(0.01, 0.06) * size
+        kind = int(rng.integers(4))
+        if kind == 0:
+            draw.ellipse([x - r, y - r, x + r, y + r], fill=colour())
+        elif kind == 1:
+            draw.rectangle([x - r, y - r * rng.uniform(0.3, 1), x + r, y + r * rng.uniform(0.3, 1)], fill=colour())
+        elif kind == 2:
+            a = rng.uniform(0, 2 * np.pi) + np.array([0, 2.1, 4.2])
+            draw.polygon([(float(x + r * np.cos(t)), float(y + r * np.sin(t))) for t in a], fill=colour())
+        else:
+            draw.line([x - r, y - r, x + r, y + r * rng.uniform(-1, 1)], fill=colour(), width=int(max(2, r / 4)))
+    return np.asarray(img)
+
+
 def floor_image_file(name: str) -> str:
     """A skimage.data picture as an RGB PNG that MuJoCo can load (written once into the mov3d cache)."""
     from pathlib import Path
@@ -263,11 +304,13 @@ def floor_image_file(name: str) -> str:
     from mov3d.errors import ParameterError
     from mov3d.fileio import atomic_file
 
-    if name not in (*TRAIN_IMAGES, *HELD_OUT_IMAGES):
-        raise ParameterError(f"unknown floor image {name!r}; known: {', '.join((*TRAIN_IMAGES, *HELD_OUT_IMAGES))}")
+    if name not in (*TRAIN_IMAGES, *HELD_OUT_IMAGES, *PATTERN_IMAGES):
+        raise ParameterError(f"unknown floor image {name!r}; known: {', '.join((*TRAIN_IMAGES, *HELD_OUT_IMAGES))}, "
+                             f"pattern-0 ... pattern-{len(PATTERN_IMAGES) - 1}")
     path = Path(default_cache_dir()) / "textures" / f"{name}.png"
     if not path.is_file():
-        picture = np.asarray(getattr(skimage.data, name)())
+        picture = pattern_image(int(name.split("-")[1])) if name in PATTERN_IMAGES else np.asarray(
+            getattr(skimage.data, name)())
         if picture.ndim == 2:
             picture = np.stack([picture] * 3, axis=-1)
         with atomic_file(path) as tmp:
