@@ -420,8 +420,8 @@ def _add_synth(sub) -> None:
     synth.add_argument("--floor-images", default=None, metavar="SET",
                        help="scenes: the pictures (skimage.data) a random floor may show: train (default: brick, "
                             "grass, gravel, moon, camera), held-out (coffee, chelsea, rocket, astronaut, coins: "
-                            "for a test set unlike the training data), train+patterns (train and 16 busy procedural floors, "
-                            "pattern-0 ... pattern-15: for a detector that must not box a floor), none, or "
+                            "for a test set unlike the training data), train+patterns (train and 16 busy procedural "
+                            "floors, pattern-0 ... pattern-15: for a detector that must not box a floor), none, or "
                             "comma-separated names")
     synth.add_argument("--each-ratio", action="store_true",
                        help="bank: solve each shape at every material's own Poisson ratio (exact) instead of once "
