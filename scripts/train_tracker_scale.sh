@@ -5,6 +5,9 @@
 # session 8), a feature-pyramid neck, and the tracking tables of issue #14 for each:
 # (a) 30 random-look val/test scenes of that set, (b) 40 scenes made unlike training (pictures never used
 # in training on the floor, a panning or hand-held camera in two scenes of three), (c) the silent videos.
+# Session 22: the shipped detector fine-tuned on scenes whose floors may be busy procedural patterns
+# (ENGINE/patterns, made below), scored also on the pybullet sets of scripts/make_foreign_videos.sh
+# (ENGINE/foreign0-2, where they exist: footage from another engine and renderer).
 # Resumable: each training resumes from its last epoch, each benchmark is skipped once its JSON exists.
 # Usage: [ENGINE=DIR] [RUNS=DIR] [ONLY="name ..."] [SHIPPED=0] bash scripts/train_tracker_scale.sh
 # (two at once, one per core: OMP_NUM_THREADS=1 ONLY=det-w16 ... & OMP_NUM_THREADS=1 ONLY=det-w24 SHIPPED=0 ...,
@@ -28,8 +31,10 @@ table() {
   if [ "$set" = a ]; then
     .venv/bin/python -m benchmarks tracking --data "$engine/seen" --splits val,test --max-scenes 30 --still "$@" \
       > "$out.tmp"
-  else
+  elif [ "$set" = b ]; then
     .venv/bin/python -m benchmarks tracking --data "$engine/unlike" --splits train,val,test "$@" > "$out.tmp"
+  else  # f0, f1, f2: the pybullet sets
+    .venv/bin/python -m benchmarks tracking --data "$engine/foreign${set#f}" --splits test --still "$@" > "$out.tmp"
   fi
   mv "$out.tmp" "$out"
 }
@@ -47,11 +52,22 @@ declare -A grid=(
   [det-w24-i192-ft]="$finetune"
   [det-w24-i192-ft-strong]="$finetune --augment strong"
   [det-w24-i192-ft-strong-s1]="$finetune --augment strong --seed 1"
+  # session 22: the shipped detector, 2 more epochs on the patterns set (its train split: 960 scenes)
+  [det-ft-patterns]="--width 24 --epochs 2 --frame-step 6 --input-size 192 --lr 3e-4 --augment strong
+    --init src/mov3d/weights/detector.pt"
 )
+declare -A data_of=([det-ft-patterns]=patterns)
+# the patterns set: random looks whose image floors are mostly busy procedural patterns (1 scene in 5 has an
+# image floor), every camera motion
+if [[ " ${ONLY:-${!grid[*]}} " == *" det-ft-patterns "* ]]; then
+  $mov3d synth scenes --n 1200 --out "$engine/patterns" --bank "$engine/bank40" --protocol seen-shape --seed 5 \
+    --floor-images train+patterns --camera-motion random --workers 2 --quiet
+fi
 for name in ${ONLY:-${!grid[@]}}; do
   # shellcheck disable=SC2086
-  $mov3d train-tracker --data "$engine/seen" --out "$runs/$name" ${grid[$name]} --quiet
-  for set in a b; do
+  $mov3d train-tracker --data "$engine/${data_of[$name]:-seen}" --out "$runs/$name" ${grid[$name]} --quiet
+  for set in a b f0 f1 f2; do
+    [[ $set != f* || -f "$engine/foreign${set#f}/manifest.json" ]] || continue
     table "$set" "$runs/$name/tracking-$set.json" --trackers avot,fused --weights "$runs/$name/detector.pt"
   done
 done

@@ -51,3 +51,48 @@ def test_a_worker_that_always_dies_is_one_clear_error(tmp_path):
 def test_a_jobs_own_error_is_raised_as_it_is(tmp_path):
     with pytest.raises(ValueError, match="five"):
         run_parallel(_square_or_die, [(x, str(tmp_path), "raise") for x in range(10)], 2, lambda r: None)
+
+
+def _sleep_and_say(job):
+    """job = (folder, k): write this worker's pid, then sleep far longer than the test waits."""
+    import time
+
+    folder, k = job
+    (Path(folder) / f"worker{k}.pid").write_text(str(os.getpid()))
+    time.sleep(120)
+    return k
+
+
+def test_workers_end_when_their_parent_is_killed(tmp_path):
+    """A `kill -9` of the parent (nothing in it can clean up) must not leave its workers running."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    code = ("import sys; from tests.test_parallel import _sleep_and_say; from mov3d.datasets.parallel import "
+            f"run_parallel; run_parallel(_sleep_and_say, [({str(tmp_path)!r}, k) for k in range(2)], 2, print)")
+    parent = subprocess.Popen([sys.executable, "-c", code], cwd=Path(__file__).resolve().parents[1])
+    try:
+        deadline = time.time() + 60
+        while len(list(tmp_path.glob("worker*.pid"))) < 2 and time.time() < deadline:
+            time.sleep(0.2)
+        pids = [int(p.read_text()) for p in tmp_path.glob("worker*.pid")]
+        assert len(pids) == 2, "the workers did not start"
+        parent.send_signal(signal.SIGKILL)
+        parent.wait(10)
+
+        def alive(pid):
+            try:
+                with open(f"/proc/{pid}/stat") as f:
+                    return f.read().split(")")[-1].split()[0] != "Z"  # a zombie has ended
+            except FileNotFoundError:
+                return False
+
+        deadline = time.time() + 20
+        while any(alive(p) for p in pids) and time.time() < deadline:
+            time.sleep(0.2)
+        assert not any(alive(p) for p in pids)
+    finally:
+        if parent.poll() is None:
+            parent.kill()
