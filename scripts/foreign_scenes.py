@@ -315,9 +315,14 @@ def main(argv: list[str] | None = None) -> int:
     manifest_path = root / "manifest.json"
     config = {"generator": GENERATOR, "seed": args.seed, "size": args.size}
     if manifest_path.exists():
-        old = json.loads(manifest_path.read_text())
-        if old.get("config") != config:
-            print(f"{root} holds another set ({old.get('config')}); use another --out", file=sys.stderr)
+        try:
+            old = json.loads(manifest_path.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            print(f"{manifest_path} cannot be read ({exc}); use another --out", file=sys.stderr)
+            return 2
+        if not isinstance(old, dict) or old.get("config") != config:
+            print(f"{root} holds another set ({old.get('config') if isinstance(old, dict) else old}); use another "
+                  "--out", file=sys.stderr)
             return 2
     names = [f"scene_{i:05d}" for i in range(args.n)]
     from tqdm import tqdm

@@ -93,6 +93,11 @@ def test_a_seed_gives_the_same_scene_and_a_rerun_keeps_what_is_there(scenes, tmp
     assert fs.main(["--out", str(root), "--n", "3", "--seed", "4", "--size", "96"]) == 0
     assert (root / "scene_00000" / "video.mp4").stat().st_mtime_ns == stamp
     assert fs.main(["--out", str(root), "--n", "3", "--seed", "5", "--size", "96"]) == 2  # another set: refused
+    (tmp_path / "bad").mkdir()
+    (tmp_path / "bad" / "manifest.json").write_text("{not json")
+    assert fs.main(["--out", str(tmp_path / "bad"), "--n", "1"]) == 2  # refused, nothing made
+    assert sorted(p.name for p in (tmp_path / "bad").iterdir()) == ["manifest.json"]
+    assert fs.main(["--out", str(tmp_path / "odd"), "--n", "1", "--size", "15"]) == 2
 
 
 def test_the_tracking_benchmark_reads_the_set_and_counts_objects(scenes):
