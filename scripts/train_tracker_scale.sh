@@ -41,6 +41,9 @@ table() {
 # the start of the fine-tuning rows: session 8's detector, as committed then
 session8="$runs/detector-session8.pt"
 [ -f "$session8" ] || git show 84e3f9d:src/mov3d/weights/detector.pt > "$session8"
+# the start of session 22's rows: session 12's detector (shipped in sessions 12-21), as committed then
+session12="$runs/detector-session12.pt"
+[ -f "$session12" ] || git show 06e3019:src/mov3d/weights/detector.pt > "$session12"
 finetune="--width 24 --epochs 3 --frame-step 6 --input-size 192 --lr 5e-4 --init $session8"
 declare -A grid=(
   [det-w16]="--width 16 --epochs 5 --frame-step 3"
@@ -54,12 +57,14 @@ declare -A grid=(
   [det-w24-i192-ft-strong-s1]="$finetune --augment strong --seed 1"
   # session 22: the shipped detector, 2 more epochs on the patterns set (its train split: 960 scenes)
   [det-ft-patterns]="--width 24 --epochs 2 --frame-step 6 --input-size 192 --lr 3e-4 --augment strong
-    --init src/mov3d/weights/detector.pt"
+    --init $session12"
+  [det-ft-patterns-s1]="--width 24 --epochs 2 --frame-step 6 --input-size 192 --lr 3e-4 --augment strong
+    --init $session12 --seed 1"
 )
-declare -A data_of=([det-ft-patterns]=patterns)
+declare -A data_of=([det-ft-patterns]=patterns [det-ft-patterns-s1]=patterns)
 # the patterns set: random looks whose image floors are mostly busy procedural patterns (1 scene in 5 has an
 # image floor), every camera motion
-if [[ " ${ONLY:-${!grid[*]}} " == *" det-ft-patterns "* ]]; then
+if [[ " ${ONLY:-${!grid[*]}} " == *" det-ft-patterns"* ]]; then
   $mov3d synth scenes --n 1200 --out "$engine/patterns" --bank "$engine/bank40" --protocol seen-shape --seed 5 \
     --floor-images train+patterns --camera-motion random --workers 2 --quiet
 fi
