@@ -106,6 +106,8 @@ def _strike(audio: np.ndarray, sr: int, t: float, amplitude: float, modes, rng) 
 
 
 def _write_video(path: Path, frames: np.ndarray, fps: int, audio: np.ndarray, sr: int, crf: int) -> None:
+    """H.264 + AAC as a camera or another tool would write it: not through ``mov3d.scenes.video.write_video``
+    on purpose (x264's ``medium`` preset where mov3d's scenes use ``veryfast``; 48 kHz sound)."""
     import av
 
     with av.open(str(path), mode="w", format="mp4") as container:
