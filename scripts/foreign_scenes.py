@@ -74,6 +74,15 @@ def _load(p, client, data: Path, urdf: str, scale: float, pos, orn, fixed: bool 
                              physicsClientId=client)
 
 
+def _draw_entry(rng: np.random.Generator) -> tuple[str, tuple[float, float], bool]:
+    """One CATALOGUE entry, ``random_urdfs`` resolved to one of its 1,000 meshes."""
+    urdf, scale_range, recolour = CATALOGUE[int(rng.integers(len(CATALOGUE)))]
+    if urdf == "random_urdfs":
+        j = int(rng.integers(1000))
+        urdf = f"random_urdfs/{j:03d}/{j:03d}.urdf"
+    return urdf, scale_range, recolour
+
+
 def _boxes(seg: np.ndarray, uid: int) -> list[int]:
     """Tight pixel box [x0, y0, x1, y1] (x1, y1 exclusive) of the pixels showing body ``uid``, zeros if none."""
     ys, xs = np.nonzero(seg == uid)
@@ -105,35 +114,12 @@ def _strike(audio: np.ndarray, sr: int, t: float, amplitude: float, modes, rng) 
     audio[start:start + n] += amplitude * np.convolve(ring.sum(0), click / click.sum())[:n]
 
 
-def _write_video(path: Path, frames: np.ndarray, fps: int, audio: np.ndarray, sr: int, crf: int) -> None:
-    """H.264 + AAC as a camera or another tool would write it: not through ``mov3d.scenes.video.write_video``
-    on purpose (x264's ``medium`` preset where mov3d's scenes use ``veryfast``; 48 kHz sound)."""
-    import av
-
-    with av.open(str(path), mode="w", format="mp4") as container:
-        vs = container.add_stream("libx264", rate=fps, options={"crf": str(crf), "preset": "medium"})
-        vs.width, vs.height, vs.pix_fmt = frames.shape[2], frames.shape[1], "yuv420p"
-        vs.codec_context.thread_count = 1
-        aus = container.add_stream("aac", rate=sr, layout="mono")
-        for img in frames:
-            for packet in vs.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(img), format="rgb24")):
-                container.mux(packet)
-        for packet in vs.encode():
-            container.mux(packet)
-        for start in range(0, len(audio), 1024):
-            frame = av.AudioFrame.from_ndarray(audio[None, start:start + 1024].astype(np.float32), format="fltp",
-                                               layout="mono")
-            frame.sample_rate, frame.pts = sr, start
-            for packet in aus.encode(frame):
-                container.mux(packet)
-        for packet in aus.encode():
-            container.mux(packet)
-
-
 def make_scene(out: Path, seed: int, index: int, size: int = 256, duration_s: float = 3.0) -> dict:
     """Simulate, render and write one scene to ``out`` (a new folder); returns its meta."""
     import pybullet as p
     import pybullet_data
+
+    from mov3d.scenes.video import write_video
 
     rng = np.random.default_rng([seed, index])
     data = Path(pybullet_data.getDataPath())
@@ -171,10 +157,7 @@ def make_scene(out: Path, seed: int, index: int, size: int = 256, duration_s: fl
         n_obj = int(rng.integers(1, 4))
         objects, bodies = [], []
         for k in range(n_obj):
-            urdf, (lo, hi), recolour = CATALOGUE[int(rng.integers(len(CATALOGUE)))]
-            if urdf == "random_urdfs":
-                j = int(rng.integers(1000))
-                urdf = f"random_urdfs/{j:03d}/{j:03d}.urdf"
+            urdf, (lo, hi), recolour = _draw_entry(rng)
             scale = float(rng.uniform(lo, hi))
             ang = rng.uniform(0, 2 * np.pi)
             r = rng.uniform(0.0, 0.18)
@@ -193,10 +176,7 @@ def make_scene(out: Path, seed: int, index: int, size: int = 256, duration_s: fl
             bodies.append(uid)
         distractors = []
         if rng.random() < 0.4:  # a static distractor away from the drop zone: never moves, never sounds
-            urdf, (lo, hi), recolour = CATALOGUE[int(rng.integers(len(CATALOGUE)))]
-            if urdf == "random_urdfs":
-                j = int(rng.integers(1000))
-                urdf = f"random_urdfs/{j:03d}/{j:03d}.urdf"
+            urdf, (lo, hi), recolour = _draw_entry(rng)
             ang = rng.uniform(0, 2 * np.pi)
             scale = float(rng.uniform(lo, hi))
             uid = _load(p, client, data, urdf, scale, [0.35 * np.cos(ang), 0.35 * np.sin(ang), 0.05], [0, 0, 0, 1],
@@ -288,7 +268,9 @@ def make_scene(out: Path, seed: int, index: int, size: int = 256, duration_s: fl
         part = out.with_name(out.name + ".part")
         shutil.rmtree(part, ignore_errors=True)
         part.mkdir(parents=True)
-        _write_video(part / "video.mp4", frames, fps, audio.astype(np.float32), sr, int(rng.integers(18, 30)))
+        # x264's `medium` preset where mov3d's scenes use `veryfast`: encoded as another tool would
+        write_video(part / "video.mp4", frames, fps, audio.astype(np.float32), sr=sr, crf=int(rng.integers(18, 30)),
+                    preset="medium")
         (part / "meta.json").write_text(json.dumps(meta))
         part.rename(out)
         return meta

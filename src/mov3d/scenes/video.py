@@ -14,16 +14,16 @@ from mov3d.errors import MovError
 
 
 def write_video(path: str | os.PathLike, frames: np.ndarray, fps: int, audio: np.ndarray | None = None,
-                sr: int = 44100, crf: int = 20) -> None:
-    """Write RGB frames (F, H, W, 3) uint8 as H.264 (yuv420p) with optional mono float audio as AAC.
-    H and W must be even (H.264 with 4:2:0 chroma)."""
+                sr: int = 44100, crf: int = 20, preset: str = "veryfast") -> None:
+    """Write RGB frames (F, H, W, 3) uint8 as H.264 (yuv420p, x264's ``preset``) with optional mono float
+    audio as AAC. H and W must be even (H.264 with 4:2:0 chroma)."""
     import av
 
     f, h, w, _ = frames.shape
     if h % 2 or w % 2:
         raise MovError(f"video size must be even for H.264, got {w}x{h}")
     with av.open(str(path), mode="w", format="mp4") as container:
-        vs = container.add_stream("libx264", rate=fps, options={"crf": str(crf), "preset": "veryfast"})
+        vs = container.add_stream("libx264", rate=fps, options={"crf": str(crf), "preset": preset})
         vs.width, vs.height, vs.pix_fmt = w, h, "yuv420p"
         vs.codec_context.thread_count = 1  # one thread: the same input gives the same bytes
         aus = None
