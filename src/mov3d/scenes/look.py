@@ -293,20 +293,29 @@ def pattern_image(index: int, size: int = 512) -> np.ndarray:
     return np.asarray(img)
 
 
+def check_floor_image(name: str) -> str:
+    """``name`` if it is a floor picture mov3d knows (skimage.data's train and held-out sets, the patterns),
+    else a ParameterError that lists them."""
+    from mov3d.errors import ParameterError
+
+    if name not in (*TRAIN_IMAGES, *HELD_OUT_IMAGES, *PATTERN_IMAGES):
+        raise ParameterError(f"unknown floor image {name!r}; known: {', '.join((*TRAIN_IMAGES, *HELD_OUT_IMAGES))}, "
+                             f"pattern-0 ... pattern-{len(PATTERN_IMAGES) - 1}")
+    return name
+
+
 def floor_image_file(name: str) -> str:
-    """A skimage.data picture as an RGB PNG that MuJoCo can load (written once into the mov3d cache)."""
+    """A skimage.data picture or a pattern (:func:`pattern_image`) as an RGB PNG that MuJoCo can load (written
+    once into the mov3d cache)."""
     from pathlib import Path
 
     import skimage.data
     from PIL import Image
 
     from mov3d.acoustics.modal import default_cache_dir
-    from mov3d.errors import ParameterError
     from mov3d.fileio import atomic_file
 
-    if name not in (*TRAIN_IMAGES, *HELD_OUT_IMAGES, *PATTERN_IMAGES):
-        raise ParameterError(f"unknown floor image {name!r}; known: {', '.join((*TRAIN_IMAGES, *HELD_OUT_IMAGES))}, "
-                             f"pattern-0 ... pattern-{len(PATTERN_IMAGES) - 1}")
+    check_floor_image(name)
     path = Path(default_cache_dir()) / "textures" / f"{name}.png"
     if not path.is_file():
         picture = pattern_image(int(name.split("-")[1])) if name in PATTERN_IMAGES else np.asarray(

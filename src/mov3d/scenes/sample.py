@@ -81,12 +81,10 @@ class SceneConfig:
             raise ParameterError(f"objects must be a range within 1-{MAX_OBJECTS}, got {lo}-{hi}")
         validate_draws(self)
         validate_bank(self)
-        from mov3d.scenes.look import HELD_OUT_IMAGES, PATTERN_IMAGES
+        from mov3d.scenes.look import check_floor_image
 
         for name in self.floor_images:
-            if name not in (*TRAIN_IMAGES, *HELD_OUT_IMAGES, *PATTERN_IMAGES):
-                known = ", ".join(TRAIN_IMAGES + HELD_OUT_IMAGES) + f", pattern-0 ... pattern-{len(PATTERN_IMAGES) - 1}"
-                raise ParameterError(f"unknown floor image {name!r}; known: {known}")
+            check_floor_image(name)
         get_material(self.floor_material)
         if not isinstance(self.render_faces, int) or self.render_faces < 0 or 0 < self.render_faces < 12:
             raise ParameterError(f"render_faces must be 0 (every triangle) or at least 12, got {self.render_faces}")
