@@ -60,7 +60,8 @@ def run(argv: list[str]) -> dict:
                 for t in thresholds:
                     n_detections[t] += int((scores >= t).sum())
                 for obj in meta["objects"]:
-                    if frame >= len(obj["boxes"]) or not obj.get("in_view", obj["boxes"])[frame]:
+                    in_view = obj.get("in_view")  # a set without it (foreign_scenes.py): the box's area says
+                    if frame >= len(obj["boxes"]) or (in_view is not None and not in_view[frame]):
                         continue
                     box = np.asarray(obj["boxes"][frame], float)
                     area = max(box[2] - box[0], 0) * max(box[3] - box[1], 0)
