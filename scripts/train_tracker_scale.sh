@@ -5,7 +5,7 @@
 # session 8), a feature-pyramid neck, and the tracking tables of issue #14 for each:
 # (a) 30 random-look val/test scenes of that set, (b) 40 scenes made unlike training (pictures never used
 # in training on the floor, a panning or hand-held camera in two scenes of three), (c) the silent videos.
-# Session 22: the shipped detector fine-tuned on scenes whose floors may be busy procedural patterns
+# Session 22: session 12's detector fine-tuned on scenes whose floors may be busy procedural patterns
 # (ENGINE/patterns, made below), scored also on the pybullet sets of scripts/make_foreign_videos.sh
 # (ENGINE/foreign0-2, where they exist: footage from another engine and renderer).
 # Resumable: each training resumes from its last epoch, each benchmark is skipped once its JSON exists.
@@ -55,7 +55,8 @@ declare -A grid=(
   [det-w24-i192-ft]="$finetune"
   [det-w24-i192-ft-strong]="$finetune --augment strong"
   [det-w24-i192-ft-strong-s1]="$finetune --augment strong --seed 1"
-  # session 22: the shipped detector, 2 more epochs on the patterns set (its train split: 960 scenes)
+  # session 22: session 12's detector, 2 more epochs on the patterns set (its train split: 960 scenes); -s1 a
+  # second seed. det-ft-patterns is shipped since session 22
   [det-ft-patterns]="--width 24 --epochs 2 --frame-step 6 --input-size 192 --lr 3e-4 --augment strong
     --init $session12"
   [det-ft-patterns-s1]="--width 24 --epochs 2 --frame-step 6 --input-size 192 --lr 3e-4 --augment strong
