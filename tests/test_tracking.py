@@ -88,6 +88,36 @@ def test_association_keeps_identities_through_a_crossing_and_an_occlusion(fill):
         assert red_track.box_at(13) is None
 
 
+def _two_tracks_then(assoc, boxes, miss_b: int = 0):
+    """Tracks A at [0, 0, 20, 20] and B at [14, 0, 34, 20] (frames 0-1, same appearance), B then
+    unseen for ``miss_b`` frames; then ``boxes`` in one frame. Returns {track's first box x0: its box
+    in that frame}."""
+    one = np.ones(1)
+    for f in (0, 1):
+        assoc.update(f, [[0, 0, 20, 20], [14, 0, 34, 20]], [0.9, 0.9], [one, one])
+    for f in range(2, 2 + miss_b):
+        assoc.update(f, [[0, 0, 20, 20]], [0.9], [one])
+    frame = 2 + miss_b
+    assoc.update(frame, boxes, [0.9] * len(boxes), [one] * len(boxes))
+    return {round(t.boxes[0][0]): t.box_at(frame) for t in assoc.finish()}
+
+
+def test_gated_assignment_leaves_a_track_unmatched_rather_than_take_a_worse_pair():
+    # A's own box comes back, and a box 12 px left of it that B cannot reach (no overlap). Forced to pair
+    # every track, the assignment gives A the left box (IoU 0.25, cost 0.45) and B A's box (IoU 0.18,
+    # cost 0.49) rather than leave B unmatched; gated, leaving B unmatched costs max_cost (0.75) < 0.94,
+    # so A keeps its own box and the left one starts a track (min_hits 1)
+    boxes = [[0, 0, 20, 20], [-12, 0, 8, 20]]
+    forced = _two_tracks_then(Associator(min_hits=1, gated=False), boxes)
+    assert forced[0] == [-12, 0, 8, 20] and forced[14] == [0, 0, 20, 20]
+    gated = _two_tracks_then(Associator(min_hits=1), boxes)
+    assert gated[0] == [0, 0, 20, 20] and gated[14] is None and gated[-12] == [-12, 0, 8, 20]
+    # a missed track is still re-identified on a box beside where it was (no overlap, centre 22 px away:
+    # within one diagonal, 28 px; the same appearance)
+    near = [[36, 0, 56, 20]]
+    assert _two_tracks_then(Associator(min_hits=1), near, miss_b=3)[14] == near[0]
+
+
 def test_fill_gaps_interpolates_short_gaps_only():
     from mov3d.tracking.associate import fill_gaps
 

@@ -4,10 +4,11 @@ Each frame, the live tracks' boxes are predicted with a constant-velocity model,
 assigned to tracks by the Hungarian method (:func:`min_cost_assignment`, the result of
 :func:`scipy.optimize.linear_sum_assignment` without importing scipy.optimize) on a cost
 mixing box overlap and appearance (a colour histogram of the box, compared by the Hellinger
-distance). Birth: an unmatched detection starts a tentative track, confirmed after ``min_hits``
-consecutive matches. Death: a track unmatched for ``max_age`` frames ends. Re-identification: a
-track missed for a few frames (an occlusion) stays in the assignment with its predicted box; when
-the overlap is small it may still be matched by appearance, if its centre is near.
+distance); a pair dearer than ``max_cost`` is priced as leaving both unmatched (``gated``). Birth: an
+unmatched detection starts a tentative track, confirmed after ``min_hits`` consecutive matches.
+Death: a track unmatched for ``max_age`` frames ends. Re-identification: a track missed for a few
+frames (an occlusion) stays in the assignment with its predicted box; when the overlap is small it
+may still be matched by appearance, if its centre is near.
 """
 
 from __future__ import annotations
@@ -111,6 +112,12 @@ class Associator:
         max_cost: assignments costlier than this are refused.
         reid_distance: a missed track may be matched with no overlap when the detection's centre is
             within this many box diagonals of the predicted centre (and appearance agrees).
+        gated: a pair dearer than ``max_cost`` is priced at ``max_cost`` in the assignment (what leaving
+            its track and its detection unmatched costs), so that the assignment never takes a worse pair
+            elsewhere to avoid a refused one (False: the assignment pairs every track it can, refused pairs
+            at a prohibitive cost, and drops the refused ones after, as before session 23: on the demo's
+            scene a live track gave its own box to a lost one and took a static distractor's;
+            ``python -m benchmarks tracking ... --associator gated=false``).
         birth_score: the least detection score that starts a track.
         fill_gaps: in :meth:`finish`, a track's frames without a match between two matched ones (a
             gap of at most this many frames: the detector missed the object, or it was occluded)
@@ -124,10 +131,11 @@ class Associator:
 
     def __init__(self, *, min_hits: int = 2, max_age: int = 15, iou_weight: float = 0.6, max_cost: float = 0.75,
                  reid_distance: float = 1.0, birth_score: float = 0.6, max_appearance: float = 0.35,
-                 fill_gaps: int = 0):
+                 fill_gaps: int = 0, gated: bool = True):
         self.min_hits, self.max_age, self.iou_weight = min_hits, max_age, iou_weight
         self.max_cost, self.reid_distance, self.birth_score = max_cost, reid_distance, birth_score
         self.max_appearance = max_appearance
+        self.gated = bool(gated)
         if not isinstance(fill_gaps, int) or fill_gaps < 0:
             raise ParameterError(f"fill_gaps must be a count of frames >= 0, got {fill_gaps!r}")
         self.fill_gaps = fill_gaps
@@ -170,7 +178,7 @@ class Associator:
         cost = self.cost_matrix(frame, boxes, features)
         matched_t, matched_d = set(), set()
         if cost.size:
-            rows, cols = min_cost_assignment(cost)
+            rows, cols = min_cost_assignment(np.minimum(cost, self.max_cost + 1e-6) if self.gated else cost)
             for r, c in zip(rows, cols, strict=True):
                 if cost[r, c] <= self.max_cost:
                     self._match(self.live[r], frame, boxes[c], scores[c], features[c])
