@@ -359,3 +359,52 @@ def test_tracks_of_every_other_frame_come_back_on_every_frame():
     assert out[1].frames == [2, 3, 4] and out[1].boxes[1] == [1, 1, 5, 5]  # ends before the end: no hold
     same = Track(3, [0, 1], [[0, 0, 1, 1]] * 2, [1, 1])
     assert _every_frame([same], 1, 2)[0].frames == [0, 1]
+
+
+def test_changed_frames_by_block_means():
+    from mov3d.tracking.trackers import changed_frames
+
+    rng = np.random.default_rng(0)
+    base = rng.integers(0, 256, (64, 64, 3)).astype(np.uint8)
+    frames = [base]
+    # noise of ±2: a block's mean |noise| is ~1.2 (1.2 ± 0.03 over 768 draws) < 2 (still)
+    frames.append(np.clip(base.astype(int) + rng.integers(-2, 3, base.shape), 0, 255).astype(np.uint8))
+    moved = base.copy()
+    moved[20:24, 20:24] = 255 - moved[20:24, 20:24]  # a 4x4 object: its block's mean changes by ~8 (changed)
+    frames.append(moved)
+    frames.append(moved.copy())  # the same picture as the new reference (still)
+    one_px = moved.copy()
+    one_px[40, 40] = 255 - one_px[40, 40]  # one pixel: at most 255/256 of a block mean (still, as documented)
+    frames.append(one_px)
+    changed, ref, run = changed_frames(np.stack(frames), None, 2.0)
+    assert changed.tolist() == [True, False, True, False, False] and np.array_equal(ref, frames[2]) and run == 2
+    # a slow drift of 1 grey level a frame against the reference, not the frame before: changed once past 2
+    drift = np.stack([np.clip(base.astype(int) + k, 0, 255).astype(np.uint8) for k in range(1, 5)])
+    # (pixels of 252+ saturate and drift less: 1.6% of them, a block's mean drift stays within 0.05 of k)
+    changed, _, _ = changed_frames(drift, base, 2.0)
+    assert changed.tolist() == [False, False, True, False]
+    # max_run: the same picture 7 times, at most 2 unchanged in a row, counting the 1 before these frames
+    changed, _, run = changed_frames(np.stack([base] * 7), base, 2.0, max_run=2, run=1)
+    assert changed.tolist() == [False, True, False, False, True, False, False] and run == 2
+
+
+def test_detected_runs_the_detector_on_changed_frames_only():
+    from mov3d.tracking.trackers import CHUNK, _detected
+
+    calls = []
+
+    class Detector:  # a box whose x0 is the frame's mean grey level: which frame a detection came from
+        def detect(self, inputs, patches, size, score_threshold):
+            calls.append(len(inputs))
+            return [(np.array([[float(f.mean()), 0, 10, 10]]), np.array([0.9])) for f in inputs]
+
+    n = CHUNK + 8  # two chunks: the reference carries over from the first to the second
+    levels = [10] * 5 + [50] * (n - 5)  # the picture changes once, at frame 5
+    inputs = np.stack([np.full((32, 32, 3), v, np.uint8) for v in levels])
+    chunks = [(list(range(a, b)), [None] * (b - a), inputs[a:b], np.zeros((b - a, 64, 25), np.float32))
+              for a, b in ((0, CHUNK), (CHUNK, n))]
+    out = [d for _, _, dets in _detected(iter(chunks), Detector(), None, (32, 32), 0.5, still_run=0) for d in dets]
+    assert calls == [2] and [d[0][0, 0] for d in out] == [float(v) for v in levels]
+    calls.clear()
+    out = [d for _, _, dets in _detected(iter(chunks), Detector(), None, (32, 32), 0.5, still_diff=0) for d in dets]
+    assert calls == [CHUNK, 8] and [d[0][0, 0] for d in out] == [float(v) for v in levels]

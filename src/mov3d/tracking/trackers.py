@@ -34,6 +34,11 @@ AVOT_BIRTH = 0.6  # the Associator's default birth score, which avot uses
 # the best measured (benchmarks/tracking.py; MODEL_CARD.md), with the shipped detector: MOTA 0.61 vs avot's 0.49
 # on random-look scenes, 0.65 vs 0.49 on scenes unlike the training ones (held-out floors, moving cameras)
 DEFAULT_TRACKER = "fused"
+# A frame whose picture is the last detected frame's within STILL_DIFF grey levels over every STILL_BLOCK²
+# square takes its detections (_detected): on still-camera scenes ~2/3 of the frames (objects at rest)
+STILL_DIFF = 2.0
+STILL_BLOCK = 16
+STILL_RUN = 3  # ... at most this many frames in a row: then the detector runs again
 CHUNK = 32  # frames per detector batch: 16 -> 32 ran the fused tracker at 4.6-4.9x -> 5.0x real time (two cores)
 
 
@@ -246,27 +251,73 @@ def _frames_with_audio(reader, audio, size: int, progress: bool, step: int = 1, 
     bar.close()
 
 
-def _detected(chunks, detector, audio, size, score_threshold: float):
+def changed_frames(inputs: np.ndarray, reference: np.ndarray | None, threshold: float,
+                   block: int = STILL_BLOCK, max_run: int = 0,
+                   run: int = 0) -> tuple[np.ndarray, np.ndarray | None, int]:
+    """Which of the frames ``inputs`` (n, S, S, 3) uint8, in order, show a picture other than the reference
+    frame's: one whose mean absolute difference from it, over any ``block``² square (and the three
+    channels), exceeds ``threshold`` grey levels. A changed frame becomes the reference for the frames after
+    it; the first frame of a video (``reference`` None) is changed, and so is a frame after ``max_run``
+    unchanged ones in a row (0: no limit; ``run``: those before ``inputs``). Returns ``(changed (n,) bool,
+    the reference after the last frame, the unchanged frames in a row at the end)``. Block means, not
+    single pixels: sensor noise and coding noise average out over a block, a moving object of a few pixels
+    does not."""
+    changed = np.zeros(len(inputs), bool)
+    for i, frame in enumerate(inputs):
+        if reference is not None and not (max_run and run >= max_run):
+            diff = np.abs(frame.astype(np.int16) - reference.astype(np.int16)).mean(axis=2)
+            n, m = diff.shape[0] // block, diff.shape[1] // block
+            if n and m and diff[:n * block, :m * block].reshape(n, block, m, block).mean(axis=(1, 3)).max() \
+                    <= threshold:
+                run += 1
+                continue
+        changed[i], reference, run = True, frame, 0
+    return changed, reference, run
+
+
+def _detected(chunks, detector, audio, size, score_threshold: float, still_diff: float = STILL_DIFF,
+              still_run: int = STILL_RUN):
     """``(times, rgbs, detections)`` per chunk of :func:`_frames_with_audio`, the detector running
     on the next chunk in a second thread while the caller works on this one (background
     subtraction, association) and the next frames decode: torch's convolutions release the GIL, so
     on two cores the detector's time and the rest overlap instead of adding up. The order and
-    the detections are those of a plain loop."""
+    the detections are those of a plain loop, except that a frame whose picture has not changed since
+    the last frame the detector ran on (:func:`changed_frames`, ``still_diff`` grey levels; 0: run it
+    on every frame) takes that frame's detections: the detector would see the same picture (its audio
+    input, the sound of that moment, is then the earlier frame's). It runs again after ``still_run``
+    such frames in a row (0: not until the picture changes), so that a miss is not held for long."""
     from concurrent.futures import ThreadPoolExecutor
 
-    def detect(chunk):
-        times, rgbs, inputs, patches = chunk
+    def detect(inputs, patches):
         return detector.detect(inputs, patches if audio is not None else None, size, score_threshold=score_threshold)
 
+    last = None  # the detections of the last frame the detector ran on
+
+    def resolved(job, changed):
+        nonlocal last
+        ran = iter(job.result() if job is not None else [])
+        out = []
+        for c in changed:
+            if c:
+                last = next(ran)
+            out.append(last)
+        return out
+
+    reference, run = None, 0
     with ThreadPoolExecutor(1, thread_name_prefix="mov3d-detect") as pool:
         pending = None
         for chunk in chunks:
-            job = pool.submit(detect, chunk)
+            times, rgbs, inputs, patches = chunk
+            if still_diff > 0:
+                changed, reference, run = changed_frames(inputs, reference, still_diff, max_run=still_run, run=run)
+            else:
+                changed = np.ones(len(inputs), bool)
+            job = pool.submit(detect, inputs[changed], patches[changed]) if changed.any() else None
             if pending is not None:
-                yield pending[0][0], pending[0][1], pending[1].result()
-            pending = (chunk, job)
+                yield pending[0], pending[1], resolved(*pending[2:])
+            pending = (times, rgbs, job, changed)
         if pending is not None:
-            yield pending[0][0], pending[0][1], pending[1].result()
+            yield pending[0], pending[1], resolved(*pending[2:])
 
 
 def _every_frame(tracks: list, step: int, n_frames: int) -> list:
@@ -330,7 +381,8 @@ def _fused(reader, detector, audio, score_threshold, progress, notes, options, *
            onset_frames: int = 2, min_overlap: float = 0.05, require_sound: bool = False,
            min_frames: int = 5, max_foreground: float = 0.25,
            onset_blobs: bool = False, stitch: bool = True, frame_step: int = 1,
-           birth_score: float = AVOT_BIRTH) -> TrackSet:
+           birth_score: float = AVOT_BIRTH, still_diff: float = STILL_DIFF,
+           still_run: int = STILL_RUN) -> TrackSet:
     """Detector, motion and sound together: avot's tracks, less those that never move. Every detection
     down to ``low_score`` may continue a live track (objects at rest stay tracked), but a track is
     born only from a detection avot would start (score >= ``birth_score``, avot's 0.6, and >= the score
@@ -349,7 +401,10 @@ def _fused(reader, detector, audio, score_threshold, progress, notes, options, *
     short tracks are dropped. ``frame_step``: detect, subtract background and associate on every k-th
     frame only, then interpolate the tracks' boxes in between (:func:`_every_frame`); the associator's
     frame counts (``max_age``...) are then in kept frames, ``min_frames`` stays in video frames.
-    ``"auto"``: 2 where the camera is still in the first frames, else 1 (:func:`probe_frame_step`)."""
+    ``"auto"``: 2 where the camera is still in the first frames, else 1 (:func:`probe_frame_step`).
+    ``still_diff``, ``still_run``: a frame whose picture has not changed since the last one the detector ran
+    on takes its detections, at most ``still_run`` in a row (:func:`_detected`; ``still_diff=0``: the
+    detector runs on every kept frame)."""
     from mov3d.tracking.associate import Associator, appearance
     from mov3d.tracking.boxes import box_area, intersection_matrix, iou_matrix
     from mov3d.tracking.motion import MotionProposer, camera_moves
@@ -372,7 +427,8 @@ def _fused(reader, detector, audio, score_threshold, progress, notes, options, *
     moving_camera = False
     frame = -1
     chunks = _frames_with_audio(reader, audio, detector.input_size, progress, frame_step, all_times)
-    for times, rgbs, dets in _detected(chunks, detector, audio, size, min(low_score, births_from)):
+    for times, rgbs, dets in _detected(chunks, detector, audio, size, min(low_score, births_from), still_diff,
+                                       still_run):
         for t, rgb, (boxes, scores) in zip(times, rgbs, dets, strict=True):
             frame += 1
             blobs = propose(rgb)
