@@ -44,6 +44,9 @@ session8="$runs/detector-session8.pt"
 # the start of session 22's rows: session 12's detector (shipped in sessions 12-21), as committed then
 session12="$runs/detector-session12.pt"
 [ -f "$session12" ] || git show 06e3019:src/mov3d/weights/detector.pt > "$session12"
+# the start of session 23's row: session 22's detector (shipped since), as committed then
+session22="$runs/detector-session22.pt"
+[ -f "$session22" ] || git show 60ba8b7:src/mov3d/weights/detector.pt > "$session22"
 finetune="--width 24 --epochs 3 --frame-step 6 --input-size 192 --lr 5e-4 --init $session8"
 declare -A grid=(
   [det-w16]="--width 16 --epochs 5 --frame-step 3"
@@ -61,11 +64,15 @@ declare -A grid=(
     --init $session12"
   [det-ft-patterns-s1]="--width 24 --epochs 2 --frame-step 6 --input-size 192 --lr 3e-4 --augment strong
     --init $session12 --seed 1"
+  # session 23: session 22's detector, 2 more epochs on the same set, zoomed out more often and further (small
+  # objects: what the pybullet sets' misses are)
+  [det-ft-small]="--width 24 --epochs 2 --frame-step 6 --input-size 192 --lr 3e-4 --augment small
+    --init $session22"
 )
-declare -A data_of=([det-ft-patterns]=patterns [det-ft-patterns-s1]=patterns)
+declare -A data_of=([det-ft-patterns]=patterns [det-ft-patterns-s1]=patterns [det-ft-small]=patterns)
 # the patterns set: random looks whose image floors are mostly busy procedural patterns (1 scene in 5 has an
 # image floor), every camera motion
-if [[ " ${ONLY:-${!grid[*]}} " == *" det-ft-patterns"* ]]; then
+if [[ " ${ONLY:-${!grid[*]}} " == *" det-ft-"* ]]; then
   $mov3d synth scenes --n 1200 --out "$engine/patterns" --bank "$engine/bank40" --protocol seen-shape --seed 5 \
     --floor-images train+patterns --camera-motion random --workers 2 --quiet
 fi

@@ -433,6 +433,24 @@ def test_zoom_out_and_in_change_object_size():
     assert np.array_equal(none, box)
 
 
+def test_small_augment_shrinks_more_frames_further_than_strong():
+    from mov3d.tracking.data import ZOOMS, zoom_and_colour
+
+    img = np.zeros((96, 96, 3), np.uint8)
+    box = np.array([[40.0, 40.0, 56.0, 56.0]], np.float32)  # 16 px in the middle: no zoom in to 1.5x cuts it
+    shares = {}
+    for name, (zoom, p_zoom) in ZOOMS.items():
+        rng = np.random.default_rng(5)
+        widths = [zoom_and_colour(img, box, rng, zoom=zoom, p_zoom=p_zoom)[1] for _ in range(400)]
+        ratio = np.array([(b[0, 2] - b[0, 0]) / 16 for b in widths])
+        assert ratio.min() >= zoom[0] - 1e-4 and ratio.max() <= zoom[1] + 1e-4
+        shares[name] = float((ratio < 0.999).mean())
+        # the share shrunk: p_zoom times the log-uniform zoom's mass below 1 (400 draws: ± 0.08 covers 3 sd)
+        expected = p_zoom * -np.log(zoom[0]) / np.log(zoom[1] / zoom[0])
+        assert abs(shares[name] - expected) < 0.08, (name, shares[name], expected)
+    assert shares["small"] > shares["strong"] + 0.2
+
+
 def test_detector_fine_tunes_from_weights(scenes, weights, tmp_path):
     import mov3d.tracking.detector_training as dt
     from mov3d.tracking.detector import AVOTDetector

@@ -786,9 +786,9 @@ def _add_train_tracker(sub) -> None:
     ttr.add_argument("--neck", choices=("none", "fpn"), default="none",
                      help="fpn: merge the three detection maps top-down (a feature pyramid) so the finest, which "
                           "finds small objects, carries deep features too (default none: the paper's SSD)")
-    ttr.add_argument("--augment", choices=("none", "flip", "strong"), default="flip",
-                     help="flip: random horizontal flips (default); strong: flips, zoom out/in (0.6-1.5x, more "
-                     "small objects) and colour jitter")
+    ttr.add_argument("--augment", choices=("none", "flip", "strong", "small"), default="flip",
+                     help="flip: random horizontal flips (default); strong: flips, zoom out/in (0.6-1.5x in half "
+                     "the frames: more small objects) and colour jitter; small: the same zoomed 0.35-1.3x in 70%%")
     ttr.add_argument("--init", default=None, metavar="DETECTOR_PT",
                      help="start from these weights (fine-tuning: same --width, --input-size, --neck, audio), "
                      "e.g. src/mov3d/weights/detector.pt")

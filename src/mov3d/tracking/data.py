@@ -41,7 +41,10 @@ def detector_arrays(sample: Path, size: int) -> dict:
     return cached_arrays(sample, {"kind": "detector", "size": size}, None, build)
 
 
-AUGMENTS = ("none", "flip", "strong")
+AUGMENTS = ("none", "flip", "strong", "small")
+# zoom_and_colour's (zoom range, probability) of each augmentation that zooms: "small" shrinks more frames, and
+# further (an object of 40 px becomes 14-40 px in two thirds of the frames), for footage whose objects are small
+ZOOMS = {"strong": ((0.6, 1.5), 0.5), "small": ((0.35, 1.3), 0.7)}
 
 
 def zoom_and_colour(img: np.ndarray, boxes: np.ndarray, rng: np.random.Generator, *, zoom: tuple[float, float] =
@@ -89,7 +92,8 @@ def zoom_and_colour(img: np.ndarray, boxes: np.ndarray, rng: np.random.Generator
 class DetectionDataset:
     """(scene, kept frame) items of a scene dataset split: image (3, S, S) float, audio (64, 25), anchor
     labels (A,) and targets (A, 4). ``augment``: ``"flip"`` (or True) random horizontal flips; ``"strong"``
-    flips and :func:`zoom_and_colour` (SSD's zoom out/in, colour jitter); ``"none"`` (or False) none.
+    flips and :func:`zoom_and_colour` (SSD's zoom out/in, colour jitter); ``"small"`` the same, zoomed out
+    more often and further (:data:`ZOOMS`); ``"none"`` (or False) none.
     ``frame_step``: every k-th frame only (neighbouring frames are nearly the same picture)."""
 
     def __init__(self, root: str | Path, split: str = "train", *, size: int = 128, augment: bool | str = False,
@@ -139,8 +143,9 @@ class DetectionDataset:
         if self.augment != "none" and rng.random() < 0.5:
             img = img[:, ::-1]
             boxes[:, [0, 2]] = self.size - boxes[:, [2, 0]]
-        if self.augment == "strong":
-            img, boxes = zoom_and_colour(img, boxes, rng, min_box_px=self.min_box_px)
+        if self.augment in ZOOMS:
+            zoom, p_zoom = ZOOMS[self.augment]
+            img, boxes = zoom_and_colour(img, boxes, rng, zoom=zoom, p_zoom=p_zoom, min_box_px=self.min_box_px)
         labels, targets = match_anchors(boxes, self.anchors)
         return {"image": torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1).float() / 255.0,
                 "audio": torch.from_numpy(self.arrays[name]["patches"][f].astype(np.float32)),
