@@ -118,6 +118,17 @@ def test_gated_assignment_leaves_a_track_unmatched_rather_than_take_a_worse_pair
     assert _two_tracks_then(Associator(min_hits=1), near, miss_b=3)[14] == near[0]
 
 
+def test_birth_overlap_starts_no_second_track_on_a_tracked_object():
+    # a tracked object and, beside its own box, a second one over most of it (IoU 0.6: the object with its
+    # shadow): by default a second track; with birth_overlap 0.4 none, while a box apart still starts one
+    one = np.ones(1)
+    for rule, tracks in ((1.0, 3), (0.4, 2)):
+        assoc = Associator(min_hits=1, birth_overlap=rule)
+        assoc.update(0, [[0, 0, 20, 20]], [0.9], [one])
+        assoc.update(1, [[0, 0, 20, 20], [0, 0, 20, 32], [60, 0, 80, 20]], [0.9] * 3, [one] * 3)
+        assert len(assoc.finish()) == tracks, rule
+
+
 def test_fill_gaps_interpolates_short_gaps_only():
     from mov3d.tracking.associate import fill_gaps
 

@@ -119,6 +119,13 @@ class Associator:
             scene a live track gave its own box to a lost one and took a static distractor's;
             ``python -m benchmarks tracking ... --associator gated=false``).
         birth_score: the least detection score that starts a track.
+        birth_overlap: an unmatched detection whose IoU with a live confirmed track's box (its last
+            matched one) is at least this starts no track (a second box on an object already tracked:
+            the object with its shadow, then without; 1, the default: no such rule). Off because it did not
+            pay overall: at 0.4 the fused tracker's MOTA went 0.736 -> 0.748 on (a) (false positives 321 ->
+            243), 0.722 -> 0.721 on (b), 0.558 / 0.336 / 0.465 -> 0.546 / 0.329 / 0.465 on the pybullet sets
+            (more misses where two objects overlap); it mends `mov3d demo`'s scene, whose box was tracked
+            twice.
         fill_gaps: in :meth:`finish`, a track's frames without a match between two matched ones (a
             gap of at most this many frames: the detector missed the object, or it was occluded)
             get the box linearly interpolated between the two, with the lower of their scores
@@ -131,11 +138,11 @@ class Associator:
 
     def __init__(self, *, min_hits: int = 2, max_age: int = 15, iou_weight: float = 0.6, max_cost: float = 0.75,
                  reid_distance: float = 1.0, birth_score: float = 0.6, max_appearance: float = 0.35,
-                 fill_gaps: int = 0, gated: bool = True):
+                 fill_gaps: int = 0, gated: bool = True, birth_overlap: float = 1.0):
         self.min_hits, self.max_age, self.iou_weight = min_hits, max_age, iou_weight
         self.max_cost, self.reid_distance, self.birth_score = max_cost, reid_distance, birth_score
         self.max_appearance = max_appearance
-        self.gated = bool(gated)
+        self.gated, self.birth_overlap = bool(gated), float(birth_overlap)
         if not isinstance(fill_gaps, int) or fill_gaps < 0:
             raise ParameterError(f"fill_gaps must be a count of frames >= 0, got {fill_gaps!r}")
         self.fill_gaps = fill_gaps
@@ -196,8 +203,12 @@ class Associator:
                     continue
             survivors.append(s)
         self.live = survivors
+        crowded = np.zeros(len(boxes), bool)
+        tracked = [s.box for s in self.live if s.confirmed]
+        if self.birth_overlap < 1 and tracked and len(boxes):
+            crowded = iou_matrix(boxes, np.stack(tracked)).max(axis=1) >= self.birth_overlap
         for j in range(len(boxes)):
-            if j not in matched_d and scores[j] >= self.birth_score and can_birth[j]:
+            if j not in matched_d and scores[j] >= self.birth_score and can_birth[j] and not crowded[j]:
                 t = Track(self.next_id)
                 self.next_id += 1
                 t.add(frame, boxes[j], scores[j])
