@@ -35,7 +35,7 @@ AVOT_BIRTH = 0.6  # the Associator's default birth score, which avot uses
 # on random-look scenes, 0.65 vs 0.49 on scenes unlike the training ones (held-out floors, moving cameras)
 DEFAULT_TRACKER = "fused"
 # A frame whose picture is the last detected frame's within STILL_DIFF grey levels over every STILL_BLOCK²
-# square takes its detections (_detected): on still-camera scenes ~2/3 of the frames (objects at rest)
+# square takes its detections (_detected): half the frames of still-camera scenes (objects at rest)
 STILL_DIFF = 2.0
 STILL_BLOCK = 16
 STILL_RUN = 3  # ... at most this many frames in a row: then the detector runs again
