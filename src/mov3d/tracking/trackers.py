@@ -31,8 +31,8 @@ from mov3d.tracking.tracks import TrackSet, from_meta
 
 TRACKERS = ("avot", "avot-noaudio", "opencv", "gt", "motion", "fused")
 AVOT_BIRTH = 0.6  # the Associator's default birth score, which avot uses
-# the best measured (benchmarks/tracking.py; MODEL_CARD.md), with the shipped detector: MOTA 0.61 vs avot's 0.49
-# on random-look scenes, 0.65 vs 0.49 on scenes unlike the training ones (held-out floors, moving cameras)
+# the best measured (benchmarks/tracking.py; MODEL_CARD.md), with the shipped detector: MOTA 0.736 vs avot's 0.682
+# on random-look scenes, 0.722 vs 0.592 on scenes unlike the training ones (held-out floors, moving cameras)
 DEFAULT_TRACKER = "fused"
 # A frame whose picture is the last detected frame's within STILL_DIFF grey levels over every STILL_BLOCK²
 # square takes its detections (_detected): half the frames of still-camera scenes (objects at rest)
