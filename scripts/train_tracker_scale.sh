@@ -38,15 +38,18 @@ table() {
   fi
   mv "$out.tmp" "$out"
 }
-# the start of the fine-tuning rows: session 8's detector, as committed then
-session8="$runs/detector-session8.pt"
-[ -f "$session8" ] || git show 84e3f9d:src/mov3d/weights/detector.pt > "$session8"
-# the start of session 22's rows: session 12's detector (shipped in sessions 12-21), as committed then
-session12="$runs/detector-session12.pt"
-[ -f "$session12" ] || git show 06e3019:src/mov3d/weights/detector.pt > "$session12"
-# the start of session 23's row: session 22's detector (shipped since), as committed then
-session22="$runs/detector-session22.pt"
-[ -f "$session22" ] || git show 60ba8b7:src/mov3d/weights/detector.pt > "$session22"
+# committed NAME REV: the path of the shipped detector as committed at REV, written once to RUNS/detector-NAME.pt
+# (a failed `git show` leaves no file behind, and stops the script)
+committed() {
+  local file="$runs/detector-$1.pt"
+  [ -f "$file" ] || git show "$2:src/mov3d/weights/detector.pt" > "$file" || { rm -f "$file"; return 1; }
+  echo "$file"
+}
+# the starts of the fine-tuning rows: session 8's detector; session 22's rows: session 12's (shipped in sessions
+# 12-21); session 23's row: session 22's (shipped since)
+session8=$(committed session8 84e3f9d)
+session12=$(committed session12 06e3019)
+session22=$(committed session22 60ba8b7)
 finetune="--width 24 --epochs 3 --frame-step 6 --input-size 192 --lr 5e-4 --init $session8"
 declare -A grid=(
   [det-w16]="--width 16 --epochs 5 --frame-step 3"

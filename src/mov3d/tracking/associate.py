@@ -204,9 +204,10 @@ class Associator:
             survivors.append(s)
         self.live = survivors
         crowded = np.zeros(len(boxes), bool)
-        tracked = [s.box for s in self.live if s.confirmed]
-        if self.birth_overlap < 1 and tracked and len(boxes):
-            crowded = iou_matrix(boxes, np.stack(tracked)).max(axis=1) >= self.birth_overlap
+        if self.birth_overlap < 1 and len(boxes):
+            tracked = [s.box for s in self.live if s.confirmed]
+            if tracked:
+                crowded = iou_matrix(boxes, np.stack(tracked)).max(axis=1) >= self.birth_overlap
         for j in range(len(boxes)):
             if j not in matched_d and scores[j] >= self.birth_score and can_birth[j] and not crowded[j]:
                 t = Track(self.next_id)

@@ -48,7 +48,7 @@ ZOOMS = {"strong": ((0.6, 1.5), 0.5), "small": ((0.35, 1.3), 0.7)}
 
 
 def zoom_and_colour(img: np.ndarray, boxes: np.ndarray, rng: np.random.Generator, *, zoom: tuple[float, float] =
-                    (0.6, 1.5), p_zoom: float = 0.5, min_box_px: float = 2.0,
+                    ZOOMS["strong"][0], p_zoom: float = ZOOMS["strong"][1], min_box_px: float = 2.0,
                     min_kept: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
     """One (S, S, 3) uint8 training frame and its (n, 4) boxes, zoomed and recoloured.
 

@@ -263,15 +263,17 @@ def changed_frames(inputs: np.ndarray, reference: np.ndarray | None, threshold: 
     single pixels: sensor noise and coding noise average out over a block, a moving object of a few pixels
     does not."""
     changed = np.zeros(len(inputs), bool)
+    ref16 = None if reference is None else reference.astype(np.int16)  # converted once, not once a frame
     for i, frame in enumerate(inputs):
-        if reference is not None and not (max_run and run >= max_run):
-            diff = np.abs(frame.astype(np.int16) - reference.astype(np.int16)).mean(axis=2)
+        frame16 = frame.astype(np.int16)
+        if ref16 is not None and not (max_run and run >= max_run):
+            diff = np.abs(frame16 - ref16).mean(axis=2)
             n, m = diff.shape[0] // block, diff.shape[1] // block
             if n and m and diff[:n * block, :m * block].reshape(n, block, m, block).mean(axis=(1, 3)).max() \
                     <= threshold:
                 run += 1
                 continue
-        changed[i], reference, run = True, frame, 0
+        changed[i], reference, ref16, run = True, frame, frame16, 0
     return changed, reference, run
 
 
