@@ -212,6 +212,9 @@ def test_frame_step_option(scenes, weights, tmp_path, capsys, monkeypatch):
     assert main(["track", str(video), "--out", str(tmp_path / "a"), "--tracker", "avot", "--frame-step", "2",
                  "--quiet"]) == 2
     assert "fused tracker only" in capsys.readouterr().err and not (tmp_path / "a").exists()
+    for bad in ({"still_diff": -1.0}, {"still_run": -1}, {"still_run": 1.5}):
+        with pytest.raises(ParameterError, match="still_"):
+            track_video(video, "fused", weights=weights, fused_options=bad)
 
 
 class _Frames:

@@ -127,6 +127,9 @@ def test_birth_overlap_starts_no_second_track_on_a_tracked_object():
         assoc.update(0, [[0, 0, 20, 20]], [0.9], [one])
         assoc.update(1, [[0, 0, 20, 20], [0, 0, 20, 32], [60, 0, 80, 20]], [0.9] * 3, [one] * 3)
         assert len(assoc.finish()) == tracks, rule
+    for bad in (0.0, -0.2, 1.5):
+        with pytest.raises(MovError, match="birth_overlap"):
+            Associator(birth_overlap=bad)
 
 
 def test_fill_gaps_interpolates_short_gaps_only():

@@ -142,6 +142,8 @@ class Associator:
         self.min_hits, self.max_age, self.iou_weight = min_hits, max_age, iou_weight
         self.max_cost, self.reid_distance, self.birth_score = max_cost, reid_distance, birth_score
         self.max_appearance = max_appearance
+        if not 0 < birth_overlap <= 1:
+            raise ParameterError(f"birth_overlap must be an IoU in (0, 1] (1: off), got {birth_overlap!r}")
         self.gated, self.birth_overlap = bool(gated), float(birth_overlap)
         if not isinstance(fill_gaps, int) or fill_gaps < 0:
             raise ParameterError(f"fill_gaps must be a count of frames >= 0, got {fill_gaps!r}")

@@ -413,6 +413,9 @@ def _fused(reader, detector, audio, score_threshold, progress, notes, options, *
     from mov3d.tracking.onsets import detect_onsets
 
     _check_frame_step(frame_step)
+    if not still_diff >= 0 or isinstance(still_run, bool) or not isinstance(still_run, int) or still_run < 0:
+        raise ParameterError(f"still_diff must be grey levels >= 0 (0: off) and still_run a count of frames >= 0, "
+                             f"got {still_diff!r}, {still_run!r}")
     if frame_step == "auto":
         frame_step, why = probe_frame_step(reader)
         notes.append(why)
