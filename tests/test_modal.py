@@ -81,6 +81,38 @@ def test_frequencies_scale_exactly_with_material_and_size():
     assert_each_close(fb[:10] ** 2, lam[:10], dense_rtol(k, m, lam[:10]), "ω² vs ARPACK")
 
 
+def test_mode_shapes_are_mass_normalised_and_read_by_rows_alike():
+    """phi^T M phi = 1 with M the physical mass matrix (rho h³ M̂), the shapes made lazily; shapes_at(rows)
+    gives the very numbers of shapes[rows]; a model takes its shapes or unit_shapes, not both or none."""
+    from dataclasses import replace
+
+    from mov3d.acoustics.modal import ModalModel
+    from mov3d.errors import ParameterError
+
+    occ = np.zeros((10, 10, 10), bool)
+    occ[1:9, 2:7, 2:5] = True
+    mat = Material("a", 2000.0, 5e9, 0.3, 1.0, 1e-7, "test")
+    model = modal_model(VoxelGrid(occ, 0.1), mat, band_hz=(0.0, 1e9), use_cache=False)
+    rows = np.array([5, 0, 17, 5])
+    before = model.shapes_at(rows)  # read before the whole array exists
+    phi = model.shapes.reshape(-1, model.n_modes)  # node-major, xyz: the order of assemble's dofs
+    mesh = hex_mesh(occ, order="lexicographic")
+    assert np.array_equal(mesh.nodes, model.nodes)
+    _, m = assemble(mesh, 0.3)
+    h = 0.1 / 10
+    gram = phi.T @ (m * mat.density_kg_m3 * h**3) @ phi
+    assert np.allclose(np.diag(gram), 1.0, rtol=1e-5)
+    assert np.abs(gram - np.diag(np.diag(gram))).max() < 1e-4
+    assert np.array_equal(before, model.shapes[rows])
+    assert np.array_equal(model.shapes_at(rows), model.shapes[rows])
+    with pytest.raises(ParameterError, match="exactly one"):
+        replace(model, _shapes=None, unit_shapes=None)
+    with pytest.raises(ParameterError, match="exactly one"):
+        ModalModel(model.frequencies_hz, model.omega, model.damping, model.shapes, model.node_positions_m,
+                   model.nodes, model.material, model.size_m, model.res, model.occupancy,
+                   unit_shapes=model.unit_shapes)
+
+
 def test_damping_convention():
     occ = np.zeros((8, 8, 8), bool)
     occ[1:7, 2:6, 3:5] = True

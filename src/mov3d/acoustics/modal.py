@@ -241,7 +241,9 @@ class ModalModel:
         omega: undamped angular frequencies ω (n,), rad/s.
         damping: decay rates d (n,), 1/s (the envelope is exp(-d t)).
         shapes: (V, 3, n) mass-normalised mode shapes at the nodes (φᵀ M φ = 1, M in kg; unit
-            kg^-1/2), so that an impulse J (N·s) along n at node a gives modal velocity φ_a·n J.
+            kg^-1/2), so that an impulse J (N·s) along n at node a gives modal velocity φ_a·n J. Made
+            on first use where the model was given ``unit_shapes`` instead (as :func:`modal_model` does:
+            a hit needs the 8 nodes of one voxel, :meth:`shapes_at`, not every node's float64 copy).
         node_positions_m: (V, 3) node coordinates in the object frame, metres.
         nodes: (V, 3) integer lattice coordinates of the nodes (0..N).
         occupancy: the (N, N, N) grid the modes belong to.
@@ -253,7 +255,7 @@ class ModalModel:
     frequencies_hz: np.ndarray
     omega: np.ndarray
     damping: np.ndarray
-    shapes: np.ndarray
+    _shapes: np.ndarray | None  # ``shapes``; None where ``unit_shapes`` stands for it
     node_positions_m: np.ndarray
     nodes: np.ndarray
     material: Material
@@ -261,6 +263,26 @@ class ModalModel:
     res: int
     occupancy: np.ndarray
     stats: dict = field(default_factory=dict)  # the shape solve's statistics ("cached" when read from the cache)
+    # (unit (V, 3, N) float32 dimensionless shapes, keep (N,) bool, scale): shapes = unit[:, :, keep] / scale
+    unit_shapes: tuple[np.ndarray, np.ndarray, float] | None = field(default=None, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if (self._shapes is None) == (self.unit_shapes is None):
+            raise ParameterError("a ModalModel takes its mode shapes or unit_shapes, exactly one of them")
+
+    @property
+    def shapes(self) -> np.ndarray:
+        if self._shapes is None:
+            unit, keep, scale = self.unit_shapes
+            self._shapes = unit[:, :, keep].astype(np.float64) / scale
+        return self._shapes
+
+    def shapes_at(self, rows: np.ndarray) -> np.ndarray:
+        """``shapes[rows]`` (len(rows), 3, n), the same numbers, without making ``shapes`` whole."""
+        if self._shapes is not None:
+            return self._shapes[rows]
+        unit, keep, scale = self.unit_shapes
+        return unit[rows][:, :, keep].astype(np.float64) / scale
 
     @property
     def n_modes(self) -> int:
@@ -345,6 +367,7 @@ def modal_model(grid: VoxelGrid, material: str | Material, *, size_m: float | No
     omega_d = np.where(under, omega * np.sqrt(np.clip(1 - (d / np.where(omega > 0, omega, 1)) ** 2, 0, 1)), 0.0)
     f_d = omega_d / (2 * np.pi)
     keep = under & (f_d >= lo) & (f_d <= hi)
-    shapes = base.shapes[:, :, keep].astype(np.float64) / np.sqrt(mat.density_kg_m3 * h**3)
-    return ModalModel(f_d[keep], omega[keep], d[keep], shapes, (base.nodes / grid.res - 0.5) * size,
-                      base.nodes, mat, size, grid.res, grid.occupancy, dict(base.stats))
+    # the shapes stay dimensionless until asked for: a scene's hits read 8 nodes each (~30 ms a model saved)
+    return ModalModel(f_d[keep], omega[keep], d[keep], None, (base.nodes / grid.res - 0.5) * size,
+                      base.nodes, mat, size, grid.res, grid.occupancy, dict(base.stats),
+                      unit_shapes=(base.shapes, keep, float(np.sqrt(mat.density_kg_m3 * h**3))))

@@ -140,7 +140,7 @@ def mode_gains(model: ModalModel, point_m, direction, *, snap_distance: float = 
     corner = voxel + CORNERS
     want = (corner[:, 0] * n1 + corner[:, 1]) * n1 + corner[:, 2]
     rows = order[np.searchsorted(sorted_keys, want)]
-    phi = np.einsum("c,cdn->dn", weights, model.shapes[rows])  # (3, n)
+    phi = np.einsum("c,cdn->dn", weights, model.shapes_at(rows))  # (3, n)
     return n @ phi
 
 
