@@ -166,6 +166,26 @@ def test_material_of_a_video_alone_is_the_networks(setup, tmp_path):
         assert obj["material"] == obj["material_network"] and obj["material_by"] == "network"
 
 
+def test_a_sample_of_another_generator_is_reconstructed(setup, tmp_path):
+    """A meta.json beside the video whose objects name no category or material (another engine's footage,
+    as scripts/make_foreign_videos.sh writes): the objects are matched to its boxes and reconstructed;
+    the truth says only what the meta holds."""
+    video = sorted((setup / "ds").glob("scene_*/video.mp4"))[0]
+    meta = json.loads((video.parent / "meta.json").read_text())
+    for o in meta["objects"]:
+        del o["category"], o["material"]
+    shutil.copy(video, tmp_path / "video.mp4")
+    (tmp_path / "meta.json").write_text(json.dumps(meta))
+    result = reconstruct(tmp_path / "video.mp4", tmp_path / "out", model=setup / "run" / "checkpoints" / "last.pt",
+                         tracker="gt", progress=False)
+    assert len(result["objects"]) == len(meta["objects"])
+    for obj in result["objects"]:
+        assert obj["ground_truth_object"] in {o["name"] for o in meta["objects"]}
+        assert obj["ground_truth"] == {}
+    page = (tmp_path / "out" / "report.html").read_text()
+    assert page.count("ground truth: an object of the sample") == len(result["objects"])
+
+
 def test_cli_reports_a_bad_video_in_one_line(tmp_path, capsys):
     from mov3d.cli import main
 

@@ -732,8 +732,8 @@ def cmd_reconstruct(args) -> int:
         print(f"note: {note}")
     for obj in result["objects"]:
         truth = obj.get("ground_truth")
-        extra = f" (truth: {truth['category']}, {truth['material']}, IoU {truth.get('iou', float('nan')):.3f})" \
-            if truth else ""
+        extra = (f" (truth: {truth.get('category', '?')}, {truth.get('material', '?')}, IoU "
+                 f"{truth.get('iou', float('nan')):.3f})") if truth else ""
         print(f"  {obj['name']}: track {obj['track']}, {obj['frames']} frames, material "
               f"{obj.get('material', '?')}, {obj['occupied_voxels']} voxels{extra}")
     t = result["timings_s"]

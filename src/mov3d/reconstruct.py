@@ -372,7 +372,8 @@ def _write_object(folder: Path, k: int, obj, pred: Prediction, head_labels: dict
         if meta is not None:
             gt = next((o for o in meta["objects"] if o["name"] == labels[obj.track_id]), None)
             if gt is not None:
-                entry["ground_truth"] = {"category": gt["category"], "material": gt["material"]}
+                # what the sample's meta names of it (another generator's may name neither)
+                entry["ground_truth"] = {k: gt[k] for k in ("category", "material") if k in gt}
                 truth = gt_voxels.get(labels[obj.track_id])
                 if truth is not None and truth.shape == occ.shape:
                     from mov3d.metrics.voxel import voxel_iou

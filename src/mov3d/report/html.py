@@ -56,8 +56,12 @@ def write_report(folder: str | Path, result: dict) -> Path:
         truth = ""
         if "ground_truth" in obj:
             g = obj["ground_truth"]
-            truth = (f"<p>ground truth: {html.escape(g['category'])}, {html.escape(g['material'])}"
-                     + (f", voxel IoU {g['iou']:.3f}" if "iou" in g else "") + "</p>")
+            said = [html.escape(str(g[k])) for k in ("category", "material") if k in g]
+            if "iou" in g:
+                said.append(f"voxel IoU {g['iou']:.3f}")
+            if not said:  # another generator's sample: its meta names the object and nothing of it
+                said = [f"an object of the sample ({html.escape(str(obj.get('ground_truth_object', '?')))})"]
+            truth = f"<p>ground truth: {', '.join(said)}</p>"
         parts.append(f"""
 <section class='object'>
   <h2>{html.escape(name)} <small>track {obj['track']} · {obj['frames']} frames · audio: {html.escape(obj['audio'])}
