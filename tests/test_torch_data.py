@@ -62,6 +62,14 @@ def test_preprocess_cache_is_reused(scene_root):
     assert other["patches"].shape[2] == 32 and first["patches"].shape[2] == 64
     assert len(list((scene_root / ".preprocess").iterdir())) == 2
     assert np.array_equal(other["crops"], first["crops"])
+    # the target frame is applied when an item is read: a run asked for the extents frame reads the same cache
+    (sample / "video.mp4").rename(sample / "video.bak")
+    try:
+        extents = scene_arrays(sample, spec=InputSpec(target_frame="extents"))
+    finally:
+        (sample / "video.bak").rename(sample / "video.mp4")
+    assert all(np.array_equal(first[k], extents[k]) for k in first)
+    assert len(list((scene_root / ".preprocess").iterdir())) == 2
 
 
 def test_single_view_dataset(tmp_path):

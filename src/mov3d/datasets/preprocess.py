@@ -45,6 +45,14 @@ def decode_frames(video: Path) -> np.ndarray:
         raise MovError(f"{video}: cannot decode ({exc})") from None
 
 
+def _cache_inputs(spec: InputSpec) -> dict:
+    """What of ``spec`` the cache key holds: every field but the target frame, which is applied when an item is
+    read (the cached voxels are in the shape's own frame), so runs asked for either frame share one cache. The
+    frame is written as canonical, so the keys are those every cache made before had for the canonical frame
+    (a cache made for the extents frame before was the same arrays under a key of its own)."""
+    return {**spec.inputs_dict(), "target_frame": "canonical"}
+
+
 def cached_arrays(sample: Path, settings: dict, cache_root: Path | None, build) -> dict:
     """The arrays ``build(meta)`` makes from ``sample``, cached under ``<root>/.preprocess/<key of
     settings>/<sample>.npz`` (``root``: ``cache_root`` or the dataset folder)."""
@@ -93,7 +101,7 @@ def single_arrays(sample: Path, cache_root: Path | None = None, spec: InputSpec 
                 "voxels": VoxelGrid.load(sample / "voxels.npz").occupancy,
                 "material": np.array(meta["object"]["material_id"], np.int64)}
 
-    return cached_arrays(sample, {"kind": "single", "inputs": spec.to_dict()}, cache_root, build)
+    return cached_arrays(sample, {"kind": "single", "inputs": _cache_inputs(spec)}, cache_root, build)
 
 
 def scene_arrays(sample: Path, cache_root: Path | None = None, spec: InputSpec | None = None) -> dict:
@@ -125,7 +133,7 @@ def scene_arrays(sample: Path, cache_root: Path | None = None, spec: InputSpec |
         return {"crops": np.stack(crops), "patches": np.stack(patches), "voxels": np.stack(voxels),
                 "materials": np.array(materials, np.int64)}
 
-    return cached_arrays(sample, {"kind": "scene", "inputs": spec.to_dict()}, cache_root, build)
+    return cached_arrays(sample, {"kind": "scene", "inputs": _cache_inputs(spec)}, cache_root, build)
 
 
 def scene_mix_arrays(sample: Path, cache_root: Path | None = None, spec: InputSpec | None = None) -> dict:
@@ -146,7 +154,7 @@ def scene_mix_arrays(sample: Path, cache_root: Path | None = None, spec: InputSp
         patches = frame_audio(read_wav(sample / "audio.wav"), times, spec, video_times_s=times)
         return {"patches": patches.astype(np.float16)}
 
-    return cached_arrays(sample, {"kind": "scene-mix", "inputs": spec.to_dict()}, cache_root, build)
+    return cached_arrays(sample, {"kind": "scene-mix", "inputs": _cache_inputs(spec)}, cache_root, build)
 
 
 def _scene_job(args: tuple) -> str:
