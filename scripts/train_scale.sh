@@ -70,12 +70,12 @@ declare -A grid=(
   [unseen-ext-ft-s0]="--preset best --epochs 0 0 1 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --lr 5e-4 --init $runs/3d-mov-av-session19.pt --inputs target_frame=extents"
   [unseen-ext-ft-s1]="--preset best --epochs 0 0 1 --seed 1 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --lr 5e-4 --init $runs/3d-mov-av-session19.pt --inputs target_frame=extents"
   # the data curve on the 5,000-scene unseen-shape set (session 24; ENGINE/unseen5k, made by `mov3d synth scenes --n 5000
-  # --out ENGINE/unseen5k --bank ENGINE/bank --seed 3`): the shipped model (session 19) fine-tuned 3 epochs of 4,000
+  # --out ENGINE/unseen5k --bank ENGINE/bank --seed 3`): the shipped model (session 19) fine-tuned 2 epochs of 4,000
   # windows on the first 1,000 or 2,000 of the 4,047 training scenes, or on all of them: the same steps, the same
   # 2,000 validation windows of shapes in no training scene
-  [unseen5k-ext-ft-1k-s0]="--preset best --epochs 0 0 3 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --max-samples 1000 --lr 5e-4 --init $runs/3d-mov-av-session19.pt --inputs target_frame=extents"
-  [unseen5k-ext-ft-2k-s0]="--preset best --epochs 0 0 3 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --max-samples 2000 --lr 5e-4 --init $runs/3d-mov-av-session19.pt --inputs target_frame=extents"
-  [unseen5k-ext-ft-all-s0]="--preset best --epochs 0 0 3 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --lr 5e-4 --init $runs/3d-mov-av-session19.pt --inputs target_frame=extents"
+  [unseen5k-ext-ft-1k-s0]="--preset best --epochs 0 0 2 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --max-samples 1000 --lr 5e-4 --init $runs/3d-mov-av-session19.pt --inputs target_frame=extents"
+  [unseen5k-ext-ft-2k-s0]="--preset best --epochs 0 0 2 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --max-samples 2000 --lr 5e-4 --init $runs/3d-mov-av-session19.pt --inputs target_frame=extents"
+  [unseen5k-ext-ft-all-s0]="--preset best --epochs 0 0 2 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --lr 5e-4 --init $runs/3d-mov-av-session19.pt --inputs target_frame=extents"
   [unseen-tiny-e2e-strong-mix-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5"
   [unseen-tiny-e2e-strong-mix-lib-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5"
 )

@@ -52,6 +52,27 @@ def test_eval_report(data_root, tmp_path):
         assert metrics[key] == pytest.approx(summary[key], abs=1e-9), key
 
 
+def test_eval_on_fewer_items_spread_over_each_split(tmp_path):
+    from mov3d.errors import ParameterError
+
+    root = tmp_path / "single"
+    config = SingleConfig(views=1, hits=1, image_size=48, res=16, mesh_res=24, categories=["mug", "table"],
+                          materials=["wood"], hit_duration_s=0.5, split_fractions=(0.34, 0.33, 0.33))
+    synth("single", root, n=12, seed=7, config=config, progress=False)
+    train(TrainConfig(data=str(root), epochs=(1, 1, 1), batch_size=4), tmp_path / "run", progress=False)
+    ckpt = tmp_path / "run" / "checkpoints" / "last.pt"
+    every = evaluate_checkpoint(ckpt, gallery=0)
+    assert every["results"]["all"]["n"] > 1
+    assert main(["eval", "--run", str(tmp_path / "run"), "--out", str(tmp_path / "rep"), "--max-items", "1"]) == 0
+    results = json.loads((tmp_path / "rep" / "results.json").read_text())
+    assert results["results"]["all"]["n"] == 1 and results["max_items"] == 1
+    assert "At most 1 items of each split" in (tmp_path / "rep" / "results.md").read_text()
+    again = evaluate_checkpoint(ckpt, gallery=0, max_items=1)  # the same item each time
+    assert again["results"]["all"] == pytest.approx(results["results"]["all"])
+    with pytest.raises(ParameterError, match="max_items"):
+        evaluate_checkpoint(ckpt, max_items=-1)
+
+
 def test_experiments_table_and_reuse(data_root, tmp_path):
     kw = dict(single=str(data_root), methods=["mean", "3d-mov-v"], settings=["single-1"], epochs=(1, 1, 1),
               progress=False)

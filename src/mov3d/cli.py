@@ -598,7 +598,7 @@ def _add_train(sub) -> None:
 def cmd_eval(args) -> int:
     from mov3d.evaluate.report import checkpoint_of, evaluate_checkpoint, write_eval_report
 
-    evaluation = evaluate_checkpoint(checkpoint_of(args.run), args.data, views=args.views)
+    evaluation = evaluate_checkpoint(checkpoint_of(args.run), args.data, views=args.views, max_items=args.max_items)
     write_eval_report(args.out, evaluation)
     t = evaluation["threshold"]
     a = evaluation["results"]["all"]
@@ -618,6 +618,8 @@ def _add_eval(sub) -> None:
     ev.add_argument("--data", default=None, help="dataset folder (default: the run's own)")
     ev.add_argument("--out", required=True, help="report folder")
     ev.add_argument("--views", type=int, default=None, help="single-view data: views per item (default: the run's)")
+    ev.add_argument("--max-items", type=int, default=0, help="at most this many windows (views) of the validation "
+                    "and of the test split, spread evenly over each, the same ones for every run (0: all)")
     ev.set_defaults(func=cmd_eval)
 
 

@@ -10,13 +10,17 @@ import json
 import os
 from pathlib import Path
 
-from mov3d.errors import MovError
+from mov3d.errors import MovError, ParameterError
 
 
 def evaluate_checkpoint(checkpoint: str | os.PathLike, data: str | os.PathLike | None = None, *,
-                        views: int | None = None, gallery: int = 8, device: str = "cpu") -> dict:
+                        views: int | None = None, gallery: int = 8, device: str = "cpu", max_items: int = 0) -> dict:
     """Validation-chosen threshold, then the test summary. ``data`` defaults to the run's own; the
-    inputs are made with the checkpoint's input spec, the windows and views are the run's."""
+    inputs are made with the checkpoint's input spec, the windows and views are the run's. ``max_items``:
+    at most this many windows (views) of each split, spread evenly over it, the same ones every time (0: all;
+    a 5,000-scene set has ~30,000 test windows)."""
+    if isinstance(max_items, bool) or not isinstance(max_items, int) or max_items < 0:
+        raise ParameterError(f"max_items must be a whole number >= 0, got {max_items!r}")
     from mov3d.datasets.build import build_dataset
     from mov3d.metrics import evaluate_model
     from mov3d.models.checkpoint import input_spec_of, load_checkpoint
@@ -27,7 +31,7 @@ def evaluate_checkpoint(checkpoint: str | os.PathLike, data: str | os.PathLike |
     root = str(data or run["data"])
     views = views or int(run.get("views", 1))
     made = dict(window=frames_per_window(run["preset"], run.get("window") or 0), views=views, seed=run.get("seed", 0),
-                spec=input_spec_of(ckpt), augment=False, required=False)
+                spec=input_spec_of(ckpt), augment=False, required=False, max_items=max_items)
     val, test = build_dataset(root, "val", **made), build_dataset(root, "test", **made)
     if test is None:
         raise MovError(f"{root} has no test split to evaluate on")
@@ -36,7 +40,7 @@ def evaluate_checkpoint(checkpoint: str | os.PathLike, data: str | os.PathLike |
         threshold = evaluate_model(model, val, device=device)[0].best_threshold()
     acc, shown = evaluate_model(model, test, gallery=gallery, device=device)
     return {"checkpoint": str(checkpoint), "model": ckpt["model_name"], "model_args": ckpt["model_args"],
-            "data": root, "protocol": protocol_of(root), "views": views, "threshold": threshold,
+            "data": root, "protocol": protocol_of(root), "views": views, "max_items": max_items, "threshold": threshold,
             "notes": ckpt["notes"],
             "results": acc.summary(threshold), "material_confusion": acc.material_confusion(), "gallery": shown}
 
@@ -68,7 +72,9 @@ def write_eval_report(out: str | os.PathLike, evaluation: dict) -> Path:
                 w.writerow([g, *[r.get(k, "") for k in keys]])
         lines = [f"# {evaluation['model']} on {evaluation['data']} (test split, protocol "
                  f"{evaluation.get('protocol', 'unseen-shape')}, {evaluation['views']} view(s))", "",
-                 f"Threshold chosen on validation: {t:g}.", "", "| group | " + " | ".join(keys) + " |",
+                 f"Threshold chosen on validation: {t:g}."
+                 + (f" At most {evaluation['max_items']} items of each split, spread over it."
+                    if evaluation.get("max_items") else ""), "", "| group | " + " | ".join(keys) + " |",
                  "|---" * (len(keys) + 1) + "|"]
         for g, r in rows.items():
             lines.append(f"| {g} | " + " | ".join(_fmt(r.get(k)) for k in keys) + " |")
