@@ -74,6 +74,7 @@ declare -A grid=(
   # windows on the first 1,000 or 2,000 of the 4,047 training scenes, or on all of them: the same steps, the same
   # 2,000 validation windows of shapes in no training scene
   [unseen5k-ext-ft-1k-s0]="--preset best --epochs 0 0 2 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --max-samples 1000 --lr 5e-4 --init $runs/3d-mov-av-session19.pt --inputs target_frame=extents"
+  [unseen5k-ext-ft-1k-s1]="--preset best --epochs 0 0 2 --seed 1 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --max-samples 1000 --lr 5e-4 --init $runs/3d-mov-av-session19.pt --inputs target_frame=extents"
   [unseen5k-ext-ft-2k-s0]="--preset best --epochs 0 0 2 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --max-samples 2000 --lr 5e-4 --init $runs/3d-mov-av-session19.pt --inputs target_frame=extents"
   [unseen5k-ext-ft-all-s0]="--preset best --epochs 0 0 2 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --lr 5e-4 --init $runs/3d-mov-av-session19.pt --inputs target_frame=extents"
   [unseen-tiny-e2e-strong-mix-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5"
