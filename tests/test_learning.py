@@ -51,6 +51,11 @@ def test_tiny_models_clear_the_mean_shape_floor(seen_set, tmp_path):
     assert framed["target_frame"] == "extents" and framed["objects"] == baselines["objects"]
     assert framed["category_mean"]["iou"] == pytest.approx(1.0)
     assert framed["best_constant"]["iou"] >= framed["mean_shape"]["iou"] - 1e-9
+    # on the few items `mov3d eval --max-items` scores, the two ways agree again
+    few = evaluate_checkpoint(tmp_path / "mean" / "checkpoints" / "last.pt", gallery=0, max_items=3)
+    cut = constant_baselines(seen_set, max_items=3)
+    assert cut["items"]["test"] == few["results"]["all"]["n"] == 3 < baselines["items"]["test"]
+    assert cut["mean_shape"]["iou"] == pytest.approx(few["results"]["all"][f"iou@{few['threshold']:g}"], abs=1e-3)
     for variant in ("v", "av"):
         iou = _test_iou(seen_set, tmp_path / variant, variant=variant, epochs=(8, 16, 8))
         assert iou >= floor + MARGIN, (variant, iou, floor)

@@ -10,7 +10,7 @@
 
 Every figure weighs an object by its number of items, as the evaluation does.
 
-    python -m mov3d.evaluate.baselines DATASET [--window 10]   (prints JSON)
+    python -m mov3d.evaluate.baselines DATASET [--window 10] [--max-items N]   (prints JSON)
 """
 
 from __future__ import annotations
@@ -29,14 +29,15 @@ def _items(data) -> tuple[np.ndarray, np.ndarray, list[str]]:
     """(voxels (n, N, N, N) bool, item counts (n,), categories) per object of a SceneDataset (its
     windows counted) or per item of a SingleViewDataset."""
     grids, weights, cats = [], [], []
-    if hasattr(data, "items"):  # scenes: one item per (scene, object, window)
+    base, picks = (data.dataset, data.indices) if hasattr(data, "indices") else (data, None)  # a spread Subset
+    if hasattr(base, "items"):  # scenes: one item per (scene, object, window)
         counts: dict[tuple[str, int], int] = {}
-        for name, k, _start, _stride in data.items:
+        for name, k, _start, _stride in (base.items if picks is None else [base.items[i] for i in picks]):
             counts[name, k] = counts.get((name, k), 0) + 1
         for (name, k), n in counts.items():
-            grids.append(to_frame(data._arrays(name)["voxels"][k], data.spec.target_frame))
+            grids.append(to_frame(base._arrays(name)["voxels"][k], base.spec.target_frame))
             weights.append(n)
-            cats.append(data.categories[name, k])
+            cats.append(base.categories[name, k])
     else:
         for i in range(len(data)):
             item = data[i]
@@ -73,16 +74,19 @@ def best_constant(targets: np.ndarray, weights: np.ndarray | None = None) -> dic
     return {"iou": float(curve[k]), "threshold": THRESHOLDS[k]}
 
 
-def constant_baselines(root, *, window: int = 10, target_frame: str = "canonical") -> dict:
+def constant_baselines(root, *, window: int = 10, target_frame: str = "canonical", max_items: int = 0) -> dict:
     """The baselines above for dataset ``root`` (its train, val and test splits), its shapes in
-    ``target_frame`` (``InputSpec.target_frame``: the frame a model is scored in)."""
-    from mov3d.datasets.build import build_dataset
+    ``target_frame`` (``InputSpec.target_frame``: the frame a model is scored in). ``max_items``: the
+    validation and test items are those ``mov3d eval --max-items`` scores (spread over each split); the
+    means are of every training item."""
+    from mov3d.datasets.build import build_dataset, spread
     from mov3d.datasets.inputs import InputSpec
     from mov3d.evaluate.report import protocol_of
 
     spec = InputSpec(target_frame=target_frame)
     splits = {s: build_dataset(root, s, window=window, augment=False, required=True, spec=spec)
               for s in ("train", "val", "test")}
+    splits["val"], splits["test"] = spread(splits["val"], max_items), spread(splits["test"], max_items)
     (train, w_train, train_c), (val, w_val, val_c), (test, w_test, test_c) = (
         _items(splits[s]) for s in ("train", "val", "test"))
 
@@ -116,8 +120,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--window", type=int, default=10)
     ap.add_argument("--target-frame", default="canonical", choices=TARGET_FRAMES,
                     help="the frame the shapes are compared in (InputSpec.target_frame)")
+    ap.add_argument("--max-items", type=int, default=0, help="validation and test items: those `mov3d eval "
+                    "--max-items N` scores (0: all)")
     args = ap.parse_args(argv)
-    print(json.dumps(constant_baselines(args.data, window=args.window, target_frame=args.target_frame), indent=1))
+    print(json.dumps(constant_baselines(args.data, window=args.window, target_frame=args.target_frame,
+                                        max_items=args.max_items), indent=1))
     return 0
 
 
