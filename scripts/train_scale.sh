@@ -19,14 +19,17 @@ mkdir -p "$runs"
 # every scene decoded into the training cache once, on both cores (checks only, when it is already there),
 # with the mix's patches for --mix-audio; the trivial baselines of each set once
 prepare() {  # SET (seen or unseen)
-  local data="$engine/$1" out="$runs/baselines.json"
+  local data="$engine/$1" out="$runs/baselines.json" extra=()
   [ "$1" = seen ] || out="$runs/baselines-$1.json"
+  if [ "$1" = unseen5k ]; then  # its runs' frame, on the windows their `mov3d eval --max-items 2000` scores
+    out="$runs/baselines-unseen5k-extents-2k.json" extra=(--target-frame extents --max-items 2000)
+  fi
   .venv/bin/python -m mov3d.datasets.preprocess "$data" --workers "${WORKERS:-2}" --mix --quiet
   if [ "$1" = seen ] && [ -d "$engine/seen-more" ]; then  # SEEN_MORE=N bash scripts/make_data.sh
     .venv/bin/python -m mov3d.datasets.preprocess "$engine/seen-more" --workers "${WORKERS:-2}" --mix --quiet
   fi
   if [ ! -f "$out" ]; then  # written whole or not at all (two runs may start at once)
-    .venv/bin/python -m mov3d.evaluate.baselines "$data" > "$out.$$"
+    .venv/bin/python -m mov3d.evaluate.baselines "$data" "${extra[@]}" > "$out.$$"
     mv "$out.$$" "$out"
   fi
 }
@@ -104,5 +107,9 @@ for name in ${ONLY:-${!grid[@]}}; do
   case $name in seen-generic-*) prepare_generic ;; unseen-ext-* | unseen5k-ext-*) prepare_shipped19 ;; esac
   # shellcheck disable=SC2086
   $mov3d train --data "$engine/$set_name" "${common[@]}" ${grid[$name]} --out "$runs/$name"
-  [ -f "$runs/$name/eval/results.json" ] || $mov3d eval --run "$runs/$name" --out "$runs/$name/eval"
+  if [ "$set_name" = unseen5k ]; then  # ~30,000 test windows: 2,000 of each split, as session 24 scored them
+    [ -f "$runs/$name/eval2k/results.json" ] || $mov3d eval --run "$runs/$name" --max-items 2000 --out "$runs/$name/eval2k"
+  else
+    [ -f "$runs/$name/eval/results.json" ] || $mov3d eval --run "$runs/$name" --out "$runs/$name/eval"
+  fi
 done
