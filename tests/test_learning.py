@@ -36,6 +36,7 @@ def _test_iou(data, out, **kw):
 
 
 def test_tiny_models_clear_the_mean_shape_floor(seen_set, tmp_path):
+    from mov3d.errors import ParameterError
     from mov3d.evaluate.baselines import constant_baselines
 
     floor = _test_iou(seen_set, tmp_path / "mean", model="mean", epochs=(0, 1, 0))
@@ -56,6 +57,8 @@ def test_tiny_models_clear_the_mean_shape_floor(seen_set, tmp_path):
     cut = constant_baselines(seen_set, max_items=3)
     assert cut["items"]["test"] == few["results"]["all"]["n"] == 3 < baselines["items"]["test"]
     assert cut["mean_shape"]["iou"] == pytest.approx(few["results"]["all"][f"iou@{few['threshold']:g}"], abs=1e-3)
+    with pytest.raises(ParameterError, match="max_items"):
+        constant_baselines(seen_set, max_items=-2)
     for variant in ("v", "av"):
         iou = _test_iou(seen_set, tmp_path / variant, variant=variant, epochs=(8, 16, 8))
         assert iou >= floor + MARGIN, (variant, iou, floor)

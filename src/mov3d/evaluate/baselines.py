@@ -79,6 +79,10 @@ def constant_baselines(root, *, window: int = 10, target_frame: str = "canonical
     ``target_frame`` (``InputSpec.target_frame``: the frame a model is scored in). ``max_items``: the
     validation and test items are those ``mov3d eval --max-items`` scores (spread over each split); the
     means are of every training item."""
+    from mov3d.errors import ParameterError
+
+    if isinstance(max_items, bool) or not isinstance(max_items, int) or max_items < 0:
+        raise ParameterError(f"max_items must be a whole number >= 0, got {max_items!r}")
     from mov3d.datasets.build import build_dataset, spread
     from mov3d.datasets.inputs import InputSpec
     from mov3d.evaluate.report import protocol_of
