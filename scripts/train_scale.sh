@@ -107,9 +107,9 @@ for name in ${ONLY:-${!grid[@]}}; do
   case $name in seen-generic-*) prepare_generic ;; unseen-ext-* | unseen5k-ext-*) prepare_shipped19 ;; esac
   # shellcheck disable=SC2086
   $mov3d train --data "$engine/$set_name" "${common[@]}" ${grid[$name]} --out "$runs/$name"
+  report=eval cut=()
   if [ "$set_name" = unseen5k ]; then  # ~30,000 test windows: 2,000 of each split, as session 24 scored them
-    [ -f "$runs/$name/eval2k/results.json" ] || $mov3d eval --run "$runs/$name" --max-items 2000 --out "$runs/$name/eval2k"
-  else
-    [ -f "$runs/$name/eval/results.json" ] || $mov3d eval --run "$runs/$name" --out "$runs/$name/eval"
+    report=eval2k cut=(--max-items 2000)
   fi
+  [ -f "$runs/$name/$report/results.json" ] || $mov3d eval --run "$runs/$name" "${cut[@]}" --out "$runs/$name/$report"
 done

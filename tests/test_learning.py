@@ -59,6 +59,11 @@ def test_tiny_models_clear_the_mean_shape_floor(seen_set, tmp_path):
     assert cut["mean_shape"]["iou"] == pytest.approx(few["results"]["all"][f"iou@{few['threshold']:g}"], abs=1e-3)
     with pytest.raises(ParameterError, match="max_items"):
         constant_baselines(seen_set, max_items=-2)
+    from mov3d.evaluate.baselines import main
+
+    with pytest.raises(SystemExit) as stop:  # the command line: one line, status 2
+        main([str(seen_set), "--max-items", "-2"])
+    assert stop.value.code == 2
     for variant in ("v", "av"):
         iou = _test_iou(seen_set, tmp_path / variant, variant=variant, epochs=(8, 16, 8))
         assert iou >= floor + MARGIN, (variant, iou, floor)

@@ -273,11 +273,10 @@ class ModalModel:
     @property
     def shapes(self) -> np.ndarray:
         if self._shapes is None:
-            unit, keep, scale = self.unit_shapes
-            self._shapes = unit[:, :, keep].astype(np.float64) / scale
+            self._shapes = self.shapes_at(slice(None))
         return self._shapes
 
-    def shapes_at(self, rows: np.ndarray) -> np.ndarray:
+    def shapes_at(self, rows: np.ndarray | slice) -> np.ndarray:
         """``shapes[rows]`` (len(rows), 3, n), the same numbers, without making ``shapes`` whole."""
         if self._shapes is not None:
             return self._shapes[rows]

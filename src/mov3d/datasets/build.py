@@ -92,7 +92,9 @@ class EpochSpread:
 
 
 def spread(data, max_items: int):
-    """At most ``max_items`` items of ``data``, evenly spread over all of it (not the first ones)."""
+    """At most ``max_items`` items of ``data``, evenly spread over all of it (not the first ones; 0: all)."""
+    if isinstance(max_items, bool) or not isinstance(max_items, int | np.integer) or max_items < 0:
+        raise ParameterError(f"max_items must be a whole number >= 0 (0: all), got {max_items!r}")
     if not max_items or len(data) <= max_items:
         return data
     import torch

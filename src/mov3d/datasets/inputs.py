@@ -104,8 +104,9 @@ class InputSpec:
         return config_from_dict(cls, values)  # each field of its type (finite numbers), then the ranges
 
     def key(self) -> str:
-        """A short hash of every field that shapes the cached arrays (part of the preprocessing cache
-        key): all but ``target_frame``, which is applied when an item is read."""
+        """A short hash of every field that shapes the inputs: all but ``target_frame``, which is applied
+        when an item is read (the preprocessing cache keys on the same fields, with the frame written as
+        canonical so that caches made before keep their keys: ``datasets.preprocess._cache_inputs``)."""
         return hashlib.sha256(json.dumps(self.inputs_dict(), sort_keys=True).encode()).hexdigest()[:12]
 
     def inputs_dict(self) -> dict:

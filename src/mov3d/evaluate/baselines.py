@@ -79,18 +79,13 @@ def constant_baselines(root, *, window: int = 10, target_frame: str = "canonical
     ``target_frame`` (``InputSpec.target_frame``: the frame a model is scored in). ``max_items``: the
     validation and test items are those ``mov3d eval --max-items`` scores (spread over each split); the
     means are of every training item."""
-    from mov3d.errors import ParameterError
-
-    if isinstance(max_items, bool) or not isinstance(max_items, int) or max_items < 0:
-        raise ParameterError(f"max_items must be a whole number >= 0, got {max_items!r}")
-    from mov3d.datasets.build import build_dataset, spread
+    from mov3d.datasets.build import build_dataset
     from mov3d.datasets.inputs import InputSpec
     from mov3d.evaluate.report import protocol_of
 
     spec = InputSpec(target_frame=target_frame)
-    splits = {s: build_dataset(root, s, window=window, augment=False, required=True, spec=spec)
-              for s in ("train", "val", "test")}
-    splits["val"], splits["test"] = spread(splits["val"], max_items), spread(splits["test"], max_items)
+    splits = {s: build_dataset(root, s, window=window, augment=False, required=True, spec=spec,
+                               max_items=0 if s == "train" else max_items) for s in ("train", "val", "test")}
     (train, w_train, train_c), (val, w_val, val_c), (test, w_test, test_c) = (
         _items(splits[s]) for s in ("train", "val", "test"))
 
@@ -127,8 +122,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-items", type=int, default=0, help="validation and test items: those `mov3d eval "
                     "--max-items N` scores (0: all)")
     args = ap.parse_args(argv)
-    print(json.dumps(constant_baselines(args.data, window=args.window, target_frame=args.target_frame,
-                                        max_items=args.max_items), indent=1))
+    from mov3d.errors import MovError
+
+    try:  # as python -m mov3d.datasets.preprocess: a bad input is one line, no traceback
+        figures = constant_baselines(args.data, window=args.window, target_frame=args.target_frame,
+                                     max_items=args.max_items)
+    except MovError as exc:
+        ap.exit(2, f"error: {exc}\n")
+    print(json.dumps(figures, indent=1))
     return 0
 
 

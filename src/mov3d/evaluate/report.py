@@ -10,7 +10,7 @@ import json
 import os
 from pathlib import Path
 
-from mov3d.errors import MovError, ParameterError
+from mov3d.errors import MovError
 
 
 def evaluate_checkpoint(checkpoint: str | os.PathLike, data: str | os.PathLike | None = None, *,
@@ -19,8 +19,6 @@ def evaluate_checkpoint(checkpoint: str | os.PathLike, data: str | os.PathLike |
     inputs are made with the checkpoint's input spec, the windows and views are the run's. ``max_items``:
     at most this many windows (views) of each split, spread evenly over it, the same ones every time (0: all;
     a 5,000-scene set has ~30,000 test windows)."""
-    if isinstance(max_items, bool) or not isinstance(max_items, int) or max_items < 0:
-        raise ParameterError(f"max_items must be a whole number >= 0, got {max_items!r}")
     from mov3d.datasets.build import build_dataset
     from mov3d.metrics import evaluate_model
     from mov3d.models.checkpoint import input_spec_of, load_checkpoint
