@@ -54,7 +54,7 @@ def run(argv: list[str]) -> dict:
         size = tuple(reader.out_size)
         frame = 0
         for _, _, inputs, patches in _frames_with_audio(reader, audio, detector.input_size, False):
-            dets = detector.detect(inputs, patches, size, score_threshold=min(thresholds))
+            dets = detector.detect(inputs, patches[:], size, score_threshold=min(thresholds))
             for boxes, scores in dets:
                 boxes, scores = np.asarray(boxes, float).reshape(-1, 4), np.asarray(scores, float)
                 for t in thresholds:

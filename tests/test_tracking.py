@@ -402,6 +402,36 @@ def test_changed_frames_by_block_means():
     assert changed.tolist() == [False, True, False, False, True, False, False] and run == 2
 
 
+def test_chunk_patches_are_made_for_the_frames_asked_for_and_equal_the_whole_chunks():
+    from mov3d.tracking.audio import clip_reference, patches_at
+    from mov3d.tracking.trackers import ChunkPatches, _detected
+
+    rng = np.random.default_rng(3)
+    sr = 44100
+    audio = (rng.standard_normal(sr) * np.exp(-np.arange(sr) / 4000.0)).astype(np.float32)  # one decaying burst
+    times = np.arange(12) / 30.0
+    ref = clip_reference(audio, sr)
+    whole = patches_at(audio, sr, times, ref)
+    lazy = ChunkPatches(audio, times, ref)
+    mask = np.zeros(12, bool)
+    mask[[0, 3, 4, 11]] = True
+    assert len(lazy) == 12 and np.array_equal(lazy[:], whole)
+    assert np.array_equal(lazy[mask], whole[mask]) and np.array_equal(lazy[[5]], whole[[5]])
+    assert whole[0].std() > 0  # the burst is heard at the first frames: the patches are not all alike
+
+    seen = []
+
+    class Detector:  # records the patches it is given for the frames it runs on
+        def detect(self, inputs, patches, size, score_threshold):
+            seen.append(patches)
+            return [(np.zeros((0, 4)), np.zeros(0)) for _ in inputs]
+
+    pictures = np.stack([np.full((32, 32, 3), 10 if f < 6 else 60, np.uint8) for f in range(12)])
+    chunk = (list(times), [None] * 12, pictures, lazy)
+    list(_detected(iter([chunk]), Detector(), audio, (32, 32), 0.5, still_run=0))
+    assert len(seen) == 1 and np.array_equal(seen[0], whole[[0, 6]])  # the two frames whose picture changed
+
+
 def test_detected_runs_the_detector_on_changed_frames_only():
     from mov3d.tracking.trackers import CHUNK, _detected
 

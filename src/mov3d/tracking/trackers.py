@@ -218,12 +218,32 @@ def _cached_detector(key, path: str):
     return _load_fused(path)
 
 
+class ChunkPatches:
+    """The mix's log-mel patches (64, 25) at a chunk's frame times, made only for the frames asked for:
+    ``patches[selection]`` (a boolean mask or indices over the chunk's frames) gives the same rows as
+    making every frame's and selecting them, since a frame's patch depends only on its time and the
+    clip's loudness reference (:mod:`mov3d.tracking.audio`). The detector is skipped on frames whose
+    picture has not changed (:func:`_detected`), and so are their patches."""
+
+    def __init__(self, audio: np.ndarray | None, times, ref: float):
+        self.audio, self.times, self.ref = audio, np.asarray(times, np.float64), ref
+
+    def __len__(self) -> int:
+        return len(self.times)
+
+    def __getitem__(self, selection) -> np.ndarray:
+        from mov3d.tracking.audio import patches_at
+
+        return patches_at(self.audio, 44100, np.atleast_1d(self.times[selection]), self.ref)
+
+
 def _frames_with_audio(reader, audio, size: int, progress: bool, step: int = 1, all_times: list | None = None):
-    """Yield chunks ``(times, rgbs, inputs (n, S, S, 3), patches (n, 64, 25))`` of every ``step``-th
-    frame (0, step, 2 step...); ``all_times`` gathers the time of every frame, kept or not."""
+    """Yield chunks ``(times, rgbs, inputs (n, S, S, 3), patches)`` of every ``step``-th frame (0, step,
+    2 step...), ``patches`` a :class:`ChunkPatches` (``patches[:]``: all n, (n, 64, 25)); ``all_times``
+    gathers the time of every frame, kept or not."""
     from tqdm import tqdm
 
-    from mov3d.tracking.audio import clip_reference, patches_at
+    from mov3d.tracking.audio import clip_reference
     from mov3d.tracking.detections import prepare_frame
 
     ref = clip_reference(audio, 44100) if audio is not None else 1.0
@@ -232,9 +252,8 @@ def _frames_with_audio(reader, audio, size: int, progress: bool, step: int = 1, 
 
     def flush():
         inputs = np.stack([prepare_frame(f, size) for f in rgbs])
-        patches = patches_at(audio, 44100, times, ref)
         bar.update(len(rgbs) * step)
-        return list(times), list(rgbs), inputs, patches
+        return list(times), list(rgbs), inputs, ChunkPatches(audio, times, ref)
 
     for i, (t, rgb) in enumerate(reader.frames()):
         if all_times is not None:
@@ -290,8 +309,9 @@ def _detected(chunks, detector, audio, size, score_threshold: float, still_diff:
     such frames in a row (0: not until the picture changes), so that a miss is not held for long."""
     from concurrent.futures import ThreadPoolExecutor
 
-    def detect(inputs, patches):
-        return detector.detect(inputs, patches if audio is not None else None, size, score_threshold=score_threshold)
+    def detect(inputs, patches, changed):  # the patches made here too, beside the caller's work
+        return detector.detect(inputs, patches[changed] if audio is not None else None, size,
+                               score_threshold=score_threshold)
 
     last = None  # the detections of the last frame the detector ran on
 
@@ -314,7 +334,7 @@ def _detected(chunks, detector, audio, size, score_threshold: float, still_diff:
                 changed, reference, run = changed_frames(inputs, reference, still_diff, max_run=still_run, run=run)
             else:
                 changed = np.ones(len(inputs), bool)
-            job = pool.submit(detect, inputs[changed], patches[changed]) if changed.any() else None
+            job = pool.submit(detect, inputs[changed], patches, changed) if changed.any() else None
             if pending is not None:
                 yield pending[0], pending[1], resolved(*pending[2:])
             pending = (times, rgbs, job, changed)
@@ -513,7 +533,7 @@ def _opencv(reader, detector, audio, score_threshold, progress, notes) -> TrackS
     all_times: list[float] = []
     started = False
     for times, rgbs, inputs, patches in _frames_with_audio(reader, audio, detector.input_size, progress):
-        dets = None if started else detector.detect(inputs, patches if audio is not None else None, size,
+        dets = None if started else detector.detect(inputs, patches[:] if audio is not None else None, size,
                                                     score_threshold=max(score_threshold, 0.6))
         for i, (t, rgb) in enumerate(zip(times, rgbs, strict=True)):
             frame = len(all_times)
