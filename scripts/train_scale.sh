@@ -80,6 +80,13 @@ declare -A grid=(
   [unseen5k-ext-ft-1k-s1]="--preset best --epochs 0 0 2 --seed 1 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --max-samples 1000 --lr 5e-4 --init $runs/3d-mov-av-session19.pt --inputs target_frame=extents"
   [unseen5k-ext-ft-2k-s0]="--preset best --epochs 0 0 2 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --max-samples 2000 --lr 5e-4 --init $runs/3d-mov-av-session19.pt --inputs target_frame=extents"
   [unseen5k-ext-ft-all-s0]="--preset best --epochs 0 0 2 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --lr 5e-4 --init $runs/3d-mov-av-session19.pt --inputs target_frame=extents"
+  # longer (session 25): the same fine-tune as unseen5k-ext-ft-all-s0 for 12 epochs of 4,000 windows instead of 2
+  # (does the 2-epoch budget hold it at the shipped model's level?); and on the seen-shape protocol, the shipped
+  # model fine-tuned 12 epochs on the seen set's training scenes and ENGINE/patterns' (the same 40 shapes, 1,200
+  # more scenes with busy floors and moving cameras; half of each epoch from each): how far toward the paper's
+  # seen-shape 0.698 does naming the 40 shapes it has seen go?
+  [unseen5k-ext-ft-all-long-s0]="--preset best --epochs 0 0 12 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --lr 5e-4 --init $runs/3d-mov-av-session19.pt --inputs target_frame=extents"
+  [seen-patterns-ext-ft-long-s0]="--preset best --epochs 0 0 12 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 2000 --lr 5e-4 --extra-data $engine/patterns --init $runs/3d-mov-av-session19.pt --inputs target_frame=extents"
   [unseen-tiny-e2e-strong-mix-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5"
   [unseen-tiny-e2e-strong-mix-lib-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5"
 )
@@ -99,12 +106,16 @@ prepare_shipped19() {  # the AV model shipped in session 19, out of git (whole o
     mv "$runs/3d-mov-av-session19.pt.$$" "$runs/3d-mov-av-session19.pt"
   fi
 }
+prepare_patterns() {  # the seen-shape runs' second set (made by scripts/train_tracker_scale.sh) in the training cache
+  .venv/bin/python -m mov3d.datasets.preprocess "$engine/patterns" --workers "${WORKERS:-2}" --mix --quiet
+}
 declare -A prepared=()
 for name in ${ONLY:-${!grid[@]}}; do
   set_name=${name%%-*}  # seen-... or unseen-...
   [ -n "${prepared[$set_name]:-}" ] || prepare "$set_name"
   prepared[$set_name]=1
   case $name in seen-generic-*) prepare_generic ;; unseen-ext-* | unseen5k-ext-*) prepare_shipped19 ;; esac
+  case $name in seen-patterns-*) prepare_patterns; prepare_shipped19 ;; esac
   # shellcheck disable=SC2086
   $mov3d train --data "$engine/$set_name" "${common[@]}" ${grid[$name]} --out "$runs/$name"
   report=eval cut=()
