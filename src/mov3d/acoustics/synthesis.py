@@ -145,18 +145,43 @@ def mode_gains(model: ModalModel, point_m, direction, *, snap_distance: float = 
 
 
 _BLOCK = 256
+_GROUP = 32  # blocks summed over the modes in one matrix product
 
 
-def _damped_sine(a: float, d: float, w: float, offset_s: float, n: int, sr: int) -> np.ndarray:
-    """``a e^{-d t} sin(w t)`` at ``t = offset_s + k / sr``, k = 0..n-1: the imaginary part of
-    ``a e^{s t}``, s = -d + iw, with ``e^{s k/sr}`` the product of one of 256 powers within a block
-    and the block's own power (n complex products and ~n/128 complex exponentials instead of n
-    exponentials and n sines; the error is a few ulp of ``a``)."""
-    s = complex(-d, w)
-    blocks = -(-n // _BLOCK)
-    within = np.exp(s * (np.arange(_BLOCK) / sr))
-    starts = (a * np.exp(s * offset_s)) * np.exp(s * (np.arange(blocks) * (_BLOCK / sr)))
-    return (starts[:, None] * within[None, :]).imag.ravel()[:n]
+def _hit_waveform(amp: np.ndarray, d: np.ndarray, w: np.ndarray, offset_s: float, n: np.ndarray,
+                  sr: int) -> np.ndarray:
+    """``Σ_m a_m e^{-d_m t} sin(w_m t)`` at ``t = offset_s + k / sr``, mode m for its first ``n_m`` samples
+    (k < n_m; every n_m > 0): (max n,) float64. Each mode is the imaginary part of ``a e^{s t}``, s = -d + iw,
+    with ``e^{s k/sr}`` the product of one of 256 powers within a block and the block's own power (complex
+    products and a few exponentials instead of an exponential and a sine per sample; the error is a few ulp
+    of ``a``). The modes are summed 32 blocks at a time in one real matrix product (the imaginary part of
+    block power × power within the block: Re·Im + Im·Re), over the modes that ring through each whole block;
+    the last, partial block of each mode is added on its own."""
+    s = -d + 1j * w
+    first = amp * np.exp(s * offset_s)
+    within = np.exp(s[:, None] * (np.arange(_BLOCK) / sr))  # (M, 256)
+    full, rest = np.divmod(n, _BLOCK)  # whole blocks of each mode, and the samples of its last one
+    n_blocks = int(-(-int(n.max()) // _BLOCK))
+    block_t = np.arange(n_blocks) * (_BLOCK / sr)
+    out = np.zeros((n_blocks, _BLOCK))
+    order = np.argsort(-full, kind="stable")  # the modes that ring longest first: the active ones a prefix
+    s_o, first_o, full_o = s[order], first[order], full[order]
+    parts = np.stack([within.imag[order], within.real[order]], axis=1)  # (M, 2, 256): [Im, Re] of each
+    for b0 in range(0, int(full.max()), _GROUP):
+        b1 = min(b0 + _GROUP, int(full.max()))
+        c = int(np.count_nonzero(full_o > b0))
+        starts = first_o[:c, None] * np.exp(s_o[:c, None] * block_t[None, b0:b1])  # (c, blocks)
+        starts[full_o[:c, None] <= np.arange(b0, b1)[None, :]] = 0  # past a mode's whole blocks
+        both = np.stack([starts.real, starts.imag], axis=1).reshape(2 * c, b1 - b0)
+        out[b0:b1] += both.T @ parts[:c].reshape(2 * c, _BLOCK)
+    tail = np.flatnonzero(rest)
+    if tail.size:
+        tail = tail[np.argsort(full[tail], kind="stable")]
+        last = (first[tail] * np.exp(s[tail] * block_t[full[tail]]))[:, None] * within[tail]
+        last = np.where(np.arange(_BLOCK) < rest[tail, None], last.imag, 0.0)
+        rows, at = np.unique(full[tail], return_index=True)  # modes that end in the same block, summed
+        out[rows] += np.add.reduceat(last, at, axis=0)
+    return out.ravel()[:int(n.max())]
 
 
 def synthesize(model: ModalModel, hits: Sequence[Hit], *, sr: int = DEFAULT_SR, duration_s: float | None = None,
@@ -197,20 +222,40 @@ def synthesize(model: ModalModel, hits: Sequence[Hit], *, sr: int = DEFAULT_SR, 
         raise ParameterError(f"duration_s must be positive, got {duration_s!r}")
     n_samples = int(round(duration_s * sr))
     out = np.zeros(n_samples, dtype=np.float64)
-    for hit in hits:
-        gains = mode_gains(model, hit.point_m, hit.direction, snap_distance=snap_distance)[nyquist_ok]
-        amp = gains * hit.impulse_ns
-        if radiation == "acceleration":
-            amp = amp * model.omega[nyquist_ok]
-        start = int(np.ceil(hit.time_s * sr - 1e-9))
-        offset = start / sr - hit.time_s  # the first sample's time after the hit, in [0, 1/sr)
-        for a, d, w, ring in zip(amp, damping, omega_d, ring_s, strict=True):
-            stop = min(n_samples, int(np.floor((hit.time_s + ring) * sr)) + 1)
-            if stop <= start or a == 0:
-                continue
-            out[start:stop] += _damped_sine(a, d, w, offset, stop - start, sr)
+    with _one_blas_thread():  # small products, many calls: threads only cost here
+        for hit in hits:
+            _add_hit(out, model, hit, nyquist_ok, damping, omega_d, ring_s, sr, radiation, snap_distance)
     if normalize:
         peak = np.abs(out).max()
         if peak > 0:
             out /= peak
     return out.astype(np.float32)
+
+
+_CONTROLLER = None
+
+
+def _one_blas_thread():
+    """A context in which BLAS runs on one thread (threadpoolctl's controller made once: entering costs ~25 µs)."""
+    global _CONTROLLER
+    from threadpoolctl import ThreadpoolController
+
+    if _CONTROLLER is None:
+        _CONTROLLER = ThreadpoolController()
+    return _CONTROLLER.limit(limits=1, user_api="blas")
+
+
+def _add_hit(out, model, hit, nyquist_ok, damping, omega_d, ring_s, sr, radiation, snap_distance) -> None:
+    """Add one hit's ring to ``out`` (float64, in place)."""
+    n_samples = len(out)
+    gains = mode_gains(model, hit.point_m, hit.direction, snap_distance=snap_distance)[nyquist_ok]
+    amp = gains * hit.impulse_ns
+    if radiation == "acceleration":
+        amp = amp * model.omega[nyquist_ok]
+    start = int(np.ceil(hit.time_s * sr - 1e-9))
+    offset = start / sr - hit.time_s  # the first sample's time after the hit, in [0, 1/sr)
+    stop = np.minimum(n_samples, np.floor((hit.time_s + ring_s) * sr).astype(np.int64) + 1)
+    rings = (stop > start) & (amp != 0)
+    if rings.any():
+        y = _hit_waveform(amp[rings], damping[rings], omega_d[rings], offset, stop[rings] - start, sr)
+        out[start:start + len(y)] += y
