@@ -118,6 +118,19 @@ def test_gated_assignment_leaves_a_track_unmatched_rather_than_take_a_worse_pair
     assert _two_tracks_then(Associator(min_hits=1), near, miss_b=3)[14] == near[0]
 
 
+def test_reid_size_keeps_a_lost_track_off_a_box_of_another_size():
+    # B, missed 3 frames, and then a box beside where it was (centre 22 px away, within its diagonal; IoU 0.09;
+    # the same appearance) but 4x its area: re-identified as B by default; with reid_size 2 it starts a track
+    big = [[26, -10, 66, 30]]
+    assert _two_tracks_then(Associator(min_hits=1), big, miss_b=3)[14] == big[0]
+    gated = _two_tracks_then(Associator(min_hits=1, reid_size=2.0), big, miss_b=3)
+    assert gated[14] is None and gated[26] == big[0]
+    # a box of B's own size there is still B's (the gate is on size only)
+    assert _two_tracks_then(Associator(min_hits=1, reid_size=2.0), [[36, 0, 56, 20]], miss_b=3)[14] == [36, 0, 56, 20]
+    with pytest.raises(ParameterError):
+        Associator(reid_size=0.5)
+
+
 def test_birth_overlap_starts_no_second_track_on_a_tracked_object():
     # a tracked object and, beside its own box, a second one over most of it (IoU 0.6: the object with its
     # shadow): by default a second track; with birth_overlap 0.4 none, while a box apart still starts one

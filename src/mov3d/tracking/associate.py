@@ -118,6 +118,14 @@ class Associator:
             at a prohibitive cost, and drops the refused ones after, as before session 23: on the demo's
             scene a live track gave its own box to a lost one and took a static distractor's;
             ``python -m benchmarks tracking ... --associator gated=false``).
+        reid_size: a missed track is matched with no overlap only to a detection whose box area is within
+            this factor of its predicted box's (either way): an object's box does not grow or shrink
+            several-fold while the detector misses it for a few frames, and a box far from the lost
+            one and of another size is another thing (0, the default: no such gate). Off because it did not
+            pay (session 25, fused tracker, ``--associator reid_size=2``): MOTA 0.736 -> 0.736 on (a), 0.722 ->
+            0.712 on (b) (74 more misses: lost tracks it kept from coming back), 0.558 / 0.336 / 0.465 -> 0.561 /
+            0.321 / 0.467 on the pybullet sets; on `mov3d demo`'s scene it ends the box's first track where
+            it jumped to a distractor, but the box's second track (born beside the first) stays.
         birth_score: the least detection score that starts a track.
         birth_overlap: an unmatched detection whose IoU with a live confirmed track's box (its last
             matched one) is at least this starts no track (a second box on an object already tracked:
@@ -138,13 +146,16 @@ class Associator:
 
     def __init__(self, *, min_hits: int = 2, max_age: int = 15, iou_weight: float = 0.6, max_cost: float = 0.75,
                  reid_distance: float = 1.0, birth_score: float = 0.6, max_appearance: float = 0.35,
-                 fill_gaps: int = 0, gated: bool = True, birth_overlap: float = 1.0):
+                 fill_gaps: int = 0, gated: bool = True, birth_overlap: float = 1.0, reid_size: float = 0.0):
         self.min_hits, self.max_age, self.iou_weight = min_hits, max_age, iou_weight
         self.max_cost, self.reid_distance, self.birth_score = max_cost, reid_distance, birth_score
         self.max_appearance = max_appearance
         if not 0 < birth_overlap <= 1:
             raise ParameterError(f"birth_overlap must be an IoU in (0, 1] (1: off), got {birth_overlap!r}")
         self.gated, self.birth_overlap = bool(gated), float(birth_overlap)
+        if not (reid_size == 0 or reid_size >= 1):
+            raise ParameterError(f"reid_size must be an area ratio >= 1 (0: off), got {reid_size!r}")
+        self.reid_size = float(reid_size)
         if not isinstance(fill_gaps, int) or fill_gaps < 0:
             raise ParameterError(f"fill_gaps must be a count of frames >= 0, got {fill_gaps!r}")
         self.fill_gaps = fill_gaps
@@ -173,6 +184,10 @@ class Associator:
         diag = np.linalg.norm(pred[:, 2:] - pred[:, :2], axis=1)[:, None]
         near = np.linalg.norm(centre_p - centre_d, axis=2) <= self.reid_distance * np.maximum(diag, 1.0)
         missed = np.array([s.misses > 0 for s in self.live])[:, None]
+        if self.reid_size:
+            area_p = np.prod(np.maximum(pred[:, 2:] - pred[:, :2], 1e-6), axis=1)[:, None]
+            area_d = np.prod(np.maximum(boxes[:, 2:] - boxes[:, :2], 1e-6), axis=1)[None, :]
+            near &= np.maximum(area_p / area_d, area_d / area_p) <= self.reid_size
         allowed = (iou > 0.1) | (missed & near & (app <= self.max_appearance))
         return np.where(allowed & (app <= max(self.max_appearance * 2, 0.5)), cost, INVALID)
 
