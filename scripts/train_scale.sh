@@ -86,6 +86,8 @@ declare -A grid=(
   # more scenes with busy floors and moving cameras; half of each epoch from each): how far toward the paper's
   # seen-shape 0.698 does naming the 40 shapes it has seen go?
   [unseen5k-ext-ft-all-long-s0]="--preset best --epochs 0 0 12 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --lr 5e-4 --init $runs/3d-mov-av-session19.pt --inputs target_frame=extents"
+  # its second seed, 8 epochs: where -all-long-s0 was stopped and scored (session 25)
+  [unseen5k-ext-ft-all-long-s1]="--preset best --epochs 0 0 8 --seed 1 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --lr 5e-4 --init $runs/3d-mov-av-session19.pt --inputs target_frame=extents"
   [seen-patterns-ext-ft-long-s0]="--preset best --epochs 0 0 12 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 2000 --lr 5e-4 --extra-data $engine/patterns --init $runs/3d-mov-av-session19.pt --inputs target_frame=extents"
   [unseen-tiny-e2e-strong-mix-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5"
   [unseen-tiny-e2e-strong-mix-lib-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5"
