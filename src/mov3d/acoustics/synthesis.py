@@ -167,8 +167,9 @@ def _hit_waveform(amp: np.ndarray, d: np.ndarray, w: np.ndarray, offset_s: float
     order = np.argsort(-full, kind="stable")  # the modes that ring longest first: the active ones a prefix
     s_o, first_o, full_o = s[order], first[order], full[order]
     parts = np.stack([within.imag[order], within.real[order]], axis=1)  # (M, 2, 256): [Im, Re] of each
-    for b0 in range(0, int(full.max()), _GROUP):
-        b1 = min(b0 + _GROUP, int(full.max()))
+    whole = int(full.max())  # blocks that some mode rings through whole
+    for b0 in range(0, whole, _GROUP):
+        b1 = min(b0 + _GROUP, whole)
         c = int(np.count_nonzero(full_o > b0))
         starts = first_o[:c, None] * np.exp(s_o[:c, None] * block_t[None, b0:b1])  # (c, blocks)
         starts[full_o[:c, None] <= np.arange(b0, b1)[None, :]] = 0  # past a mode's whole blocks
