@@ -78,6 +78,56 @@ def test_model_copy_matches_torch(tmp_path, monkeypatch, variant):
     assert onnx.TensorProto.FLOAT not in kinds and onnx.TensorProto.FLOAT16 in kinds
 
 
+def test_exported_library_is_stored_as_bits(tmp_path):
+    """An exported checkpoint holds the shape library as bits (numpy.packbits), loads back to the same
+    model, and its ONNX copy holds the bits too, unpacked in the graph (outputs: the test above)."""
+    import onnx
+
+    from mov3d.models.checkpoint import export_checkpoint, load_checkpoint
+
+    weights = _checkpoint(tmp_path / "m.pt", "av-library")
+    export_checkpoint(weights, tmp_path / "x.pt", threshold=0.3)
+    raw = torch.load(tmp_path / "x.pt", weights_only=False)
+    assert raw["packed_bits"] == {"library": [6, 16, 16, 16]}
+    assert raw["state_dict"]["library"].shape == (6 * 16**3 // 8,)  # one bit a voxel
+    before, _ = load_checkpoint(weights)
+    after, ckpt = load_checkpoint(tmp_path / "x.pt")
+    assert "packed_bits" not in ckpt and ckpt["threshold"] == 0.3
+    assert after.library.dtype == torch.uint8 and torch.equal(after.library, before.library)
+    for (name, a), (_, b) in zip(before.state_dict().items(), after.state_dict().items(), strict=True):
+        assert torch.equal(a.float(), b.float()), name  # float16-exact weights: the same numbers
+    export_checkpoint(tmp_path / "x.pt", tmp_path / "y.pt")  # exporting an export: packed once, not twice
+    assert torch.equal(load_checkpoint(tmp_path / "y.pt")[0].library, before.library)
+    export_model_onnx(tmp_path / "x.pt")
+    sizes = {init.name: int(np.prod(init.dims)) for init in onnx.load(str(tmp_path / "x.onnx")).graph.initializer
+             if init.data_type == onnx.TensorProto.UINT8}
+    assert sizes == {"library_bits": 6 * 16**3 // 8}
+
+
+def test_bad_packed_record_is_a_clear_error(tmp_path):
+    from mov3d.models.checkpoint import export_checkpoint, load_checkpoint
+
+    export_checkpoint(_checkpoint(tmp_path / "m.pt", "av-library"), tmp_path / "x.pt")
+    raw = torch.load(tmp_path / "x.pt", weights_only=False)
+    for packed, state, match in [
+            ({"library": [6, 16, 16, 17]}, None, "holds 3072 bytes, not the 3264"),
+            ({"library": "6x16"}, None, "not a 1-D uint8 tensor with a shape"),
+            ({"absent": [4]}, None, "not a 1-D uint8 tensor"),
+            ([6, 16, 16, 16], None, "must map weight names"),
+            (None, raw["state_dict"]["library"].float(), "not a 1-D uint8 tensor")]:
+        bad = dict(raw, packed_bits=packed if packed is not None else raw["packed_bits"])
+        if state is not None:
+            bad["state_dict"] = dict(raw["state_dict"], library=state)
+        torch.save(bad, tmp_path / "bad.pt")
+        with pytest.raises(MovError, match=match):
+            load_checkpoint(tmp_path / "bad.pt")
+    unpacked = dict(raw, state_dict=dict(raw["state_dict"]))
+    del unpacked["packed_bits"]  # bits without their record: the weights do not fit the model
+    torch.save(unpacked, tmp_path / "bad.pt")
+    with pytest.raises(MovError, match="do not fit"):
+        load_checkpoint(tmp_path / "bad.pt")
+
+
 def test_float32_weights_stay_float32(tmp_path):
     import onnx
 

@@ -146,14 +146,24 @@ def export_model_onnx(weights: str | os.PathLike, dst: str | os.PathLike | None 
         (["category"] if model.category_head is not None else [])
     input_names = {"av": ["frames", "audio"], "v": ["frames"], "a": ["audio"]}[model.variant]
 
+    library = getattr(model, "library", None)
+
     class ForExport(torch.nn.Module):
         def __init__(self):
             super().__init__()
             self.net = model
+            if library is not None:  # the shape library as bits (an eighth of the bytes), unpacked in the graph
+                self.register_buffer("library_bits", torch.from_numpy(np.packbits(library.numpy().reshape(
+                    len(library), -1), axis=1)))
+                self.register_buffer("bit_values", torch.tensor([128, 64, 32, 16, 8, 4, 2, 1], dtype=torch.int32))
 
         def forward(self, *xs):
             given = dict(zip(input_names, xs, strict=True))
-            out = self.net(given.get("frames"), given.get("audio"))
+            shapes = None
+            if library is not None:  # byte b's bits, first element first (numpy.packbits' order): b // 2^k % 2
+                bits = self.library_bits.to(torch.int32).unsqueeze(-1) // self.bit_values % 2
+                shapes = bits.flatten(1).float()
+            out = self.net(given.get("frames"), given.get("audio"), library=shapes)
             outs = [torch.sigmoid(out["occupancy_logits"])]
             for key in ("material_logits", "category_logits"):
                 if out.get(key) is not None:

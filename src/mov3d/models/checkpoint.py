@@ -22,6 +22,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import numpy as np
+
 from mov3d.datasets.inputs import LEGACY_INPUT_SPEC, InputSpec
 from mov3d.errors import MovError
 
@@ -72,6 +74,8 @@ def load_checkpoint(path: str | os.PathLike):
     if not isinstance(ckpt["model_name"], str) or ckpt["model_name"] not in MODELS:
         raise MovError(f"{path}: unknown model {ckpt['model_name']!r} (known: {', '.join(MODELS)})")
     model = build_checked(lambda **a: build_model(ckpt["model_name"], **a), ckpt["model_args"], path, "model")
+    if "packed_bits" in ckpt:
+        ckpt["state_dict"] = unpack_bits(ckpt["state_dict"], ckpt.pop("packed_bits"), path)
     load_weights(model, ckpt["state_dict"], path, f"model {ckpt['model_name']}")
     notes = []
     if "input_spec" not in ckpt:
@@ -104,18 +108,60 @@ def input_spec_of(ckpt: dict) -> InputSpec:
     return InputSpec.from_dict(ckpt["input_spec"])
 
 
+PACKED_BUFFERS = ("library",)  # uint8 {0, 1} buffers an exported checkpoint stores as bits (the shape library)
+
+
+def pack_bits(state: dict) -> tuple[dict, dict]:
+    """``state`` with each buffer of :data:`PACKED_BUFFERS` that holds only 0 and 1 stored as bits
+    (``numpy.packbits`` of its flattened values: an eighth of the bytes), and ``{name: shape}`` of those
+    packed, for :func:`unpack_bits`. A 315-shape 32³ library is 10.3 MB as bytes, 1.3 MB as bits."""
+    import torch
+
+    out, shapes = dict(state), {}
+    for name, tensor in state.items():
+        if name.split(".")[-1] in PACKED_BUFFERS and tensor.dtype == torch.uint8 and bool((tensor <= 1).all()):
+            out[name] = torch.from_numpy(np.packbits(tensor.numpy().reshape(-1)))
+            shapes[name] = list(tensor.shape)
+    return out, shapes
+
+
+def unpack_bits(state: dict, shapes, path) -> dict:
+    """The inverse of :func:`pack_bits`; a clear :class:`MovError` when the record does not fit."""
+    import torch
+
+    if not isinstance(shapes, dict):
+        raise MovError(f"{path}: 'packed_bits' must map weight names to shapes")
+    out = dict(state)
+    for name, shape in shapes.items():
+        tensor = state.get(name)
+        if (not isinstance(shape, list | tuple) or not all(isinstance(n, int) and n >= 0 for n in shape)
+                or not isinstance(tensor, torch.Tensor) or tensor.dtype != torch.uint8 or tensor.dim() != 1):
+            raise MovError(f"{path}: packed weight {name!r} is not a 1-D uint8 tensor with a shape")
+        count = int(np.prod(shape))
+        if tensor.numel() != (count + 7) // 8:
+            raise MovError(f"{path}: packed weight {name!r} holds {tensor.numel()} bytes, not the "
+                           f"{(count + 7) // 8} that {count} bits need")
+        bits = np.unpackbits(tensor.numpy(), count=count)
+        out[name] = torch.from_numpy(bits.reshape(shape))
+    return out
+
+
 def export_checkpoint(src: str | os.PathLike, dst: str | os.PathLike, *, half: bool = True, **extra) -> Path:
     """A checkpoint for shipping: the weights (float16 by default: half the bytes; they load into
-    the float32 model unchanged in use), constructor arguments, config, input spec and labels, no
-    optimizer state, plus ``extra`` fields (e.g. the validation-chosen ``threshold`` and figures)."""
+    the float32 model unchanged in use), the shape library as bits (:func:`pack_bits`), constructor
+    arguments, config, input spec and labels, no optimizer state, plus ``extra`` fields (e.g. the
+    validation-chosen ``threshold`` and figures)."""
     import torch
 
     from mov3d.fileio import atomic_file
 
     model, ckpt = load_checkpoint(src)
     state = {k: (v.half() if half and v.is_floating_point() else v) for k, v in model.state_dict().items()}
-    out = {k: v for k, v in ckpt.items() if k not in ("optimizer", "state_dict", "notes")}
+    state, packed = pack_bits(state)
+    out = {k: v for k, v in ckpt.items() if k not in ("optimizer", "state_dict", "notes", "packed_bits")}
     out.update(state_dict=state, **extra)
+    if packed:
+        out["packed_bits"] = packed
     with atomic_file(dst) as tmp:
         torch.save(out, tmp)
     return Path(dst)

@@ -154,9 +154,11 @@ class ThreeDMOV(nn.Module):
         return out
 
     def forward(self, frames: torch.Tensor | None = None, audio: torch.Tensor | None = None, *,
-                unimodal: bool = False) -> dict:
+                unimodal: bool = False, library: torch.Tensor | None = None) -> dict:
         """``unimodal`` (AV only): also decode each modality alone (the other's code zeroed) into
-        ``occupancy_logits_v`` and ``occupancy_logits_a``, for the unimodal auxiliary losses."""
+        ``occupancy_logits_v`` and ``occupancy_logits_a``, for the unimodal auxiliary losses.
+        ``library``: the shape library's occupancies flattened, (n_shapes, N³) float, to retrieve from
+        instead of the ``library`` buffer (the ONNX copy unpacks its stored bits into it)."""
         out = self.encode(frames, audio)
         if self.variant == "av":
             visual, audio_code = out["visual_code"], out["audio_code"]
@@ -179,7 +181,8 @@ class ThreeDMOV(nn.Module):
         if self.shape_head is not None:
             out["shape_logits"] = self.shape_head(code)
             weights = torch.softmax(out["shape_logits"], 1)
-            retrieved = (weights @ self.library.flatten(1).to(weights.dtype)).view_as(out["occupancy_logits"])
+            shapes = self.library.flatten(1) if library is None else library
+            retrieved = (weights @ shapes.to(weights.dtype)).view_as(out["occupancy_logits"])
             gate = torch.sigmoid(self.library_gate)
             p = gate * retrieved + (1 - gate) * torch.sigmoid(out["occupancy_logits"])
             out["decoder_logits"] = out["occupancy_logits"]
