@@ -11,7 +11,13 @@ in the ``extents`` frame, as the shipped model is scored) beside the best consta
 same objects; and, per margin (the best score less the second best), the share of objects whose margin
 reaches it and their accuracy, and the accuracy of the rest (a gate: where to trust the match).
 
-python -m benchmarks modal_retrieval --data SEEN --splits val,test [--max-scenes N]
+``--model CKPT`` (a 3D-MOV checkpoint): the network beside it on the same splits' windows (``mov3d eval``'s
+windows, every one: ground-truth crops, the object's own sound), IoU at the checkpoint's threshold (or
+``--threshold``), and two hybrids that take the matched shape where the match's margin reaches ``--margin``
+and the network's voxels elsewhere: the match from the object's whole sound (what ``mov3d reconstruct
+--known-shapes`` hears of a whole track) and from the window's own span of it (what the network hears).
+
+python -m benchmarks modal_retrieval --data SEEN --splits val,test [--max-scenes N] [--model CKPT]
 """
 
 from __future__ import annotations
@@ -66,6 +72,9 @@ def run(argv: list[str]) -> dict:
     parser.add_argument("--splits", default="val,test")
     parser.add_argument("--max-scenes", type=int, default=0, help="at most this many scenes (0: all)")
     parser.add_argument("--segment", type=float, default=0.5, help="seconds of mix heard after an impact at most")
+    parser.add_argument("--model", default=None, help="a 3D-MOV checkpoint to score beside the match, per window")
+    parser.add_argument("--threshold", type=float, default=None, help="with --model: its level (default: its own)")
+    parser.add_argument("--margin", type=float, default=1.0, help="with --model: the margin the hybrids trust")
     args = parser.parse_args(argv)
     root = Path(args.data)
     manifest = _manifest(root, "scenes")
@@ -78,7 +87,7 @@ def run(argv: list[str]) -> dict:
     splits = set(args.splits.split(","))
     scenes = [s for s in _samples(root, manifest, None) if manifest["splits"][s] in splits][: args.max_scenes or None]
     rows = {"source": [], "mix": []}
-    truths, materials = [], []
+    truths, materials, keys = [], [], []
     for name in tqdm(scenes, desc="modal retrieval", leave=False):
         meta = read_meta(root / name, kind="scenes")
         mix, sr = read_wav(root / name / "audio.wav")
@@ -103,6 +112,7 @@ def run(argv: list[str]) -> dict:
                 rows[key].append((scores, _rank(scores, index[entry])))
             truths.append(index[entry])
             materials.append(obj["material"])
+            keys.append((name, k))
     if not truths:
         raise MovError(f"no heard object in the {args.splits} scenes of {root}")
     truth = np.array(truths)
@@ -128,4 +138,69 @@ def run(argv: list[str]) -> dict:
                                  "top1": round(float(top1[margin >= g].mean()), 3) if np.any(margin >= g) else None,
                                  "top1_below": round(float(top1[margin < g].mean()), 3) if np.any(margin < g) else None}
                         for g in MARGINS}}
+    if args.model:
+        by_object = {key: got for key, got in zip(keys, rows["source"], strict=True)}
+        out["windows"] = _windows(args, root, scenes, matcher, grids, by_object)
     return out
+
+
+def _windows(args, root: Path, scenes: list[str], matcher, grids, by_object: dict) -> dict:
+    """Per window: the network's IoU and the two hybrids' (module docstring)."""
+    import torch
+    from tqdm import tqdm
+
+    from mov3d.acoustics.signature import spectral_peaks
+    from mov3d.acoustics.wav import read_wav, source_file
+    from mov3d.datasets.torch_data import SceneDataset, read_meta
+    from mov3d.metrics.voxel import voxel_iou
+    from mov3d.models.checkpoint import input_spec_of, load_checkpoint
+    from mov3d.models.presets import frames_per_window
+    from mov3d.shapes.grid import to_frame
+
+    model, ckpt = load_checkpoint(args.model)
+    model = model.float().eval()
+    spec = input_spec_of(ckpt)
+    level = float(args.threshold if args.threshold is not None else ckpt.get("threshold", 0.4))
+    window = frames_per_window(ckpt["config"]["preset"], ckpt["config"].get("window") or 0)
+    shapes = np.array([to_frame(g, spec.target_frame) for g in grids]).astype(np.float32)
+    wanted = set(scenes)
+    rows = {"network": [], "match_object": [], "hybrid_object": [], "hybrid_window": []}
+    trusted = {"object": [], "window": []}
+    sounds: dict = {}
+    for split in sorted(set(args.splits.split(","))):
+        data = SceneDataset(root, split, window=window, spec=spec)
+        items = [i for i, (name, _, _, _) in enumerate(data.items) if name in wanted]
+        for lo in tqdm(range(0, len(items), 32), desc=f"{split} windows", leave=False):
+            batch = [data[i] for i in items[lo:lo + 32]]
+            with torch.no_grad():
+                out = model(torch.stack([b["frames"] for b in batch]), torch.stack([b["audio"] for b in batch]))
+            probs = torch.sigmoid(out["occupancy_logits"]).numpy()
+            target = np.array([b["voxels"].numpy() > 0.5 for b in batch])
+            net = voxel_iou(probs, target, [level])[:, 0]
+            for j, i in enumerate(items[lo:lo + 32]):
+                name, k, start, stride = data.items[i]
+                scores = by_object[name, k][0] if (name, k) in by_object else np.zeros(len(shapes))  # never heard
+                if (name, k) not in sounds:
+                    meta = read_meta(root / name, kind="scenes")
+                    y, sr = read_wav(source_file(root / name, f"obj{k}"))
+                    sounds[name, k] = (y, sr, meta["fps"])
+                y, sr, fps = sounds[name, k]
+                span = ((start / fps), (start + (window - 1) * stride + 1) / fps)
+                heard = matcher.scores(spectral_peaks(y, sr, segments=[span]))
+                got = {}
+                for key, sc in (("object", scores), ("window", heard)):
+                    top = np.sort(sc)[-2:]
+                    best = int(np.argmax(sc))
+                    trust = bool(top[-1] - top[0] >= args.margin and top[-1] > 0)  # silence: all 0, never
+                    trusted[key].append(trust)
+                    got[key] = (best, trust)
+                match = {key: float(voxel_iou(shapes[b][None], target[j][None], [0.5])[0, 0])
+                         for key, (b, _) in got.items()}
+                rows["network"].append(float(net[j]))
+                rows["match_object"].append(match["object"])
+                rows["hybrid_object"].append(match["object"] if got["object"][1] else float(net[j]))
+                rows["hybrid_window"].append(match["window"] if got["window"][1] else float(net[j]))
+
+    return {"model": str(args.model), "threshold": level, "margin": args.margin, "windows": len(rows["network"]),
+            **{k: round(float(np.mean(v)), 4) for k, v in rows.items()},
+            "trusted_share": {k: round(float(np.mean(v)), 3) for k, v in trusted.items()}}

@@ -49,6 +49,8 @@ def run(argv: list[str]) -> dict:
     parser.add_argument("--save-grids", default=None, metavar="NPZ",
                         help="also write every matched object's predicted probabilities and true voxels here "
                              "(arrays `probability`, `truth` (n, D, D, D)) for analysis without rerunning")
+    parser.add_argument("--known-shapes", default=None, metavar="BANK",
+                        help="reconstruct --known-shapes BANK: objects whose sound clearly fits a known shape take it")
     args = parser.parse_args(argv)
     root = Path(args.data)
     manifest = _manifest(root, "scenes")
@@ -65,7 +67,7 @@ def run(argv: list[str]) -> dict:
             true_objects += len(meta["objects"])
             try:
                 result = reconstruct(scene / "video.mp4", scene / "out", model=args.model, tracker=args.tracker,
-                                     progress=False, frame_step=args.frame_step)
+                                     progress=False, frame_step=args.frame_step, known_shapes=args.known_shapes)
             except MovError:  # nothing tracked
                 missed += len(meta["objects"])
                 continue
@@ -82,7 +84,11 @@ def run(argv: list[str]) -> dict:
                 probability = np.load(scene / "out" / f"{obj['name']}.npz")["probability"]
                 rows.append({"truth": gt["material"], "material": obj.get("material"),
                              "network": obj.get("material_network"), "sound": sound.get("material"),
-                             "iou": gt.get("iou"), "voxels": voxels, "probability": probability})
+                             "iou": gt.get("iou"), "voxels": voxels, "probability": probability,
+                             "by_sound": obj.get("shape_by") == "sound",
+                             "named": (obj.get("known_shape") or {}).get("name") == meta["objects"][
+                                 [o["name"] for o in meta["objects"]].index(obj["ground_truth_object"])].get(
+                                 "shape_params", {}).get("bank_entry")})
             missed += len(meta["objects"]) - len(seen)
             shutil.rmtree(scene / "out", ignore_errors=True)
     truth = [r["truth"] for r in rows]
@@ -120,4 +126,18 @@ def run(argv: list[str]) -> dict:
             "majority_material_accuracy": acc("majority", [{**r, "majority": majority} for r in rows]),
             "chance": round(1 / len(OBJECT_MATERIALS), 3),
             "mean_iou": round(float(np.mean([r["iou"] for r in rows if r["iou"] is not None])), 3) if rows else None,
-            "iou_by_threshold": by_threshold, "best_constant_shape": constant, "model": args.model or "shipped"}
+            "iou_by_threshold": by_threshold, "best_constant_shape": constant, "model": args.model or "shipped",
+            **({"known_shapes": args.known_shapes, "shape_by_sound_fraction": round(float(np.mean(
+                [r["by_sound"] for r in rows])), 3) if rows else None,
+                "named_right_where_by_sound": acc_named([r for r in rows if r["by_sound"]]),
+                "iou_where_by_sound": mean_iou([r for r in rows if r["by_sound"]]),
+                "iou_where_network": mean_iou([r for r in rows if not r["by_sound"]])} if args.known_shapes else {})}
+
+
+def acc_named(rows: list[dict]):
+    """The share of ``rows`` whose known shape is the object's own bank entry."""
+    return round(float(np.mean([r["named"] for r in rows])), 3) if rows else None
+
+
+def mean_iou(rows: list[dict]):
+    return round(float(np.mean([r["iou"] for r in rows if r["iou"] is not None])), 3) if rows else None

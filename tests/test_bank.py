@@ -190,3 +190,52 @@ def test_a_dataset_follows_its_bank_to_another_folder(bank, tmp_path):
     (out / "manifest.json").write_text(json.dumps(manifest))
     assert synth("scenes", out, n=2, seed=2, config=SceneConfig(**SCENE, bank=str(moved)),
                  progress=False)["made"] == 0
+
+
+def test_reconstruct_names_known_shapes_by_their_sound(bank, tmp_path):
+    """`mov3d reconstruct --known-shapes BANK`: an object heard clearly takes its bank shape (whatever the
+    network says: here an untrained one), named by its modal comb; the others keep the network's voxels."""
+    import torch
+
+    from mov3d.acoustics.signature import KnownShapes
+    from mov3d.datasets.inputs import InputSpec
+    from mov3d.models.checkpoint import save_checkpoint
+    from mov3d.models.mov3d_net import build_model
+    from mov3d.reconstruct import reconstruct
+
+    config = SceneConfig(**{**SCENE, "materials": ["steel"], "duration_s": 1.5, "objects": (1, 1)}, bank=str(bank),
+                         protocol="seen-shape")
+    synth("scenes", tmp_path / "ds", n=2, seed=3, config=config, progress=False)
+    torch.manual_seed(0)
+    args = {"variant": "av", "res": 16, "image_size": 84, "channels": (4, 8, 8), "embed_dim": 16}
+    model = build_model("3d-mov", **args).eval()
+    save_checkpoint(tmp_path / "m.pt", model, model_name="3d-mov", model_args=args, input_spec=InputSpec(),
+                    config={"preset": "tiny", "window": 4}, threshold=0.5)
+    known = KnownShapes.from_bank(bank)
+    assert len(known.names) == 8 and known.grids.shape == (8, 16, 16, 16)
+    by_sound = 0
+    for scene in sorted((tmp_path / "ds").glob("scene_*")):
+        meta = json.loads((scene / "meta.json").read_text())
+        result = reconstruct(scene / "video.mp4", tmp_path / scene.name, model=tmp_path / "m.pt", tracker="gt",
+                             progress=False, known_shapes=bank)
+        assert result["known_shapes"] == str(bank.resolve())
+        for obj in result["objects"]:
+            truth = next(o for o in meta["objects"] if o["name"] == obj["ground_truth_object"])
+            found = obj["known_shape"]
+            p = np.load(tmp_path / scene.name / f"{obj['name']}.npz")["probability"]
+            if obj["shape_by"] == "sound":
+                by_sound += 1
+                assert found["trusted"] and found["heard"] == "source" and found["margin"] >= 1.0
+                assert found["name"] == truth["shape_params"]["bank_entry"]  # named right
+                assert np.array_equal(p > 0.5, known.grids[known.names.index(found["name"])])
+                assert obj["ground_truth"]["iou"] == 1.0
+            else:
+                assert not found["trusted"]
+    assert by_sound >= 1  # steel rings clearly: at least one of the two objects is named by its sound
+    with pytest.raises(ParameterError, match="--res 32"):
+        other = {**args, "res": 32}
+        save_checkpoint(tmp_path / "m32.pt", build_model("3d-mov", **other), model_name="3d-mov", model_args=other,
+                        input_spec=InputSpec(), config={"preset": "tiny", "window": 4}, threshold=0.5)
+        reconstruct(scene / "video.mp4", tmp_path / "bad", model=tmp_path / "m32.pt", tracker="gt", progress=False,
+                    known_shapes=bank)
+    assert not (tmp_path / "bad").exists()  # refused before anything is written

@@ -729,13 +729,15 @@ def cmd_reconstruct(args) -> int:
 
     result = reconstruct(args.video, args.out, model=args.model, tracker=args.tracker, weights=args.weights,
                          threshold=args.threshold, max_side=args.max_side, progress=not args.quiet,
-                         frame_step=args.frame_step)
+                         frame_step=args.frame_step, known_shapes=args.known_shapes)
     for note in result["notes"]:
         print(f"note: {note}")
     for obj in result["objects"]:
         truth = obj.get("ground_truth")
         extra = (f" (truth: {truth.get('category', '?')}, {truth.get('material', '?')}, IoU "
                  f"{truth.get('iou', float('nan')):.3f})") if truth else ""
+        if obj.get("shape_by") == "sound":
+            extra = f", shape by sound: {obj['known_shape']['name']} ({obj['known_shape']['category']})" + extra
         print(f"  {obj['name']}: track {obj['track']}, {obj['frames']} frames, material "
               f"{obj.get('material', '?')}, {obj['occupied_voxels']} voxels{extra}")
     t = result["timings_s"]
@@ -753,6 +755,10 @@ def _add_reconstruct(sub) -> None:
     rec.add_argument("--model", default=None, help="a 3D-MOV checkpoint (default: the shipped AV model)")
     rec.add_argument("--threshold", type=float, default=None,
                      help="occupancy threshold for the mesh (default: the model's, chosen on validation data)")
+    rec.add_argument("--known-shapes", default=None, metavar="BANK",
+                     help="a shape bank of the objects the video may hold (mov3d synth bank, e.g. --meshes DIR of "
+                          "your own objects' meshes): an object whose impact sound clearly fits one of their "
+                          "modal frequency combs takes that shape (result.json: shape_by, known_shape)")
     rec.set_defaults(func=cmd_reconstruct)
 
 

@@ -22,7 +22,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from mov3d.errors import MovError
+from mov3d.errors import MovError, ParameterError
 
 
 def default_model() -> Path:
@@ -247,10 +247,15 @@ def _mesh_json(vertices, faces, color) -> str:
 
 def reconstruct(video: str | os.PathLike, out: str | os.PathLike, *, model: str | os.PathLike | None = None,
                 tracker: str = "fused", weights: str | os.PathLike | None = None, threshold: float | None = None,
-                max_side: int = 1024, progress: bool = True, frame_step: int = 1) -> dict:
+                max_side: int = 1024, progress: bool = True, frame_step: int = 1,
+                known_shapes: str | os.PathLike | None = None) -> dict:
     """Run the whole pipeline on ``video`` and write ``out/``; returns the ``result.json`` content.
     ``frame_step``: the fused tracker detects and associates on every k-th frame only, boxes
-    interpolated between (:func:`~mov3d.tracking.trackers.fused_options`)."""
+    interpolated between (:func:`~mov3d.tracking.trackers.fused_options`). ``known_shapes``: a shape bank
+    of the objects the video may hold (e.g. a robot's own objects, ``mov3d synth bank --meshes DIR``): each
+    object's sound (its own where the sample has it, else the mix after its onsets) is matched against
+    their modal combs (:mod:`mov3d.acoustics.signature`) and, where the match is clear, the object's
+    shape is that known shape, in the model's frame (``shape_by``: ``sound``), else the network's."""
     from mov3d.fileio import atomic_dir, check_writable_dir
     from mov3d.models.checkpoint import input_spec_of
     from mov3d.models.presets import frames_per_window
@@ -267,6 +272,15 @@ def reconstruct(video: str | os.PathLike, out: str | os.PathLike, *, model: str 
     net, ckpt = load_predictor(model)
     window = frames_per_window(ckpt["config"]["preset"], ckpt["config"].get("window") or 0)
     spec = input_spec_of(ckpt)
+    known = None
+    if known_shapes is not None:
+        from mov3d.acoustics.signature import KnownShapes
+
+        known = KnownShapes.from_bank(known_shapes)
+        res = int(ckpt["model_args"].get("res", 32))
+        if known.grids.shape[1:] != (res,) * 3:
+            raise ParameterError(f"--known-shapes {known_shapes} holds {known.grids.shape[1]}³ shapes; the model "
+                                 f"draws {res}³: make the bank at --res {res}")
     timings["load_model_s"] = time.perf_counter() - clock
     clock = time.perf_counter()
     reader = VideoReader(video, max_side=max_side)
@@ -289,6 +303,17 @@ def reconstruct(video: str | os.PathLike, out: str | os.PathLike, *, model: str 
     clock = time.perf_counter()
     predictions = [predict_object(net, window, obj.crops, obj.patches) for obj in inputs]
     timings["model_s"] = time.perf_counter() - clock
+    matches: dict[int, dict] = {}
+    if known is not None:
+        clock = time.perf_counter()
+        for i, obj in enumerate(inputs):
+            matches[obj.track_id] = found = _known_shape(known, obj.track_id, sources, mix_signal, spec.sr, onsets)
+            if found.get("trusted"):
+                from mov3d.shapes.grid import to_frame
+
+                shape = to_frame(known.grids[found["index"]], spec.target_frame).astype(np.float32)
+                predictions[i] = predictions[i]._replace(occupancy=shape)
+        timings["known_shapes_s"] = time.perf_counter() - clock
     if mix_signal is None:
         notes.append("no audio track: the audio input is silence, so the material is a guess")
     level = float(threshold if threshold is not None else ckpt.get("threshold", 0.4))
@@ -306,8 +331,12 @@ def reconstruct(video: str | os.PathLike, out: str | os.PathLike, *, model: str 
     objects = []
     with atomic_dir(out) as tmp:
         for k, (obj, pred) in enumerate(zip(inputs, predictions, strict=True), 1):
-            objects.append(_write_object(tmp, k, obj, pred, labels_of_heads, level, labels, sources,
-                                         (mix_signal, spec.sr), onsets, meta, gt_voxels))
+            entry = _write_object(tmp, k, obj, pred, labels_of_heads, level, labels, sources,
+                                  (mix_signal, spec.sr), onsets, meta, gt_voxels)
+            if known is not None:
+                found = {k2: v for k2, v in matches[obj.track_id].items() if k2 != "index"}
+                entry.update(known_shape=found, shape_by="sound" if found.get("trusted") else "network")
+            objects.append(entry)
         from mov3d.tracking.view import track_sheet
 
         track_sheet(video, tracks, tmp / "tracks.png", max_side=max_side)
@@ -320,6 +349,7 @@ def reconstruct(video: str | os.PathLike, out: str | os.PathLike, *, model: str 
                   "model": str(model or default_model()),
                   "runtime": ckpt["runtime"],
                   "threshold": level, "target_frame": spec.target_frame,
+                  "known_shapes": known.source if known is not None else None,
                   "frames": tracks.n_frames, "duration_s": round(float(duration), 3),
                   "frame_size": list(tracks.size), "audio": mix_signal is not None, "notes": notes,
                   "objects": objects,
@@ -397,6 +427,26 @@ def _write_object(folder: Path, k: int, obj, pred: Prediction, head_labels: dict
     _crop_strip(folder / f"{name}_crops.png", obj.crops)
     entry["crops"] = f"{name}_crops.png"
     return entry
+
+
+def _known_shape(known, track_id: int, sources: dict, mix, sr: int, onsets) -> dict:
+    """The known shape whose modal comb fits this track's sound best (:meth:`KnownShapes.match`): its own
+    source where the sample has one, else the mix after its onsets (each part ending at the next onset of
+    any track); ``heard`` says which."""
+    from mov3d.acoustics.signature import onset_segments, spectral_peaks
+
+    if track_id in sources:
+        y, rate = sources[track_id]
+        peaks, heard = spectral_peaks(np.asarray(y, np.float64), int(rate)), "source"
+    else:
+        mine = [a.time_s for a in onsets if a.track_id == track_id]
+        if mix is None or not len(mix) or not mine:
+            return {"trusted": False, "why": "no onset of this object was heard"}
+        segments = onset_segments(mine, [a.time_s for a in onsets])
+        peaks, heard = spectral_peaks(np.asarray(mix, np.float64), int(sr), segments=segments), "mix"
+    if not len(peaks):
+        return {"trusted": False, "heard": heard, "why": "no spectral peak in its sound"}
+    return {**known.match(peaks), "heard": heard}
 
 
 def _material_from_sound(y, sr: int, track_id: int, onsets) -> dict:

@@ -186,3 +186,67 @@ class ShapeMatcher:
     def ranking(self, peaks_hz) -> np.ndarray:
         """Shape indices, best first (ties in index order)."""
         return np.argsort(-self.scores(peaks_hz), kind="stable")
+
+
+TRUST_MARGIN = 1.0  # the best score less the second best at which a match is trusted (benchmarks/modal_retrieval:
+# on the seen-shape set's validation objects, heard alone, 75% of objects reach it and 98% of those are right)
+SEGMENT_S = 0.5  # at most this much sound after an onset belongs to it
+
+
+def onset_segments(onsets_s, all_onsets_s, *, segment_s: float = SEGMENT_S) -> list[tuple[float, float]]:
+    """(start, end) seconds after each of ``onsets_s``, each ending at the next of ``all_onsets_s`` (any
+    object's) or after ``segment_s``: the parts of a mix that one object's impacts ring in."""
+    every = np.sort(np.asarray(list(all_onsets_s), dtype=np.float64))
+    out = []
+    for t in sorted(float(v) for v in onsets_s):
+        later = every[every > t + 1e-6]
+        end = min(t + segment_s, float(later[0])) if later.size else t + segment_s
+        if end > t:
+            out.append((t, end))
+    return out
+
+
+@dataclass(frozen=True)
+class KnownShapes:
+    """A set of known shapes to name objects among by their sound: each shape's ``name``, ``category``,
+    voxels (``grids``, (n, N, N, N) bool, the bank's canonical frame) and modal comb (``matcher``)."""
+
+    names: list[str]
+    categories: list[str]
+    grids: np.ndarray
+    matcher: ShapeMatcher
+    source: str = ""
+
+    @classmethod
+    def from_bank(cls, root) -> KnownShapes:
+        """The shapes of a shape bank (``mov3d synth bank``), their eigenvalues read from its own solves at
+        its one Poisson ratio (a bank solved at each material's ratio has no single comb: refused)."""
+        from mov3d.acoustics.modal import shape_modes
+        from mov3d.datasets.bank import open_bank
+        from mov3d.errors import MovError
+
+        bank = open_bank(root)
+        ratio = bank.config.solve_ratio()
+        if ratio is None:
+            raise MovError(f"{root}: a bank solved at each material's own Poisson ratio has no one modal comb "
+                           "per shape; make the known shapes' bank without --each-ratio")
+        names, categories, grids, lams = [], [], [], []
+        for entry in bank.entries:
+            occupancy, _ = bank.shape(entry["name"])
+            names.append(entry["name"])
+            categories.append(str(entry.get("category", "")))
+            grids.append(np.asarray(occupancy, bool))
+            lams.append(shape_modes(occupancy, ratio, cache_dir=bank.root).eigenvalues)
+        return cls(names, categories, np.array(grids), ShapeMatcher(lams, names), str(bank.root))
+
+    def match(self, peaks_hz, *, margin: float = TRUST_MARGIN) -> dict:
+        """The best-fitting shape for ``peaks_hz``: its index, name, category, score, the margin over the
+        second best, the peaks it explains, and whether the margin reaches ``margin`` (``trusted``)."""
+        fits = self.matcher.fits(peaks_hz)
+        scores = np.array([f.score for f in fits])
+        best = int(np.argmax(scores))
+        second = float(np.sort(scores)[-2]) if len(scores) > 1 else 0.0
+        gap = float(scores[best] - second) if len(scores) > 1 else float(scores[best])
+        return {"index": best, "name": self.names[best], "category": self.categories[best],
+                "score": round(float(scores[best]), 3), "margin": round(gap, 3), "peaks": int(len(peaks_hz)),
+                "matched_peaks": fits[best].matched, "trusted": bool(gap >= margin and scores[best] > 0)}
