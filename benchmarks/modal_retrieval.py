@@ -4,7 +4,9 @@ shapes of its bank by their modal frequency ratios (:mod:`mov3d.acoustics.signat
 For each object of the chosen splits, its sound in two conditions: ``source`` (its own clean source, the
 upper bound, what ``mov3d eval`` gives the network) and ``mix`` (the scene's mix, heard only after each of
 the object's audible impacts until the next audible impact of any object, at most ``--segment`` s: the
-times are the truth's, so this is the mix with perfect onsets). The bank's shapes are ranked by
+times are the truth's, so this is the mix with perfect onsets), and ``mix_new`` (the same, each part's bins
+heard only where they are ``NEW_DB`` louder than just before the impact, as ``mov3d reconstruct
+--known-shapes`` hears a mix). The bank's shapes are ranked by
 :class:`~mov3d.acoustics.signature.ShapeMatcher`; reported: top-1 and top-3 accuracy (ties split evenly),
 per material, against chance (1 / shapes); the IoU of the top shape's voxels against the object's (both
 in the ``extents`` frame, as the shipped model is scored) beside the best constant shape fitted on the
@@ -58,7 +60,7 @@ def _rank(scores: np.ndarray, truth: int) -> float:
 def run(argv: list[str]) -> dict:
     from tqdm import tqdm
 
-    from mov3d.acoustics.signature import ShapeMatcher, spectral_peaks
+    from mov3d.acoustics.signature import NEW_DB, ShapeMatcher, spectral_peaks
     from mov3d.acoustics.wav import read_wav, source_file
     from mov3d.datasets.torch_data import _manifest, _samples, read_meta
     from mov3d.errors import MovError
@@ -86,7 +88,7 @@ def run(argv: list[str]) -> dict:
     index = {n: i for i, n in enumerate(names)}
     splits = set(args.splits.split(","))
     scenes = [s for s in _samples(root, manifest, None) if manifest["splits"][s] in splits][: args.max_scenes or None]
-    rows = {"source": [], "mix": []}
+    rows = {"source": [], "mix": [], "mix_new": []}
     truths, materials, keys = [], [], []
     for name in tqdm(scenes, desc="modal retrieval", leave=False):
         meta = read_meta(root / name, kind="scenes")
@@ -107,7 +109,8 @@ def run(argv: list[str]) -> dict:
                 segments.append((t, min(t + args.segment, later[0] if later else t + args.segment)))
             source, _ = read_wav(source_file(root / name, f"obj{k}"))
             for key, peaks in (("source", spectral_peaks(source, sr)),
-                               ("mix", spectral_peaks(mix, sr, segments=segments))):
+                               ("mix", spectral_peaks(mix, sr, segments=segments)),
+                               ("mix_new", spectral_peaks(mix, sr, segments=segments, new_db=NEW_DB))):
                 scores = matcher.scores(peaks)
                 rows[key].append((scores, _rank(scores, index[entry])))
             truths.append(index[entry])

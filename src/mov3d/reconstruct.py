@@ -433,7 +433,7 @@ def _known_shape(known, track_id: int, sources: dict, mix, sr: int, onsets) -> d
     """The known shape whose modal comb fits this track's sound best (:meth:`KnownShapes.match`): its own
     source where the sample has one, else the mix after its onsets (each part ending at the next onset of
     any track); ``heard`` says which."""
-    from mov3d.acoustics.signature import onset_segments, spectral_peaks
+    from mov3d.acoustics.signature import NEW_DB, onset_segments, spectral_peaks
 
     if track_id in sources:
         y, rate = sources[track_id]
@@ -443,7 +443,7 @@ def _known_shape(known, track_id: int, sources: dict, mix, sr: int, onsets) -> d
         if mix is None or not len(mix) or not mine:
             return {"trusted": False, "why": "no onset of this object was heard"}
         segments = onset_segments(mine, [a.time_s for a in onsets])
-        peaks, heard = spectral_peaks(np.asarray(mix, np.float64), int(sr), segments=segments), "mix"
+        peaks, heard = spectral_peaks(np.asarray(mix, np.float64), int(sr), segments=segments, new_db=NEW_DB), "mix"
     if not len(peaks):
         return {"trusted": False, "heard": heard, "why": "no spectral peak in its sound"}
     return {**known.match(peaks), "heard": heard}

@@ -40,7 +40,8 @@ MAX_PEAKS = 15
 RIPPLE_SPAN, RIPPLE_DB = 0.04, 12.0  # a peak this close to a louder one and this much weaker is its ripple
 
 
-def spectral_peaks(y: np.ndarray, sr: int, *, segments=None, n_fft: int = 32768, max_peaks: int = MAX_PEAKS,
+def spectral_peaks(y: np.ndarray, sr: int, *, segments=None, new_db: float | None = None, n_fft: int = 32768,
+                   max_peaks: int = MAX_PEAKS,
                    prominence_db: float = 10.0, dynamic_range_db: float = 30.0, min_hz: float = 30.0,
                    min_separation: float = 0.01) -> np.ndarray:
     """The frequencies (Hz, loudest first, at most ``max_peaks``) of the peaks of a mono sound ``y``:
@@ -49,7 +50,9 @@ def spectral_peaks(y: np.ndarray, sr: int, *, segments=None, n_fft: int = 32768,
     ``min_separation`` (relative) from every louder one, and not ``RIPPLE_DB`` below a louder one within
     ``RIPPLE_SPAN`` (the ripple an onset inside a window leaves beside a strong mode). ``segments``:
     (start, end) seconds, the only parts heard (e.g. after one object's impacts in a mix); one shorter
-    than ``n_fft`` is one window of its own length, zero-padded. A silent sound has none (an empty array)."""
+    than ``n_fft`` is one window of its own length, zero-padded; with ``new_db``, a segment's bins count only
+    where they are ``new_db`` louder than in as long a stretch just before it (what an earlier sound, still
+    ringing, already held is not this onset's). A silent sound has none (an empty array)."""
     from scipy.signal import find_peaks
 
     y = np.asarray(y, dtype=np.float64)
@@ -66,21 +69,28 @@ def spectral_peaks(y: np.ndarray, sr: int, *, segments=None, n_fft: int = 32768,
     if not np.abs(y).max() > 0:
         return np.zeros(0)
     if segments is None:
-        parts = [y]
+        parts = [(y, None)]
     else:
         parts = []
         for seg in segments:
             start, end = (float(v) for v in seg)
             if not (np.isfinite(start) and np.isfinite(end) and 0 <= start < end):
                 raise ParameterError(f"a segment must be (start, end) seconds with 0 <= start < end, got {seg!r}")
-            part = y[int(round(start * sr)):int(round(end * sr))]
+            a, b = int(round(start * sr)), int(round(end * sr))
+            part = y[a:b]
             if part.size >= 16:
-                parts.append(part)
+                before = y[max(0, a - part.size):a] if new_db is not None else None
+                parts.append((part, before))
     spectrum = np.zeros(n_fft // 2 + 1)
     hop, window = n_fft // 4, np.hanning(n_fft)
-    for part in parts:
+    for part, before in parts:
         if part.size <= n_fft:  # one window of the part's own length, zero-padded to n_fft
-            np.maximum(spectrum, np.abs(np.fft.rfft(part * np.hanning(part.size), n_fft)), out=spectrum)
+            taper = np.hanning(part.size)
+            heard = np.abs(np.fft.rfft(part * taper, n_fft))
+            if before is not None and before.size == part.size:  # only what is new at this onset
+                earlier = np.abs(np.fft.rfft(before * taper, n_fft))
+                heard = np.where(heard >= earlier * 10 ** (new_db / 20), heard, 0.0)
+            np.maximum(spectrum, heard, out=spectrum)
             continue
         for start in range(0, part.size - n_fft + 1, hop):
             np.maximum(spectrum, np.abs(np.fft.rfft(part[start:start + n_fft] * window)), out=spectrum)
@@ -191,6 +201,8 @@ class ShapeMatcher:
 TRUST_MARGIN = 1.0  # the best score less the second best at which a match is trusted (benchmarks/modal_retrieval:
 # on the seen-shape set's validation objects, heard alone, 75% of objects reach it and 98% of those are right)
 SEGMENT_S = 0.5  # at most this much sound after an onset belongs to it
+NEW_DB = 10.0  # in a mix, a bin is an onset's where it is this much louder than just before it (validation objects
+# of the seen-shape set, the mix at true impact times: top-1 0.40 with all bins, 0.44 / 0.46 / 0.46 at 3 / 10 / 15 dB)
 
 
 def onset_segments(onsets_s, all_onsets_s, *, segment_s: float = SEGMENT_S) -> list[tuple[float, float]]:
