@@ -64,6 +64,12 @@ def test_peaks_are_where_the_sines_are():
         t < 0.3, np.sin(2 * np.pi * 2500.0 * t), 0.0)
     heard = spectral_peaks(late, SR, segments=[(0.0, 0.3)])
     assert len(heard) >= 1 and abs(heard[0] - 2500.0) < 5 and not np.any(np.abs(heard - 900.0) < 20)
+    # new_db: after an onset at 0.5 s, a tone that was already ringing is not the onset's, the new one is
+    ringing = np.sin(2 * np.pi * 700.0 * t) + np.where(t >= 0.5, 0.5 * np.sin(2 * np.pi * 1800.0 * (t - 0.5)), 0.0)
+    both = spectral_peaks(ringing, SR, segments=[(0.5, 0.8)])
+    new = spectral_peaks(ringing, SR, segments=[(0.5, 0.8)], new_db=10.0)
+    assert np.any(np.abs(both - 700.0) < 5) and np.any(np.abs(both - 1800.0) < 5)
+    assert len(new) == 1 and abs(new[0] - 1800.0) < 5
 
 
 @pytest.mark.parametrize("material,size_m", [("steel", 0.4), ("glass", 0.6), ("polycarbonate", 0.15)])
