@@ -33,25 +33,6 @@ AUDIBLE = 0.02  # an impact of at least 2% of the scene's strongest is heard (be
 MARGINS = (0.5, 1.0, 2.0, 3.0)  # the best score less the second best
 
 
-def bank_eigenvalues(bank_root: str | Path) -> tuple[list[str], list[np.ndarray], list[np.ndarray]]:
-    """(entry names, eigenvalues at the bank's solve ratio, voxels) of every finished shape of a bank."""
-    from mov3d.acoustics.modal import shape_modes
-    from mov3d.datasets.bank import open_bank
-    from mov3d.errors import MovError
-
-    bank = open_bank(bank_root)
-    ratio = bank.config.solve_ratio()
-    if ratio is None:
-        raise MovError(f"{bank_root} solves each material at its own Poisson ratio: its shapes have no one comb")
-    names, lams, grids = [], [], []
-    for entry in bank.entries:
-        occupancy, _ = bank.shape(entry["name"])
-        names.append(entry["name"])
-        lams.append(shape_modes(occupancy, ratio, cache_dir=bank.root).eigenvalues)  # the bank's own solves
-        grids.append(occupancy)
-    return names, lams, grids
-
-
 def _rank(scores: np.ndarray, truth: int) -> float:
     """The truth's rank (0 = best), ties split evenly."""
     return float(np.sum(scores > scores[truth]) + 0.5 * (np.sum(scores == scores[truth]) - 1))
@@ -60,7 +41,7 @@ def _rank(scores: np.ndarray, truth: int) -> float:
 def run(argv: list[str]) -> dict:
     from tqdm import tqdm
 
-    from mov3d.acoustics.signature import NEW_DB, ShapeMatcher, spectral_peaks
+    from mov3d.acoustics.signature import NEW_DB, KnownShapes, spectral_peaks
     from mov3d.acoustics.wav import read_wav, source_file
     from mov3d.datasets.torch_data import _manifest, _samples, read_meta
     from mov3d.errors import MovError
@@ -83,8 +64,8 @@ def run(argv: list[str]) -> dict:
     bank_root = args.bank or manifest.get("config", {}).get("bank")
     if not bank_root:
         raise MovError(f"{root} was not drawn from a shape bank: give --bank")
-    names, lams, grids = bank_eigenvalues(bank_root)
-    matcher = ShapeMatcher(lams, names)
+    known = KnownShapes.from_bank(bank_root)
+    names, grids, matcher = known.names, known.grids, known.matcher
     index = {n: i for i, n in enumerate(names)}
     splits = set(args.splits.split(","))
     scenes = [s for s in _samples(root, manifest, None) if manifest["splits"][s] in splits][: args.max_scenes or None]

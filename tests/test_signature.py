@@ -126,3 +126,16 @@ def test_bad_input_is_a_clear_error(solved):
         ShapeMatcher([lams["bar"]], ["a", "b"])
     with pytest.raises(ParameterError, match="at least one shape"):
         ShapeMatcher([])
+
+
+def test_eigenvalues_read_alone_from_the_cache(solved, tmp_path):
+    from mov3d.acoustics.modal import occupancy_key, shape_eigenvalues
+
+    shapes, lams, cache = solved
+    np.testing.assert_array_equal(shape_eigenvalues(shapes["bar"], NU, cache_dir=cache), lams["bar"])
+    fresh = shape_eigenvalues(shapes["bar"], NU, cache_dir=tmp_path)  # no entry: solved and cached
+    np.testing.assert_allclose(fresh, lams["bar"], rtol=1e-6)
+    entry = tmp_path / "modes" / f"{occupancy_key(shapes['bar'], NU, 60)}.npz"
+    assert entry.is_file()
+    entry.write_bytes(b"not an npz")  # damaged: solved again, the same values
+    np.testing.assert_allclose(shape_eigenvalues(shapes["bar"], NU, cache_dir=tmp_path), lams["bar"], rtol=1e-6)

@@ -129,6 +129,23 @@ def _load_entry(path: Path) -> ShapeModes:
     return replace(hit, stats={"cached": True})
 
 
+def shape_eigenvalues(occupancy: np.ndarray, poisson_ratio: float, *, max_modes: int = DEFAULT_MAX_MODES,
+                      cache_dir: str | os.PathLike | None = None) -> np.ndarray:
+    """The dimensionless eigenvalues of :func:`shape_modes`, read alone from its cache entry where there is one
+    (not the mode shapes: ~2 MB a 32³ shape), else solved (and cached) by it."""
+    occ = np.asarray(occupancy).astype(bool)
+    path = Path(cache_dir or default_cache_dir()) / "modes" / f"{occupancy_key(occ, poisson_ratio, max_modes)}.npz"
+    if path.is_file():
+        try:
+            with np.load(path) as entry:
+                values = np.asarray(entry["eigenvalues"], np.float64)
+            if values.ndim == 1 and values.size and np.isfinite(values).all():
+                return values
+        except (OSError, KeyError, ValueError):
+            pass  # a damaged entry: shape_modes recomputes and replaces it
+    return np.asarray(shape_modes(occ, poisson_ratio, max_modes=max_modes, cache_dir=cache_dir).eigenvalues)
+
+
 def occupancy_key(occupancy: np.ndarray, poisson_ratio: float, max_modes: int, min_piece_voxels: int = 8) -> str:
     """Content hash of everything a modal solve's result depends on (the cache key)."""
     occ = np.ascontiguousarray(occupancy, dtype=bool)

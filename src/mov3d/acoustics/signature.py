@@ -233,9 +233,10 @@ class KnownShapes:
     def from_bank(cls, root) -> KnownShapes:
         """The shapes of a shape bank (``mov3d synth bank``), their eigenvalues read from its own solves at
         its one Poisson ratio (a bank solved at each material's ratio has no single comb: refused)."""
-        from mov3d.acoustics.modal import shape_modes
+        from mov3d.acoustics.modal import shape_eigenvalues
         from mov3d.datasets.bank import open_bank
         from mov3d.errors import MovError
+        from mov3d.shapes.grid import VoxelGrid
 
         bank = open_bank(root)
         ratio = bank.config.solve_ratio()
@@ -244,11 +245,11 @@ class KnownShapes:
                            "per shape; make the known shapes' bank without --each-ratio")
         names, categories, grids, lams = [], [], [], []
         for entry in bank.entries:
-            occupancy, _ = bank.shape(entry["name"])
+            occupancy = VoxelGrid.load(bank.root / entry["name"] / "voxels.npz").occupancy  # not its mesh
             names.append(entry["name"])
             categories.append(str(entry.get("category", "")))
             grids.append(np.asarray(occupancy, bool))
-            lams.append(shape_modes(occupancy, ratio, cache_dir=bank.root).eigenvalues)
+            lams.append(shape_eigenvalues(occupancy, ratio, max_modes=bank.config.max_modes, cache_dir=bank.root))
         return cls(names, categories, np.array(grids), ShapeMatcher(lams, names), str(bank.root))
 
     def match(self, peaks_hz, *, margin: float = TRUST_MARGIN) -> dict:
