@@ -229,6 +229,8 @@ def test_reconstruct_names_known_shapes_by_their_sound(bank, tmp_path):
                 assert found["name"] == truth["shape_params"]["bank_entry"]  # named right
                 assert np.array_equal(p > 0.5, known.grids[known.names.index(found["name"])])
                 assert obj["ground_truth"]["iou"] == 1.0
+                page = (tmp_path / scene.name / "report.html").read_text()
+                assert f"<b>{found['name']}</b>" in page and "a known shape named by its sound" in page
             else:
                 assert not found["trusted"]
     assert by_sound >= 1  # steel rings clearly: at least one of the two objects is named by its sound

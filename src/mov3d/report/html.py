@@ -53,6 +53,17 @@ def write_report(folder: str | Path, result: dict) -> Path:
             how = ""
         how = html.escape(how)
         category = f" · category: <b>{html.escape(obj['category'])}</b>" if "category" in obj else ""
+        known = obj.get("known_shape")
+        shape = ""
+        if known is not None:  # reconstruct --known-shapes: named by the sound's modal comb, or not
+            if obj.get("shape_by") == "sound":
+                shape = (f"<p>shape: <b>{html.escape(known['name'])}</b> ({html.escape(known['category'])}), a known "
+                         f"shape named by its sound ({html.escape(known['heard'])}): {known['matched_peaks']} of "
+                         f"{known['peaks']} peaks on its modes, margin {known['margin']:.2f} over the next</p>")
+            else:
+                why = html.escape(known["why"]) if known.get("why") else (
+                    f"best {html.escape(known['name'])}, margin {known['margin']:.2f}: too close to call")
+                shape = f"<p>shape: the network's (no known shape fits its sound clearly: {why})</p>"
         truth = ""
         if "ground_truth" in obj:
             g = obj["ground_truth"]
@@ -67,7 +78,7 @@ def write_report(folder: str | Path, result: dict) -> Path:
   <h2>{html.escape(name)} <small>track {obj['track']} · {obj['frames']} frames · audio: {html.escape(obj['audio'])}
   </small></h2>
   <p>material: <b>{html.escape(obj.get('material', 'not estimated'))}</b>{how}{category} · occupied voxels
-  {obj['occupied_voxels']}</p>{truth}
+  {obj['occupied_voxels']}</p>{shape}{truth}
   <div class='row'>{_img(obj.get('crops'), 'crops', 640)}</div>
   <div class='row'>{viewer}{_img(obj.get('views'), 'three views', 640)}</div>
   <div class='row'>{_img(obj.get('spectrogram'), 'spectrogram', 640)}{material}</div>
