@@ -5,8 +5,9 @@ For each object of the chosen splits, its sound in two conditions: ``source`` (i
 upper bound, what ``mov3d eval`` gives the network) and ``mix`` (the scene's mix, heard only after each of
 the object's audible impacts until the next audible impact of any object, at most ``--segment`` s: the
 times are the truth's, so this is the mix with perfect onsets), and ``mix_new`` (the same, each part's bins
-heard only where they are ``NEW_DB`` louder than just before the impact, as ``mov3d reconstruct
---known-shapes`` hears a mix). The bank's shapes are ranked by
+heard only where they are ``NEW_DB`` louder than just before the impact); ``source_vote`` and ``mix_vote``:
+each impact's part heard alone (the mix's with ``NEW_DB``) and the shapes' scores summed over the impacts,
+as ``mov3d reconstruct --known-shapes`` hears a track (:meth:`KnownShapes.match`). The bank's shapes are ranked by
 :class:`~mov3d.acoustics.signature.ShapeMatcher`; reported: top-1 and top-3 accuracy (ties split evenly),
 per material, against chance (1 / shapes); the IoU of the top shape's voxels against the object's (both
 in the ``extents`` frame, as the shipped model is scored) beside the best constant shape fitted on the
@@ -16,8 +17,9 @@ reaches it and their accuracy, and the accuracy of the rest (a gate: where to tr
 ``--model CKPT`` (a 3D-MOV checkpoint): the network beside it on the same splits' windows (``mov3d eval``'s
 windows, every one: ground-truth crops, the object's own sound), IoU at the checkpoint's threshold (or
 ``--threshold``), and two hybrids that take the matched shape where the match's margin reaches ``--margin``
-and the network's voxels elsewhere: the match from the object's whole sound (what ``mov3d reconstruct
---known-shapes`` hears of a whole track) and from the window's own span of it (what the network hears).
+and the network's voxels elsewhere: the match voted over the object's impacts in its whole sound (what
+``mov3d reconstruct --known-shapes`` hears of a whole track) and from the window's own span of it (what the
+network hears).
 
 python -m benchmarks modal_retrieval --data SEEN --splits val,test [--max-scenes N] [--model CKPT]
 """
@@ -69,7 +71,7 @@ def run(argv: list[str]) -> dict:
     index = {n: i for i, n in enumerate(names)}
     splits = set(args.splits.split(","))
     scenes = [s for s in _samples(root, manifest, None) if manifest["splits"][s] in splits][: args.max_scenes or None]
-    rows = {"source": [], "mix": [], "mix_new": []}
+    rows = {"source": [], "mix": [], "mix_new": [], "source_vote": [], "mix_vote": []}
     truths, materials, keys = [], [], []
     for name in tqdm(scenes, desc="modal retrieval", leave=False):
         meta = read_meta(root / name, kind="scenes")
@@ -94,6 +96,10 @@ def run(argv: list[str]) -> dict:
                                ("mix_new", spectral_peaks(mix, sr, segments=segments, new_db=NEW_DB))):
                 scores = matcher.scores(peaks)
                 rows[key].append((scores, _rank(scores, index[entry])))
+            for key, y, new_db in (("source_vote", source, None), ("mix_vote", mix, NEW_DB)):
+                # each impact's part heard alone, the shapes' scores summed over the impacts
+                vote = sum(matcher.scores(spectral_peaks(y, sr, segments=[seg], new_db=new_db)) for seg in segments)
+                rows[key].append((vote, _rank(vote, index[entry])))
             truths.append(index[entry])
             materials.append(obj["material"])
             keys.append((name, k))
@@ -123,7 +129,7 @@ def run(argv: list[str]) -> dict:
                                  "top1_below": round(float(top1[margin < g].mean()), 3) if np.any(margin < g) else None}
                         for g in MARGINS}}
     if args.model:
-        by_object = {key: got for key, got in zip(keys, rows["source"], strict=True)}
+        by_object = {key: got for key, got in zip(keys, rows["source_vote"], strict=True)}  # reconstruct's way
         out["windows"] = _windows(args, root, scenes, matcher, grids, by_object)
     return out
 

@@ -139,3 +139,21 @@ def test_eigenvalues_read_alone_from_the_cache(solved, tmp_path):
     assert entry.is_file()
     entry.write_bytes(b"not an npz")  # damaged: solved again, the same values
     np.testing.assert_allclose(shape_eigenvalues(shapes["bar"], NU, cache_dir=tmp_path), lams["bar"], rtol=1e-6)
+
+
+def test_known_shapes_vote_over_impacts(solved):
+    from mov3d.acoustics.signature import KnownShapes
+
+    shapes, lams, cache = solved
+    known = KnownShapes(list(lams), ["box"] * 4, np.array(list(shapes.values())), ShapeMatcher(list(lams.values())))
+    y, _ = _impacts(shapes["ell"], "glass", 0.5, cache, seed=3, n_hits=3)  # hits at 0, 0.3, 0.6 s
+    parts = [spectral_peaks(y, SR, segments=[(t, t + 0.3)]) for t in (0.0, 0.3, 0.6)]
+    one = known.match(parts[0])
+    voted = known.match(parts)
+    assert one["impacts"] == 1 and voted["impacts"] == 3
+    assert voted["name"] == "ell" and voted["trusted"] and voted["peaks"] == sum(len(p) for p in parts)
+    # the vote is the sum of each impact's scores
+    expected = sum(known.matcher.scores(p) for p in parts)
+    assert voted["score"] == pytest.approx(expected.max(), abs=1e-3)
+    assert voted["margin"] == pytest.approx(np.diff(np.sort(expected)[-2:])[0], abs=1e-3)
+    assert not known.match([])["trusted"]  # nothing heard: nothing named

@@ -430,23 +430,26 @@ def _write_object(folder: Path, k: int, obj, pred: Prediction, head_labels: dict
 
 
 def _known_shape(known, track_id: int, sources: dict, mix, sr: int, onsets) -> dict:
-    """The known shape whose modal comb fits this track's sound best (:meth:`KnownShapes.match`): its own
-    source where the sample has one, else the mix after its onsets (each part ending at the next onset of
-    any track); ``heard`` says which."""
+    """The known shape whose modal comb fits this track's sound best (:meth:`KnownShapes.match`), voted over
+    its onsets: after each, until the next onset of any track (at most ``SEGMENT_S``), its own source where
+    the sample has one, else the mix, whose bins count only where ``NEW_DB`` louder than before the onset;
+    its own source as a whole where no onset of it was heard. ``heard`` says which."""
     from mov3d.acoustics.signature import NEW_DB, onset_segments, spectral_peaks
 
+    mine = [a.time_s for a in onsets if a.track_id == track_id]
+    segments = onset_segments(mine, [a.time_s for a in onsets]) if mine else []
     if track_id in sources:
         y, rate = sources[track_id]
-        peaks, heard = spectral_peaks(np.asarray(y, np.float64), int(rate)), "source"
+        y, rate, heard, new_db = np.asarray(y, np.float64), int(rate), "source", None
+    elif mix is not None and len(mix) and segments:
+        y, rate, heard, new_db = np.asarray(mix, np.float64), int(sr), "mix", NEW_DB
     else:
-        mine = [a.time_s for a in onsets if a.track_id == track_id]
-        if mix is None or not len(mix) or not mine:
-            return {"trusted": False, "why": "no onset of this object was heard"}
-        segments = onset_segments(mine, [a.time_s for a in onsets])
-        peaks, heard = spectral_peaks(np.asarray(mix, np.float64), int(sr), segments=segments, new_db=NEW_DB), "mix"
-    if not len(peaks):
+        return {"trusted": False, "why": "no onset of this object was heard"}
+    sets = [spectral_peaks(y, rate, segments=[seg], new_db=new_db) for seg in segments] or [spectral_peaks(y, rate)]
+    sets = [p for p in sets if len(p)]
+    if not sets:
         return {"trusted": False, "heard": heard, "why": "no spectral peak in its sound"}
-    return {**known.match(peaks), "heard": heard}
+    return {**known.match(sets), "heard": heard}
 
 
 def _material_from_sound(y, sr: int, track_id: int, onsets) -> dict:

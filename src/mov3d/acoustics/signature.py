@@ -252,14 +252,20 @@ class KnownShapes:
             lams.append(shape_eigenvalues(occupancy, ratio, max_modes=bank.config.max_modes, cache_dir=bank.root))
         return cls(names, categories, np.array(grids), ShapeMatcher(lams, names), str(bank.root))
 
-    def match(self, peaks_hz, *, margin: float = TRUST_MARGIN) -> dict:
-        """The best-fitting shape for ``peaks_hz``: its index, name, category, score, the margin over the
-        second best, the peaks it explains, and whether the margin reaches ``margin`` (``trusted``)."""
-        fits = self.matcher.fits(peaks_hz)
-        scores = np.array([f.score for f in fits])
+    def match(self, peak_sets, *, margin: float = TRUST_MARGIN) -> dict:
+        """The best-fitting shape for ``peak_sets`` (one array of peak frequencies, or a list of them: one
+        per impact, each shape's scores summed over them — a vote, which ~halves the misses of one spectrum
+        of every impact at once, ``benchmarks/modal_retrieval``): its index, name, category, summed score,
+        the margin over the second best, the peaks (and those it explains), the impacts, and whether the
+        margin reaches ``margin`` (``trusted``)."""
+        one = isinstance(peak_sets, np.ndarray) or all(np.isscalar(p) for p in peak_sets)
+        sets = [np.asarray(peak_sets, np.float64)] if one else [np.asarray(p, np.float64) for p in peak_sets]
+        fits = [self.matcher.fits(p) for p in sets]
+        scores = np.sum([[f.score for f in row] for row in fits], axis=0) if fits else np.zeros(len(self.names))
         best = int(np.argmax(scores))
         second = float(np.sort(scores)[-2]) if len(scores) > 1 else 0.0
         gap = float(scores[best] - second) if len(scores) > 1 else float(scores[best])
         return {"index": best, "name": self.names[best], "category": self.categories[best],
-                "score": round(float(scores[best]), 3), "margin": round(gap, 3), "peaks": int(len(peaks_hz)),
-                "matched_peaks": fits[best].matched, "trusted": bool(gap >= margin and scores[best] > 0)}
+                "score": round(float(scores[best]), 3), "margin": round(gap, 3),
+                "peaks": int(sum(len(p) for p in sets)), "matched_peaks": int(sum(row[best].matched for row in fits)),
+                "impacts": len(sets), "trusted": bool(gap >= margin and scores[best] > 0)}
