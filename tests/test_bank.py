@@ -192,7 +192,7 @@ def test_a_dataset_follows_its_bank_to_another_folder(bank, tmp_path):
                  progress=False)["made"] == 0
 
 
-def test_reconstruct_names_known_shapes_by_their_sound(bank, tmp_path):
+def test_reconstruct_names_known_shapes_by_their_sound(bank, tmp_path, capsys):
     """`mov3d reconstruct --known-shapes BANK`: an object heard clearly takes its bank shape (whatever the
     network says: here an untrained one), named by its modal comb; the others keep the network's voxels."""
     import torch
@@ -234,6 +234,21 @@ def test_reconstruct_names_known_shapes_by_their_sound(bank, tmp_path):
             else:
                 assert not found["trusted"]
     assert by_sound >= 1  # steel rings clearly: at least one of the two objects is named by its sound
+    # `mov3d sound match SOUND --known-shapes BANK`: the same vote from a sound file and its impact times
+    from mov3d.cli import main
+
+    meta = json.loads((scene / "meta.json").read_text())
+    times = ",".join(str(i["time_s"]) for i in meta["objects"][0]["impacts"])
+    capsys.readouterr()
+    assert main(["sound", "match", str(scene / "sources" / "obj0.flac"), "--known-shapes", str(bank), "--onsets",
+                 times, "--json"]) == 0
+    said = json.loads(capsys.readouterr().out)
+    assert said["name"] == found["name"] and said["margin"] >= 0 and len(said["ranking"]) == 5
+    assert said["ranking"][0]["name"] == said["name"]
+    with pytest.raises(SystemExit) as exit_:  # argparse's own usage error
+        main(["sound", "match", str(scene / "sources" / "obj0.flac"), "--known-shapes", str(bank), "--onsets=-1"])
+    assert exit_.value.code == 2 and "non-negative seconds" in capsys.readouterr().err
+    assert main(["sound", "match", str(tmp_path / "none.wav"), "--known-shapes", str(bank)]) == 2  # one clear line
     with pytest.raises(ParameterError, match="--res 32"):
         other = {**args, "res": 32}
         save_checkpoint(tmp_path / "m32.pt", build_model("3d-mov", **other), model_name="3d-mov", model_args=other,

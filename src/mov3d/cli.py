@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -279,9 +280,49 @@ def cmd_sound_hit(args) -> int:
     return 0
 
 
+def cmd_sound_match(args) -> int:
+    import numpy as np
+
+    from mov3d.acoustics.signature import KnownShapes, spectral_peaks
+    from mov3d.acoustics.wav import read_wav
+
+    y, sr = read_wav(args.sound)
+    known = KnownShapes.from_bank(args.known_shapes)
+    if args.onsets:
+        from mov3d.acoustics.signature import onset_segments
+
+        segments = onset_segments(args.onsets, args.onsets)
+        sets = [p for p in (spectral_peaks(y, sr, segments=[seg]) for seg in segments) if len(p)]
+    else:
+        sets = [spectral_peaks(y, sr)]
+    found = known.match(sets)
+    scores = sum(known.matcher.scores(p) for p in sets) if sets else np.zeros(len(known.names))
+    ranking = [{"name": known.names[i], "category": known.categories[i], "score": round(float(scores[i]), 3)}
+               for i in np.argsort(-scores, kind="stable")[: args.top]]
+    if args.json:
+        print(json.dumps({"sound": str(args.sound), **found, "ranking": ranking}, indent=1))
+        return 0
+    print(f"{args.sound}: {found['peaks']} peaks over {found['impacts']} part(s); best {found['name']} "
+          f"({found['category']}), margin {found['margin']:.2f} over the next: "
+          + ("a clear match" if found["trusted"] else "too close to call"))
+    for row in ranking:
+        print(f"  {row['score']:>8.2f}  {row['name']}  ({row['category']})")
+    return 0
+
+
+def _onset_list(text: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seconds separated by commas, got {text!r}") from None
+    if not values or any(not math.isfinite(v) or v < 0 for v in values):
+        raise argparse.ArgumentTypeError(f"expected non-negative seconds separated by commas, got {text!r}")
+    return values
+
+
 def _add_sound(sub) -> None:
     sound_sub = _group(sub, "sound", "modal analysis and impact sounds", "Modes of a voxel object, impact sounds "
-                       "from them, the material table.")
+                       "from them, which known shape a sound is, the material table.")
     _listing(sound_sub, "materials", "the material table with sources", cmd_sound_materials)
     modes = sound_sub.add_parser("modes", help="modal analysis of a voxel file -> MODES.npz",
                                  description="Hex8 FEM modal analysis (free-free) of VOXELS (.npz or .binvox); "
@@ -312,6 +353,18 @@ def _add_sound(sub) -> None:
     hit.add_argument("--png", default=None, help="also write a labelled spectrogram PNG here")
     hit.add_argument("--out", required=True, help="HIT.wav (32-bit float)")
     hit.set_defaults(func=cmd_sound_hit)
+    match = sound_sub.add_parser("match", help="which known shape an impact sound is (modal frequency ratios)",
+                                 description="Rank the shapes of BANK (mov3d synth bank, e.g. --meshes DIR of your "
+                                             "objects) by how well their modal frequency ratios fit the spectral "
+                                             "peaks of SOUND, whatever its material and size (no training). With "
+                                             "--onsets, each impact's part is scored alone and the scores summed.")
+    match.add_argument("sound", metavar="SOUND", help="an audio file (WAV, FLAC, ...), mono or averaged to mono")
+    match.add_argument("--known-shapes", required=True, metavar="BANK", help="a shape bank")
+    match.add_argument("--onsets", type=_onset_list, default=None, metavar="T1,T2,...",
+                       help="impact times in seconds (default: the whole sound as one)")
+    match.add_argument("--top", type=int, default=5, help="shapes to list (default: %(default)s)")
+    match.add_argument("--json", action="store_true", help="print JSON")
+    match.set_defaults(func=cmd_sound_match)
 
 
 # -- synth / view -------------------------------------------------------------------------------
