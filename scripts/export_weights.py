@@ -41,6 +41,8 @@ def main() -> None:
     if args.av:
         ckpt = args.av / "checkpoints" / "last.pt"
         done = args.av / "eval" / "results.json"  # `mov3d eval --run RUN --out RUN/eval`, when it ran
+        if not done.is_file():  # scripts/train_scale.sh's unseen5k runs: 2,000 windows of each split
+            done = args.av / "eval2k" / "results.json"
         # test split, threshold chosen on validation
         ev = json.loads(done.read_text()) if done.is_file() else evaluate_checkpoint(ckpt)
         figures = {"data": args.data_note or json.loads((args.av / "config.json").read_text())["data"],

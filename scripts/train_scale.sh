@@ -85,7 +85,9 @@ declare -A grid=(
   # model fine-tuned 12 epochs on the seen set's training scenes and ENGINE/patterns' (the same 40 shapes, 1,200
   # more scenes with busy floors and moving cameras; half of each epoch from each): how far toward the paper's
   # seen-shape 0.698 does naming the 40 shapes it has seen go?
-  [unseen5k-ext-ft-all-long-s0]="--preset best --epochs 0 0 12 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --lr 5e-4 --init $runs/3d-mov-av-session19.pt --inputs target_frame=extents"
+  # -all-long-s0 is the AV model shipped in session 26: asked for 12 epochs, stopped and exported after 8
+  # (validation flat from 6); the learning rate is constant, so 8 epochs asked give the same model
+  [unseen5k-ext-ft-all-long-s0]="--preset best --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --lr 5e-4 --init $runs/3d-mov-av-session19.pt --inputs target_frame=extents"
   # its second seed, 8 epochs: where -all-long-s0 was stopped and scored (session 25)
   [unseen5k-ext-ft-all-long-s1]="--preset best --epochs 0 0 8 --seed 1 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --lr 5e-4 --init $runs/3d-mov-av-session19.pt --inputs target_frame=extents"
   [seen-patterns-ext-ft-long-s0]="--preset best --epochs 0 0 12 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 2000 --lr 5e-4 --extra-data $engine/patterns --init $runs/3d-mov-av-session19.pt --inputs target_frame=extents"

@@ -27,3 +27,10 @@ $mov3d train --preset best --data "$engine/seen" --out "$work/av"
 [ -f "$work/av/eval/results.json" ] || $mov3d eval --run "$work/av" --out "$work/av/eval"
 .venv/bin/python scripts/export_weights.py --av "$work/av" --detector "$work/detector" \
   --detector-noaudio "$work/detector-noaudio"
+# The AV model shipped now is that model fine-tuned further (src/mov3d/weights/MODEL_CARD.md): with generic
+# objects in the extents frame (scripts/train_scale.sh seen-generic-ext-ft-s0, session 19), then 8 epochs on
+# the 5,000-scene unseen-shape set (unseen5k-ext-ft-all-long-s0, session 26; both take their starting model out
+# of git). From nothing: ENGINE=... RUNS=... ONLY="seen-generic-ext-ft-s0" bash scripts/train_scale.sh, then
+# ONLY=unseen5k-ext-ft-all-long-s0 (after `mov3d synth scenes --n 5000 --out ENGINE/unseen5k --bank
+# ENGINE/bank --seed 3`), then python scripts/export_weights.py --av RUNS/unseen5k-ext-ft-all-long-s0 (it reads
+# the run's eval2k).
