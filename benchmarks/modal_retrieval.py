@@ -43,7 +43,7 @@ def _rank(scores: np.ndarray, truth: int) -> float:
 def run(argv: list[str]) -> dict:
     from tqdm import tqdm
 
-    from mov3d.acoustics.signature import NEW_DB, KnownShapes, spectral_peaks
+    from mov3d.acoustics.signature import NEW_DB, KnownShapes, impact_peaks, onset_segments, spectral_peaks
     from mov3d.acoustics.wav import read_wav, source_file
     from mov3d.datasets.torch_data import _manifest, _samples, read_meta
     from mov3d.errors import MovError
@@ -86,10 +86,7 @@ def run(argv: list[str]) -> dict:
             own = sorted(i["time_s"] for i in obj.get("impacts", []) if i["impulse_ns"] >= loud)
             if not own:
                 continue  # never heard
-            segments = []
-            for t in own:
-                later = [u for u in every if u > t + 1e-6]
-                segments.append((t, min(t + args.segment, later[0] if later else t + args.segment)))
+            segments = onset_segments(own, every, segment_s=args.segment)
             source, _ = read_wav(source_file(root / name, f"obj{k}"))
             for key, peaks in (("source", spectral_peaks(source, sr)),
                                ("mix", spectral_peaks(mix, sr, segments=segments)),
@@ -98,7 +95,7 @@ def run(argv: list[str]) -> dict:
                 rows[key].append((scores, _rank(scores, index[entry])))
             for key, y, new_db in (("source_vote", source, None), ("mix_vote", mix, NEW_DB)):
                 # each impact's part heard alone, the shapes' scores summed over the impacts
-                vote = sum(matcher.scores(spectral_peaks(y, sr, segments=[seg], new_db=new_db)) for seg in segments)
+                vote = known.scores(impact_peaks(y, sr, own, every, new_db=new_db, segment_s=args.segment))
                 rows[key].append((vote, _rank(vote, index[entry])))
             truths.append(index[entry])
             materials.append(obj["material"])

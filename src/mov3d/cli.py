@@ -281,31 +281,19 @@ def cmd_sound_hit(args) -> int:
 
 
 def cmd_sound_match(args) -> int:
-    import numpy as np
-
-    from mov3d.acoustics.signature import KnownShapes, spectral_peaks
+    from mov3d.acoustics.signature import KnownShapes, impact_peaks
     from mov3d.acoustics.wav import read_wav
 
     y, sr = read_wav(args.sound)
     known = KnownShapes.from_bank(args.known_shapes)
-    if args.onsets:
-        from mov3d.acoustics.signature import onset_segments
-
-        segments = onset_segments(args.onsets, args.onsets)
-        sets = [p for p in (spectral_peaks(y, sr, segments=[seg]) for seg in segments) if len(p)]
-    else:
-        sets = [spectral_peaks(y, sr)]
-    found = known.match(sets)
-    scores = sum(known.matcher.scores(p) for p in sets) if sets else np.zeros(len(known.names))
-    ranking = [{"name": known.names[i], "category": known.categories[i], "score": round(float(scores[i]), 3)}
-               for i in np.argsort(-scores, kind="stable")[: args.top]]
+    found = known.match(impact_peaks(y, sr, args.onsets), top=args.top)
     if args.json:
-        print(json.dumps({"sound": str(args.sound), **found, "ranking": ranking}, indent=1))
+        print(json.dumps({"sound": str(args.sound), **found}, indent=1))
         return 0
     print(f"{args.sound}: {found['peaks']} peaks over {found['impacts']} part(s); best {found['name']} "
           f"({found['category']}), margin {found['margin']:.2f} over the next: "
           + ("a clear match" if found["trusted"] else "too close to call"))
-    for row in ranking:
+    for row in found["ranking"]:
         print(f"  {row['score']:>8.2f}  {row['name']}  ({row['category']})")
     return 0
 

@@ -305,12 +305,12 @@ def reconstruct(video: str | os.PathLike, out: str | os.PathLike, *, model: str 
     timings["model_s"] = time.perf_counter() - clock
     matches: dict[int, dict] = {}
     if known is not None:
+        from mov3d.shapes.grid import to_frame
+
         clock = time.perf_counter()
         for i, obj in enumerate(inputs):
             matches[obj.track_id] = found = _known_shape(known, obj.track_id, sources, mix_signal, spec.sr, onsets)
             if found.get("trusted"):
-                from mov3d.shapes.grid import to_frame
-
                 shape = to_frame(known.grids[found["index"]], spec.target_frame).astype(np.float32)
                 predictions[i] = predictions[i]._replace(occupancy=shape)
         timings["known_shapes_s"] = time.perf_counter() - clock
@@ -434,19 +434,17 @@ def _known_shape(known, track_id: int, sources: dict, mix, sr: int, onsets) -> d
     its onsets: after each, until the next onset of any track (at most ``SEGMENT_S``), its own source where
     the sample has one, else the mix, whose bins count only where ``NEW_DB`` louder than before the onset;
     its own source as a whole where no onset of it was heard. ``heard`` says which."""
-    from mov3d.acoustics.signature import NEW_DB, onset_segments, spectral_peaks
+    from mov3d.acoustics.signature import NEW_DB, impact_peaks
 
     mine = [a.time_s for a in onsets if a.track_id == track_id]
-    segments = onset_segments(mine, [a.time_s for a in onsets]) if mine else []
     if track_id in sources:
         y, rate = sources[track_id]
         y, rate, heard, new_db = np.asarray(y, np.float64), int(rate), "source", None
-    elif mix is not None and len(mix) and segments:
+    elif mix is not None and len(mix) and mine:
         y, rate, heard, new_db = np.asarray(mix, np.float64), int(sr), "mix", NEW_DB
     else:
         return {"trusted": False, "why": "no onset of this object was heard"}
-    sets = [spectral_peaks(y, rate, segments=[seg], new_db=new_db) for seg in segments] or [spectral_peaks(y, rate)]
-    sets = [p for p in sets if len(p)]
+    sets = impact_peaks(y, rate, mine, [a.time_s for a in onsets], new_db=new_db)
     if not sets:
         return {"trusted": False, "heard": heard, "why": "no spectral peak in its sound"}
     return {**known.match(sets), "heard": heard}

@@ -134,7 +134,7 @@ def shape_eigenvalues(occupancy: np.ndarray, poisson_ratio: float, *, max_modes:
     """The dimensionless eigenvalues of :func:`shape_modes`, read alone from its cache entry where there is one
     (not the mode shapes: ~2 MB a 32³ shape), else solved (and cached) by it."""
     occ = np.asarray(occupancy).astype(bool)
-    path = Path(cache_dir or default_cache_dir()) / "modes" / f"{occupancy_key(occ, poisson_ratio, max_modes)}.npz"
+    path = _cache_path(occ, poisson_ratio, max_modes, 8, cache_dir)
     if path.is_file():
         try:
             with np.load(path) as entry:
@@ -144,6 +144,13 @@ def shape_eigenvalues(occupancy: np.ndarray, poisson_ratio: float, *, max_modes:
         except (OSError, KeyError, ValueError):
             pass  # a damaged entry: shape_modes recomputes and replaces it
     return np.asarray(shape_modes(occ, poisson_ratio, max_modes=max_modes, cache_dir=cache_dir).eigenvalues)
+
+
+def _cache_path(occ: np.ndarray, poisson_ratio: float, max_modes: int, min_piece_voxels: int,
+                cache_dir: str | os.PathLike | None) -> Path:
+    """Where :func:`shape_modes` caches the solve of ``occ`` (bool) with these settings."""
+    key = occupancy_key(occ, poisson_ratio, max_modes, min_piece_voxels)
+    return Path(cache_dir or default_cache_dir()) / "modes" / f"{key}.npz"
 
 
 def occupancy_key(occupancy: np.ndarray, poisson_ratio: float, max_modes: int, min_piece_voxels: int = 8) -> str:
@@ -199,8 +206,7 @@ def shape_modes(occupancy: np.ndarray, poisson_ratio: float, *, max_modes: int =
     from mov3d.acoustics.fem import lame
 
     lame(poisson_ratio)  # validates ν
-    key = occupancy_key(occ, poisson_ratio, max_modes, min_piece_voxels)
-    cache_path = Path(cache_dir or default_cache_dir()) / "modes" / f"{key}.npz"
+    cache_path = _cache_path(occ, poisson_ratio, max_modes, min_piece_voxels, cache_dir)
     if use_cache and cache_path.is_file():
         try:
             return _load_entry(cache_path)

@@ -218,6 +218,23 @@ def onset_segments(onsets_s, all_onsets_s, *, segment_s: float = SEGMENT_S) -> l
     return out
 
 
+def impact_peaks(y: np.ndarray, sr: int, onsets_s=None, all_onsets_s=None, *, new_db: float | None = None,
+                 segment_s: float = SEGMENT_S) -> list[np.ndarray]:
+    """One peak set (:func:`spectral_peaks`) per impact, for :meth:`KnownShapes.match`'s vote: the part of
+    ``y`` after each of ``onsets_s`` up to the next of ``all_onsets_s`` (default: ``onsets_s``) or
+    ``segment_s`` (:func:`onset_segments`), each heard alone (``new_db``: in a mix); the whole of ``y`` as
+    one where no onset is given. Parts with no peak are left out."""
+    if onsets_s is None or not len(onsets_s):
+        sets = [spectral_peaks(y, sr)]
+    else:
+        segments = onset_segments(onsets_s, onsets_s if all_onsets_s is None else all_onsets_s, segment_s=segment_s)
+        sets = [spectral_peaks(y, sr, segments=[seg], new_db=new_db) for seg in segments]
+    return [p for p in sets if len(p)]
+
+
+_FROM_BANK: dict = {}  # Bank (mov3d.datasets.bank.open_bank's, kept for the process) -> its KnownShapes
+
+
 @dataclass(frozen=True)
 class KnownShapes:
     """A set of known shapes to name objects among by their sound: each shape's ``name``, ``category``,
@@ -232,13 +249,22 @@ class KnownShapes:
     @classmethod
     def from_bank(cls, root) -> KnownShapes:
         """The shapes of a shape bank (``mov3d synth bank``), their eigenvalues read from its own solves at
-        its one Poisson ratio (a bank solved at each material's ratio has no single comb: refused)."""
-        from mov3d.acoustics.modal import shape_eigenvalues
+        its one Poisson ratio (a bank solved at each material's ratio has no single comb: refused). Read
+        once per process and bank version (:func:`~mov3d.datasets.bank.open_bank`'s key): a benchmark
+        reconstructs video after video with the same bank."""
         from mov3d.datasets.bank import open_bank
+
+        bank = open_bank(root)  # the same Bank object while its manifest is unchanged
+        if bank not in _FROM_BANK:
+            _FROM_BANK[bank] = cls._read_bank(bank, root)
+        return _FROM_BANK[bank]
+
+    @classmethod
+    def _read_bank(cls, bank, root) -> KnownShapes:
+        from mov3d.acoustics.modal import shape_eigenvalues
         from mov3d.errors import MovError
         from mov3d.shapes.grid import VoxelGrid
 
-        bank = open_bank(root)
         ratio = bank.config.solve_ratio()
         if ratio is None:
             raise MovError(f"{root}: a bank solved at each material's own Poisson ratio has no one modal comb "
@@ -250,22 +276,39 @@ class KnownShapes:
             categories.append(str(entry.get("category", "")))
             grids.append(np.asarray(occupancy, bool))
             lams.append(shape_eigenvalues(occupancy, ratio, max_modes=bank.config.max_modes, cache_dir=bank.root))
-        return cls(names, categories, np.array(grids), ShapeMatcher(lams, names), str(bank.root))
+        grids = np.array(grids)
+        grids.setflags(write=False)  # shared by every caller of from_bank
+        return cls(names, categories, grids, ShapeMatcher(lams, names), str(bank.root))
 
-    def match(self, peak_sets, *, margin: float = TRUST_MARGIN) -> dict:
-        """The best-fitting shape for ``peak_sets`` (one array of peak frequencies, or a list of them: one
-        per impact, each shape's scores summed over them — a vote, which ~halves the misses of one spectrum
-        of every impact at once, ``benchmarks/modal_retrieval``): its index, name, category, summed score,
-        the margin over the second best, the peaks (and those it explains), the impacts, and whether the
-        margin reaches ``margin`` (``trusted``)."""
+    def _fits(self, peak_sets) -> tuple[list[np.ndarray], list[list[CombFit]], np.ndarray]:
+        """(the peak sets — an empty list is one empty set —, each set's fit of every shape, each shape's
+        score summed over the sets)."""
         one = isinstance(peak_sets, np.ndarray) or all(np.isscalar(p) for p in peak_sets)
         sets = [np.asarray(peak_sets, np.float64)] if one else [np.asarray(p, np.float64) for p in peak_sets]
         fits = [self.matcher.fits(p) for p in sets]
-        scores = np.sum([[f.score for f in row] for row in fits], axis=0) if fits else np.zeros(len(self.names))
+        return sets, fits, np.sum([[f.score for f in row] for row in fits], axis=0)
+
+    def scores(self, peak_sets) -> np.ndarray:
+        """(n_shapes,) each shape's score summed over ``peak_sets`` (as :meth:`match` takes them)."""
+        return self._fits(peak_sets)[2]
+
+    def match(self, peak_sets, *, margin: float = TRUST_MARGIN, top: int = 0) -> dict:
+        """The best-fitting shape for ``peak_sets`` (one array of peak frequencies, or a list of them: one
+        per impact, :func:`impact_peaks`, each shape's scores summed over them — a vote, which ~halves the
+        misses of one spectrum of every impact at once, ``benchmarks/modal_retrieval``): its index, name,
+        category, summed score, the margin over the second best, the peaks (and those it explains), the
+        impacts, whether the margin reaches ``margin`` (``trusted``), and with ``top`` the ``ranking`` of
+        that many shapes (name, category, score), best first."""
+        sets, fits, scores = self._fits(peak_sets)
         best = int(np.argmax(scores))
         second = float(np.sort(scores)[-2]) if len(scores) > 1 else 0.0
         gap = float(scores[best] - second) if len(scores) > 1 else float(scores[best])
-        return {"index": best, "name": self.names[best], "category": self.categories[best],
-                "score": round(float(scores[best]), 3), "margin": round(gap, 3),
-                "peaks": int(sum(len(p) for p in sets)), "matched_peaks": int(sum(row[best].matched for row in fits)),
-                "impacts": len(sets), "trusted": bool(gap >= margin and scores[best] > 0)}
+        found = {"index": best, "name": self.names[best], "category": self.categories[best],
+                 "score": round(float(scores[best]), 3), "margin": round(gap, 3),
+                 "peaks": int(sum(len(p) for p in sets)),
+                 "matched_peaks": int(sum(row[best].matched for row in fits)),
+                 "impacts": len(sets), "trusted": bool(gap >= margin and scores[best] > 0)}
+        if top:
+            found["ranking"] = [{"name": self.names[i], "category": self.categories[i],
+                                 "score": round(float(scores[i]), 3)} for i in np.argsort(-scores, kind="stable")[:top]]
+        return found
