@@ -42,3 +42,29 @@ def test_bad_meshes_and_targets(sphere):
         decimate(v, f + len(v), 100)
     with pytest.raises(ParameterError, match=r"\(V, 3\)"):
         decimate(v[:, :2], f, 100)
+
+
+def test_a_mesh_is_decimated_once_per_process(sphere, monkeypatch):
+    """The second request for the same mesh and target gives the same arrays without simplifying again (and
+    copies: changing them changes nothing kept); another target, or another mesh, is simplified anew."""
+    import fast_simplification
+
+    from mov3d.shapes import decimate as module
+
+    monkeypatch.setattr(module, "_DECIMATED", type(module._DECIMATED)())
+    calls = []
+    simplify = fast_simplification.simplify
+    monkeypatch.setattr(fast_simplification, "simplify", lambda *a, **k: calls.append(1) or simplify(*a, **k))
+    v, f = sphere
+    a_v, a_f = decimate(v, f, 1000)
+    a_v[:] = 0  # the caller's copy
+    b_v, b_f = decimate(v, f, 1000)
+    assert len(calls) == 1 and np.array_equal(a_f, b_f) and np.abs(np.linalg.norm(b_v, axis=1) - 1).max() < 0.01
+    monkeypatch.setattr(module, "DECIMATED_KEPT", 1)  # room for one
+    decimate(v, f, 500)
+    moved = v.copy()
+    moved[0] *= 1.01
+    decimate(moved, f, 1000)
+    assert len(calls) == 3
+    decimate(v, f, 1000)  # evicted by the two since
+    assert len(calls) == 4 and len(module._DECIMATED) == 1

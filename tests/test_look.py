@@ -71,6 +71,26 @@ def test_a_scene_records_its_look(randomize):
         assert look == json.loads(json.dumps(fixed_look(["wood"]).to_dict()))
 
 
+def test_sensor_noise_is_standard_normal_within_a_frame_and_independent_over_time():
+    """The pooled draws: within a frame, Kolmogorov-Smirnov against N(0, 1) and no correlation between
+    neighbouring values; a pixel's values over 400 frames are uncorrelated from frame to frame and N(0, 1)."""
+    from scipy import stats
+
+    from mov3d.scenes.look import NOISE_POOL_FRAMES, sensor_noise
+
+    frames = [f.copy() for f in sensor_noise(np.random.default_rng(0), 400, (16, 16, 3))]
+    assert all(f.shape == (16, 16, 3) and f.dtype == np.float32 for f in frames)
+    first = frames[0].ravel()
+    assert stats.kstest(first, "norm").pvalue > 1e-3
+    assert abs(np.corrcoef(first[:-1], first[1:])[0, 1]) < 4 / np.sqrt(first.size)
+    pixel = np.array([f[5, 7, 1] for f in frames])  # one value over time
+    assert stats.kstest(pixel, "norm").pvalue > 1e-3
+    assert abs(np.corrcoef(pixel[:-1], pixel[1:])[0, 1]) < 4 / np.sqrt(pixel.size)
+    same = sum(np.array_equal(frames[i], frames[i + 1]) for i in range(399))
+    assert same <= 2  # offsets agree with chance 1 in ~(NOISE_POOL_FRAMES - 1) * 768
+    assert NOISE_POOL_FRAMES >= 2
+
+
 def test_sensor_effects(rng):
     from dataclasses import replace
 
@@ -91,17 +111,26 @@ def test_sensor_effects(rng):
     a = apply_sensor(frames, noisy, np.random.default_rng(1))
     assert np.array_equal(a, apply_sensor(frames, noisy, np.random.default_rng(1)))  # seeded
     assert abs((a.astype(float) - frames).std() - 0.02 * 255) < 1.0  # sigma as asked, in 8-bit levels
-    # frame by frame equals the whole clip at once: the same noise draws in the same order, the same pixels
+    # frame by frame equals the whole clip at once, the same pixels
     import cv2
+
+    from mov3d.scenes.look import sensor_noise
 
     every = replace(neutral, blur_px=0.7, exposure=0.9, noise=0.03)
     clip = frames.astype(np.float32)
     for f in range(len(clip)):
         clip[f] = cv2.GaussianBlur(clip[f], (0, 0), sigmaX=0.7, sigmaY=0.7, borderType=cv2.BORDER_REFLECT)
     clip *= 0.9
-    clip += np.random.default_rng(4).standard_normal(clip.shape, dtype=np.float32) * np.float32(0.03 * 255.0)
+    clip += np.stack(list(sensor_noise(np.random.default_rng(4), len(clip), clip.shape[1:]))) * np.float32(0.03 * 255.0)
     whole = np.rint(np.clip(clip, 0, 255)).astype(np.uint8)
     assert np.array_equal(apply_sensor(frames, every, np.random.default_rng(4)), whole)
+    # without blur, and gain alone (clipping at 255), the same against numpy
+    plain = replace(neutral, exposure=0.8, noise=0.05)
+    noise = np.stack(list(sensor_noise(np.random.default_rng(5), len(frames), frames.shape[1:])))
+    expect = np.rint(np.clip(frames.astype(np.float32) * np.float32(0.8) + noise * np.float32(0.05 * 255.0), 0, 255))
+    assert np.array_equal(apply_sensor(frames, plain, np.random.default_rng(5)), expect.astype(np.uint8))
+    bright = apply_sensor(frames, replace(neutral, exposure=1.5), rng)
+    assert np.array_equal(bright, np.rint(np.clip(frames * 1.5, 0, 255)).astype(np.uint8)) and bright.max() == 255
 
 
 def test_floor_images_and_held_out_pictures(tmp_path, monkeypatch):

@@ -186,6 +186,38 @@ def test_a_cache_entry_is_read_once_per_process(tmp_path, monkeypatch):
     assert len(reads) == 3 and len(modal._LOADED) == 1
 
 
+def test_an_entry_with_compressed_shapes_is_read_and_stored_uncompressed_once(tmp_path, monkeypatch):
+    """Solves are written with their mode shapes uncompressed; an entry written before (shapes deflated) gives
+    the same arrays and is rewritten once as now; where the cache cannot be written it is read all the same."""
+    import zipfile
+
+    from mov3d.acoustics import modal
+    from mov3d.shapes.grid import write_npz
+
+    occ = np.zeros((10, 10, 10), bool)
+    occ[1:9, 2:8, 3:6] = True
+    first = shape_modes(occ, 0.25, max_modes=8, cache_dir=tmp_path)
+    entry = next((tmp_path / "modes").iterdir())
+    with zipfile.ZipFile(entry) as zf:
+        kinds = {i.filename: i.compress_type for i in zf.infolist()}
+    assert kinds.pop("shapes.npy") == zipfile.ZIP_STORED and set(kinds.values()) == {zipfile.ZIP_DEFLATED}
+    old = {"eigenvalues": first.eigenvalues, "shapes": first.shapes, "nodes": first.nodes, "res": np.int64(10),
+           "poisson_ratio": np.float64(0.25), "piece": first.piece, "dropped_voxels": np.int64(first.dropped_voxels)}
+    monkeypatch.setattr(modal, "_LOADED", type(modal._LOADED)())
+    write_npz(entry, old)  # as entries were written before
+    assert modal._shapes_deflated(entry)
+    again = shape_modes(occ, 0.25, max_modes=8, cache_dir=tmp_path)
+    assert again.stats == {"cached": True} and not modal._shapes_deflated(entry)
+    for name in ("eigenvalues", "shapes", "nodes", "piece"):
+        assert np.array_equal(getattr(again, name), getattr(first, name))
+    monkeypatch.setattr(modal, "_LOADED", type(modal._LOADED)())
+    write_npz(entry, old)
+    monkeypatch.setattr(modal, "_rewrite", lambda modes, path: False)  # a read-only bank
+    third = shape_modes(occ, 0.25, max_modes=8, cache_dir=tmp_path)
+    assert third.stats == {"cached": True} and np.array_equal(third.shapes, first.shapes)
+    assert modal._shapes_deflated(entry)
+
+
 def test_disconnected_pieces_are_analysed_separately():
     occ = np.zeros((16, 16, 16), bool)
     occ[1:15, 2:4, 2:4] = True  # a long bar

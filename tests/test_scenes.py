@@ -313,6 +313,7 @@ def test_amodal_masks_from_the_segmentation_equal_rendering_each_object_alone(sc
         assert not (fast.segmentation == k)[~fast.solo_masks[:, k]].any()
     if which == "occluding":
         assert 0 < fast.timings["alone_renders"] < 10 * n  # both branches ran
+        assert fast.timings["masks_in_front"] > 0  # obj1, in front, had obj0's pixels in its reach: no render
         hidden = fast.solo_masks[:, 0].sum() - (fast.segmentation == 0).sum()
         assert hidden > 20  # obj1 does hide part of obj0
     if which == "two-hidden":  # obj0 and obj2, both partly hidden, were rendered together

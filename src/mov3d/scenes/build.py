@@ -129,7 +129,10 @@ def object_body(name: str, grid, mesh, material: Material, pos, quat, linear_vel
 
 
 def _fmt(values) -> str:
-    return " ".join(f"{float(v):.9g}" for v in np.ravel(values))
+    """Numbers as MJCF text, 9 significant digits each (one %-format of the whole array: a mesh's thousands
+    of vertices in ~half the time of formatting them one by one)."""
+    flat = np.ravel(np.asarray(values, np.float64))
+    return ("%.9g " * flat.size % tuple(flat.tolist()))[:-1]
 
 
 @dataclass(frozen=True)

@@ -226,32 +226,51 @@ def draw_look(rng: np.random.Generator, materials: list[str], images: tuple[str,
         distractors=tuple(draw_distractor(rng) for _ in range(int(rng.choice([0, 0, 1, 2, 3])))))
 
 
+NOISE_POOL_FRAMES = 4
+"""Frames' worth of standard normals that :func:`sensor_noise` draws per clip."""
+
+
+def sensor_noise(rng: np.random.Generator, n_frames: int, frame_shape: tuple[int, ...]):
+    """Per frame, a float32 array of ``frame_shape`` of independent standard normals, as views into one
+    pool of :data:`NOISE_POOL_FRAMES` frames' worth drawn once (``rng.standard_normal``), each frame at a
+    uniformly drawn offset (then a draw of ``rng.integers``). Within a frame every value is an independent
+    N(0, 1) draw; a pixel's values in two frames are two different pool entries unless the offsets agree
+    (chance 1 in ~3 frames' worth of values). What it saves: drawing 17.7 M normals for a 3 s 256² clip
+    (~0.2 s, the sensor stage's cost) for 0.8 M. Yields ``n_frames`` arrays (read them before the next)."""
+    size = int(np.prod(frame_shape))
+    pool = rng.standard_normal(size * NOISE_POOL_FRAMES, dtype=np.float32)
+    starts = rng.integers(0, size * (NOISE_POOL_FRAMES - 1) + 1, size=n_frames)
+    for start in starts.tolist():
+        yield pool[start:start + size].reshape(frame_shape)
+
+
 def apply_sensor(frames: np.ndarray, look: SceneLook, rng: np.random.Generator) -> np.ndarray:
     """The camera's own effects on rendered frames (F, H, W, 3) uint8: blur, exposure, noise
-    (the ground truth — boxes, masks — is the renderer's, unaffected)."""
+    (:func:`sensor_noise` times ``look.noise`` of the 8-bit range; the ground truth — boxes, masks — is the
+    renderer's, unaffected)."""
     if look.blur_px == 0 and look.exposure == 1 and look.noise == 0:
         return frames
     import cv2
 
-    # frame by frame through one float32 buffer (in 0-255 units) that stays in cache: the same pixels as
-    # the whole clip at once, and the noise the same draws in the same order (tested)
+    # frame by frame (buffers that stay in cache), each frame's gain, noise, clipping and rounding in one
+    # OpenCV pass (cv2.addWeighted to 8 bits: round half to even and saturate, as np.rint(np.clip(...)));
+    # the same pixels as the whole clip at once in numpy (tested)
     out = np.empty_like(frames)
     buf = np.empty(frames.shape[1:], np.float32)
     blurred = np.empty_like(buf)
-    noise = np.empty_like(buf)
+    draws = sensor_noise(rng, len(frames), frames.shape[1:]) if look.noise > 0 else None
+    sigma = float(np.float32(look.noise * 255.0))
     for f in range(len(frames)):
-        np.copyto(buf, frames[f])
+        src = frames[f]
         if look.blur_px > 0:  # in the image plane only (scipy.ndimage's "reflect" border)
+            np.copyto(buf, src)
             cv2.GaussianBlur(buf, (0, 0), dst=blurred, sigmaX=look.blur_px, sigmaY=look.blur_px,
                              borderType=cv2.BORDER_REFLECT)
-            buf, blurred = blurred, buf
-        buf *= look.exposure
-        if look.noise > 0:
-            rng.standard_normal(out=noise, dtype=np.float32)
-            noise *= look.noise * 255.0
-            buf += noise
-        np.clip(buf, 0.0, 255.0, out=buf)
-        out[f] = np.rint(buf, out=buf)
+            src = blurred
+        if draws is not None:
+            cv2.addWeighted(src, float(look.exposure), next(draws), sigma, 0.0, dst=out[f], dtype=cv2.CV_8U)
+        else:
+            cv2.convertScaleAbs(src, dst=out[f], alpha=float(look.exposure))  # values ≥ 0: abs changes none
     return out
 
 

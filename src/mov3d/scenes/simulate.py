@@ -101,7 +101,7 @@ class OffscreenRenderer:
     context (its meshes and textures), ~0.3 s a scene less. It keeps the classic Renderer's ``_rect``,
     ``_mjr_context`` and ``_gl_context`` fields, which :class:`_FrameRenderer` reads pixels with."""
 
-    def __init__(self, mujoco, model, height: int, width: int, max_geom: int = 10000):
+    def __init__(self, mujoco, model, height: int, width: int, max_geom: int | None = None):
         if width > model.vis.global_.offwidth or height > model.vis.global_.offheight:
             raise MovError(f"a {width}x{height} frame does not fit the model's offscreen buffer "
                            f"({model.vis.global_.offwidth}x{model.vis.global_.offheight}: <global offwidth offheight>)")
@@ -113,7 +113,9 @@ class OffscreenRenderer:
         self._mjr_context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_50.value)  # no text drawn
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, self._mjr_context)
         self._rect = mujoco.MjrRect(0, 0, width, height)
-        self.scene = mujoco.MjvScene(model=model, maxgeom=max_geom)
+        # room for every geom of the model and MuJoCo's decor (lights, frames) beside them: a scene of 10,000
+        # (mujoco.Renderer's) costs twice as long to allocate, every scene
+        self.scene = mujoco.MjvScene(model=model, maxgeom=max_geom or min(10000, model.ngeom + 1000))
         self._camera = mujoco.MjvCamera()
         self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
         self._rgb = np.empty((height, width, 3), np.uint8)
@@ -255,6 +257,7 @@ def simulate(xml: str, n_objects: int, *, duration_s: float, fps: int, width: in
     if renderer is not None:
         timings["alone_renders"] = draw.n_alone_renders
         timings["shared_renders"] = draw.n_shared_renders
+        timings["masks_in_front"] = draw.n_behind
         renderer.close()
     return Simulation(frames, np.arange(n_frames) / fps, seg, solo, poses, impacts, camera, timings)
 
@@ -418,7 +421,11 @@ class _FrameRenderer:
                 self.meshes.append(parts)
             else:  # another kind of geom: always rendered alone
                 self.meshes.append([])
+        self.object_geoms = [np.flatnonzero((geom_obj == k) & (model.geom_group == 1 + k)) for k in range(n_objects)]
+        self.other_geoms = np.flatnonzero((geom_obj < 0) & (model.geom_group >= 1) & (model.geom_group < COLLISION_GROUP))
+        self._cam: dict[int, np.ndarray | None] = {}
         self.n_alone_renders = 0  # renders for amodal masks, shared or not
+        self.n_behind = 0  # objects whose reach holds other pixels, all of them behind it: no render
         self.n_shared_renders = 0  # of them, renders of two or more objects at once
 
     def _option(self, members: tuple[int, ...]):
@@ -431,21 +438,53 @@ class _FrameRenderer:
             self.passes[members] = only
         return self.passes[members]
 
-    def _reach(self, data, camera: dict, k: int, owner: np.ndarray, is_geom: np.ndarray):
-        """Object ``k``'s reach ``(y0, y1, x0, x1, mask)`` and whether another geom's pixel of the
-        segmentation (``owner``, ``is_geom``) lies in it. The reach: the pixel box around its projected
-        vertices grown by ``PAD`` and clipped to the frame, and in it their convex hull grown by ``PAD`` (a
-        superset of every pixel the object can cover), filled only where the box holds another geom's pixel.
-        The reach is None where it is not needed (nothing else in the box, or the box off the frame) and
-        where it cannot be drawn (a vertex behind the camera, or the object not all meshes: covered then)."""
+    def _camera_points(self, data, camera: dict, k: int) -> np.ndarray | None:
+        """Object ``k``'s drawn vertices in this frame's camera coordinates (z: depth along the optical
+        axis), made once a frame (:meth:`__call__` empties ``self._cam``); None where it is not all meshes."""
+        if k not in self._cam:
+            if not self.meshes[k]:
+                self._cam[k] = None
+            else:
+                R, t = np.asarray(camera["R_world_to_cam"]), np.asarray(camera["t_world_to_cam"])
+                pts = np.concatenate([np.asarray(data.geom_xpos[g])
+                                      + verts @ np.asarray(data.geom_xmat[g]).reshape(3, 3).T
+                                      for g, verts in self.meshes[k]])
+                self._cam[k] = pts @ R.T + t
+        return self._cam[k]
+
+    def _nearest(self, data, camera: dict, who: int) -> float:
+        """A lower bound of the depth of anything ``who`` draws (an object's index, or -2: every geom of no
+        object that the segmentation shows, the distractors): its nearest vertex for an object of meshes, else
+        the nearest point of each geom's bounding sphere (MuJoCo's ``geom_rbound``)."""
+        if who >= 0:
+            cam = self._camera_points(data, camera, who)
+            if cam is not None:
+                return float(cam[:, 2].min())
+            geoms = self.object_geoms[who]
+        else:
+            geoms = self.other_geoms
+        if not len(geoms):
+            return np.inf
+        R, t = np.asarray(camera["R_world_to_cam"]), np.asarray(camera["t_world_to_cam"])
+        centre = np.asarray(data.geom_xpos[geoms]) @ R[2] + t[2]
+        return float((centre - self.model.geom_rbound[geoms]).min())
+
+    def _reach(self, data, camera: dict, k: int, found: np.ndarray, is_geom: np.ndarray):
+        """Object ``k``'s reach ``(y0, y1, x0, x1, mask)`` and whether it may be covered: whether another
+        geom's pixel of the segmentation (``found``, ``is_geom``) lies in it that is not wholly behind the
+        object. The reach: the pixel box around its projected vertices grown by ``PAD`` and clipped to the
+        frame, and in it their convex hull grown by ``PAD`` (a superset of every pixel the object can cover),
+        filled only where the box holds another geom's pixel. A geom whose nearest point lies deeper than the
+        object's farthest vertex cannot hide any of it (along a ray through the camera centre depth only
+        grows), so then the object is not covered. Where the reach is not needed (nothing else in the box, or
+        the box off the frame: an empty box) it is the box alone, its mask None; it is None where it cannot be
+        drawn (a vertex behind the camera, or the object not all meshes: covered then). The object's pixels
+        lie in its box either way."""
         import cv2
 
-        if not self.meshes[k]:
+        cam = self._camera_points(data, camera, k)
+        if cam is None:
             return None, True
-        R, t = np.asarray(camera["R_world_to_cam"]), np.asarray(camera["t_world_to_cam"])
-        pts = np.concatenate([np.asarray(data.geom_xpos[g]) + verts @ np.asarray(data.geom_xmat[g]).reshape(3, 3).T
-                              for g, verts in self.meshes[k]])
-        cam = pts @ R.T + t
         depth = cam[:, 2]
         if (depth <= 1e-6).any():
             return None, True
@@ -456,17 +495,25 @@ class _FrameRenderer:
         x1, y1 = (int(np.ceil(c)) + pad for c in uv.max(0))
         y0, y1, x0, x1 = max(y0, 0), min(y1, camera["height"]), max(x0, 0), min(x1, camera["width"])
         if y1 <= y0 or x1 <= x0:  # wholly outside the frame: nothing to render
-            return None, False
-        others = is_geom[y0:y1, x0:x1] & (owner[y0:y1, x0:x1] != k)
+            return (0, 0, 0, 0, None), False
+        box = found[y0:y1, x0:x1]
+        others = is_geom[y0:y1, x0:x1] & (box != k)
         if not others.any():
-            return None, False
+            return (y0, y1, x0, x1, None), False
         # pixel (i, j) covers [j, j+1) × [i, i+1) here (cx = width / 2); OpenCV draws with centres on integers
         shift = 4
         hull = cv2.convexHull(np.round((uv - [x0, y0] - 0.5) * (1 << shift)).astype(np.int32))
         mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
         cv2.fillConvexPoly(mask, hull, 1, lineType=cv2.LINE_8, shift=shift)
         mask = cv2.dilate(mask, np.ones((2 * pad + 1, 2 * pad + 1), np.uint8)).astype(bool)
-        return (y0, y1, x0, x1, mask), bool((others & mask).any())
+        inside = others & mask
+        if not inside.any():
+            return (y0, y1, x0, x1, mask), False
+        farthest = float(depth.max())
+        if all(self._nearest(data, camera, int(who)) > farthest for who in np.unique(box[inside])):
+            self.n_behind += 1
+            return (y0, y1, x0, x1, mask), False
+        return (y0, y1, x0, x1, mask), True
 
     def segment(self, data, cam_id: int, option, *, raw: bool | None = None) -> np.ndarray:
         """(H, W) int16 of a segmentation render of ``option``'s groups: per pixel the object's index, -2 for
@@ -520,11 +567,13 @@ class _FrameRenderer:
         seg[f] = owner
         height, width = owner.shape
         camera = None if self.exact else camera_parameters(self.model, data, cam_id, width, height)
+        self._cam = {}
         pending: list[tuple[int, object]] = []  # (object, its reach or None)
         for k in range(self.n_objects):
-            reach, covered = (None, True) if self.exact else self._reach(data, camera, k, owner, is_geom)
-            if not covered:  # nothing in front of it: alone it would look the same
-                solo[f, k] = owner == k
+            reach, covered = (None, True) if self.exact else self._reach(data, camera, k, found, is_geom)
+            if not covered:  # nothing in front of it: alone it would look the same (and all of it in its box)
+                y0, y1, x0, x1, _ = reach
+                solo[f, k, y0:y1, x0:x1] = owner[y0:y1, x0:x1] == k
                 continue
             pending.append((k, reach))
         # objects whose reaches are pairwise apart share a pass; one without a reach is rendered alone
@@ -539,8 +588,12 @@ class _FrameRenderer:
         for group in groups:
             members = tuple(k for k, _ in group)
             who = self.segment(data, cam_id, self._option(members))
-            for k in members:
-                solo[f, k] = who == k
+            for k, reach in group:  # solo starts all False: only the reach's box can hold the object
+                if reach is None:
+                    solo[f, k] = who == k
+                else:
+                    y0, y1, x0, x1, _ = reach
+                    solo[f, k, y0:y1, x0:x1] = who[y0:y1, x0:x1] == k
             if len(members) > 1:
                 self.n_shared_renders += 1
             self.n_alone_renders += 1

@@ -10,6 +10,8 @@ boxes come from the voxel grid.
 
 from __future__ import annotations
 
+from collections import OrderedDict
+
 import numpy as np
 
 from mov3d.errors import ParameterError
@@ -29,8 +31,25 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, max_faces: int) -> tuple[n
         raise ParameterError(f"max_faces must be 0 (keep every face) or at least 12, got {max_faces}")
     if max_faces == 0 or len(faces) <= max_faces:
         return vertices, faces
-    import fast_simplification
+    import hashlib
 
-    v, f = fast_simplification.simplify(vertices.astype(np.float32), faces.astype(np.int32),
-                                        target_reduction=1.0 - max_faces / len(faces))
-    return np.asarray(v, np.float64), np.asarray(f, np.int64)
+    key = (hashlib.blake2b(vertices.tobytes() + faces.tobytes(), digest_size=16).digest(), len(vertices),
+           int(max_faces))
+    hit = _DECIMATED.get(key)
+    if hit is None:
+        import fast_simplification
+
+        v, f = fast_simplification.simplify(vertices.astype(np.float32), faces.astype(np.int32),
+                                            target_reduction=1.0 - max_faces / len(faces))
+        hit = _DECIMATED[key] = (np.asarray(v, np.float64), np.asarray(f, np.int64))
+        while len(_DECIMATED) > DECIMATED_KEPT:
+            _DECIMATED.popitem(last=False)
+    else:
+        _DECIMATED.move_to_end(key)
+    return hit[0].copy(), hit[1].copy()
+
+
+DECIMATED_KEPT = 1024
+"""Decimated meshes kept per process (a few dozen kB each): a synth worker drawing from a bank meets the
+same shapes scene after scene, and each decimation costs ~20 ms."""
+_DECIMATED: OrderedDict[tuple, tuple[np.ndarray, np.ndarray]] = OrderedDict()

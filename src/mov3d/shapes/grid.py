@@ -166,14 +166,16 @@ def read_npz(path: str | os.PathLike, what: str, error: type[MovError] = MovErro
             raise error(f"{path} is not a readable .npz {what} ({exc})") from None
 
 
-def write_npz(path: str | os.PathLike, arrays: dict[str, np.ndarray]) -> None:
-    """``np.savez_compressed`` with fixed timestamps, so that the bytes depend only on the arrays."""
+def write_npz(path: str | os.PathLike, arrays: dict[str, np.ndarray], *, stored: tuple[str, ...] = ()) -> None:
+    """``np.savez_compressed`` with fixed timestamps, so that the bytes depend only on the arrays; the
+    members named in ``stored`` are kept uncompressed (float data that deflates by ~15% but costs ~20 ms a
+    megabyte to inflate on every read; ``np.load`` reads both kinds)."""
     with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as zf:
         for name, value in arrays.items():
             buf = io.BytesIO()
             np.lib.format.write_array(buf, np.asanyarray(value), allow_pickle=False)
             info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
-            info.compress_type = zipfile.ZIP_DEFLATED
+            info.compress_type = zipfile.ZIP_STORED if name in stored else zipfile.ZIP_DEFLATED
             info.external_attr = 0o644 << 16
             zf.writestr(info, buf.getvalue())
 
