@@ -124,6 +124,8 @@ def test_sensor_effects(rng):
     clip += np.stack(list(sensor_noise(np.random.default_rng(4), len(clip), clip.shape[1:]))) * np.float32(0.03 * 255.0)
     whole = np.rint(np.clip(clip, 0, 255)).astype(np.uint8)
     assert np.array_equal(apply_sensor(frames, every, np.random.default_rng(4)), whole)
+    mine = frames.copy()  # over the renders themselves: the same pixels
+    assert apply_sensor(mine, every, np.random.default_rng(4), in_place=True) is mine and np.array_equal(mine, whole)
     # without blur, and gain alone (clipping at 255), the same against numpy
     plain = replace(neutral, exposure=0.8, noise=0.05)
     noise = np.stack(list(sensor_noise(np.random.default_rng(5), len(frames), frames.shape[1:])))

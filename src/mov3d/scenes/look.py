@@ -244,10 +244,12 @@ def sensor_noise(rng: np.random.Generator, n_frames: int, frame_shape: tuple[int
         yield pool[start:start + size].reshape(frame_shape)
 
 
-def apply_sensor(frames: np.ndarray, look: SceneLook, rng: np.random.Generator) -> np.ndarray:
+def apply_sensor(frames: np.ndarray, look: SceneLook, rng: np.random.Generator, *,
+                 in_place: bool = False) -> np.ndarray:
     """The camera's own effects on rendered frames (F, H, W, 3) uint8: blur, exposure, noise
     (:func:`sensor_noise` times ``look.noise`` of the 8-bit range; the ground truth — boxes, masks — is the
-    renderer's, unaffected)."""
+    renderer's, unaffected). ``in_place``: write over ``frames`` (a scene's renders, not needed after;
+    a fresh 18 MB array costs ~5-30 ms of page faults on first touch) instead of a new array."""
     if look.blur_px == 0 and look.exposure == 1 and look.noise == 0:
         return frames
     import cv2
@@ -255,11 +257,23 @@ def apply_sensor(frames: np.ndarray, look: SceneLook, rng: np.random.Generator) 
     # frame by frame (buffers that stay in cache), each frame's gain, noise, clipping and rounding in one
     # OpenCV pass (cv2.addWeighted to 8 bits: round half to even and saturate, as np.rint(np.clip(...)));
     # the same pixels as the whole clip at once in numpy (tested)
-    out = np.empty_like(frames)
+    out = frames if in_place else np.empty_like(frames)
     buf = np.empty(frames.shape[1:], np.float32)
     blurred = np.empty_like(buf)
     draws = sensor_noise(rng, len(frames), frames.shape[1:]) if look.noise > 0 else None
     sigma = float(np.float32(look.noise * 255.0))
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)  # a 256² frame is too small to share: OpenCV's pool beside MuJoCo's renderer threads
+    try:                  # made each call ~20× slower in a scene worker (0.8 ms against 0.04 alone)
+        _sensor_frames(frames, out, look, buf, blurred, draws, sigma)
+    finally:
+        cv2.setNumThreads(threads)
+    return out
+
+
+def _sensor_frames(frames, out, look, buf, blurred, draws, sigma) -> None:
+    import cv2
+
     for f in range(len(frames)):
         src = frames[f]
         if look.blur_px > 0:  # in the image plane only (scipy.ndimage's "reflect" border)
@@ -271,7 +285,6 @@ def apply_sensor(frames: np.ndarray, look: SceneLook, rng: np.random.Generator) 
             cv2.addWeighted(src, float(look.exposure), next(draws), sigma, 0.0, dst=out[f], dtype=cv2.CV_8U)
         else:
             cv2.convertScaleAbs(src, dst=out[f], alpha=float(look.exposure))  # values ≥ 0: abs changes none
-    return out
 
 
 def pattern_image(index: int, size: int = 512) -> np.ndarray:

@@ -309,8 +309,9 @@ def generate_scene(config: SceneConfig, seed: int) -> SceneResult:
     timings["simulate_s"] = sim.timings["simulate_s"]
     timings["render_s"] = sim.timings["render_s"]
     timings["mask_renders"] = sim.timings.get("alone_renders", 0)  # renders for amodal masks beside 2 a frame
+    timings["masks_in_front"] = sim.timings.get("masks_in_front", 0)  # others in its reach, all behind it
     clock = time.perf_counter()
-    sim.frames = apply_sensor(sim.frames, look, look_rng)
+    sim.frames = apply_sensor(sim.frames, look, look_rng, in_place=True)
     timings["sensor_s"] = time.perf_counter() - clock
 
     # Sound: each object's modes excited by its impacts; the floor by its own.
@@ -338,9 +339,10 @@ def generate_scene(config: SceneConfig, seed: int) -> SceneResult:
 
     # Truth per frame: visible and amodal boxes, visible fraction, poses.
     for k, obj in enumerate(objects):
-        visible, _ = boxes_from_masks(sim.segmentation == k)
+        seen = sim.segmentation == k
+        visible, _ = boxes_from_masks(seen)
         amodal, in_view = boxes_from_masks(sim.solo_masks[:, k])
-        area_visible = (sim.segmentation == k).sum(axis=(1, 2))
+        area_visible = seen.sum(axis=(1, 2))
         area_alone = sim.solo_masks[:, k].sum(axis=(1, 2))
         obj["boxes"] = visible.tolist()
         obj["amodal_boxes"] = amodal.tolist()
