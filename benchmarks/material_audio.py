@@ -96,7 +96,24 @@ def impact_features(y: np.ndarray, sr: int, times_s: list[float], filters: np.nd
     return np.median(feats, 0) if feats else None
 
 
-def dataset_features(root: Path, n_impacts: int, max_scenes: int, skip_scenes: int = 0) -> dict:
+def _comb_material(known, y, sr: int, onsets: list[float], every: list[float], plain, **kwargs):
+    """With known shapes: the damping fit of only the decays near the modes of the shape the mix's comb
+    names (trusted matches), else ``plain`` (the fit of every decay); and whether the comb was used."""
+    from mov3d.acoustics.damping import classify_material, impact_decays, near_modes
+    from mov3d.acoustics.signature import NEW_DB, comb_modes, impact_peaks
+    from mov3d.scenes.sample import OBJECT_MATERIALS
+
+    sets = impact_peaks(y, sr, onsets, every, new_db=NEW_DB) if onsets else []
+    found = known.match(sets) if sets else None
+    if not found or not found["trusted"]:
+        return plain, False
+    modes = comb_modes(known.matcher.eigenvalues[found["index"]], sets)
+    decays = near_modes(impact_decays(y, sr, onsets, all_onsets_s=every, **kwargs), modes)
+    material = classify_material(decays, OBJECT_MATERIALS)
+    return (material, True) if material else (plain, False)
+
+
+def dataset_features(root: Path, n_impacts: int, max_scenes: int, skip_scenes: int = 0, known=None) -> dict:
     from tqdm import tqdm
 
     from mov3d.acoustics.damping import classify_material, impact_decays
@@ -110,7 +127,8 @@ def dataset_features(root: Path, n_impacts: int, max_scenes: int, skip_scenes: i
     manifest = _manifest(root, "scenes")
     names = _samples(root, manifest, None)[: max_scenes or None][skip_scenes:]
     out = {"mix": [], "source": [], "material": [], "split": [], "physics_source": [], "physics_mix": [],
-           "physics_detected": []}
+           "physics_detected": [], "physics_mix_comb": [], "physics_detected_comb": [], "comb_used_mix": [],
+           "comb_used_detected": []}
     filters = None
     for name in tqdm(names, desc="impact features", leave=False):
         meta = read_meta(root / name, kind="scenes")
@@ -146,10 +164,18 @@ def dataset_features(root: Path, n_impacts: int, max_scenes: int, skip_scenes: i
                 decays = impact_decays(y, sr, strongest, all_onsets_s=onsets, before_gap_s=0.0)
                 found = classify_material(decays, OBJECT_MATERIALS)
                 out[key].append(MATERIAL_NAMES.index(found) if found else -1)
+                if known is not None and key == "physics_mix":
+                    found, used = _comb_material(known, mix, sr, strongest, every, found, before_gap_s=0.0)
+                    out["physics_mix_comb"].append(MATERIAL_NAMES.index(found) if found else -1)
+                    out["comb_used_mix"].append(used)
             mine_detected = [t for _, t in sorted(given.get(k, []))]
             found = classify_material(impact_decays(mix, sr, mine_detected, all_onsets_s=list(detected)),
                                       OBJECT_MATERIALS) if mine_detected else None
             out["physics_detected"].append(MATERIAL_NAMES.index(found) if found else -1)
+            if known is not None:
+                found, used = _comb_material(known, mix, sr, mine_detected, list(detected), found)
+                out["physics_detected_comb"].append(MATERIAL_NAMES.index(found) if found else -1)
+                out["comb_used_detected"].append(used)
             out["mix"].append(fm)
             out["source"].append(fs)
             out["material"].append(int(obj["material_id"]))
@@ -192,11 +218,19 @@ def run(argv: list[str]) -> dict:
     parser.add_argument("--max-scenes", type=int, default=0, help="first N finished scenes (0: all)")
     parser.add_argument("--skip-scenes", type=int, default=0, help="leave out the first N finished scenes")
     parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--known-shapes", default=None, metavar="BANK",
+                        help="a shape bank: also the damping fit of only the modes of the shape the mix's modal "
+                             "comb names (mov3d.acoustics.signature), where the match is trusted")
     args = parser.parse_args(argv)
     figures = {"benchmark": "material_audio", "physics": material_table(list(OBJECT_MATERIALS))}
     if not args.data:
         return figures
-    f = dataset_features(Path(args.data), args.impacts, args.max_scenes, args.skip_scenes)
+    known = None
+    if args.known_shapes:
+        from mov3d.acoustics.signature import KnownShapes
+
+        known = KnownShapes.from_bank(args.known_shapes)
+    f = dataset_features(Path(args.data), args.impacts, args.max_scenes, args.skip_scenes, known)
     train = f["split"] == "train"
     truth = f["material"][~train]
     counts = np.bincount(f["material"][train], minlength=len(MATERIAL_NAMES))
@@ -208,10 +242,19 @@ def run(argv: list[str]) -> dict:
         accs = [float((pred == truth).mean()) for pred in preds]
         figures[kind] = {"accuracy_mean": round(float(np.mean(accs)), 3), "accuracy_seeds": [round(a, 3) for a in accs],
                          **_per_material(np.tile(truth, args.seeds), np.concatenate(preds))}
-    for kind in ("physics_source", "physics_mix", "physics_detected"):
+    combs = ("physics_mix_comb", "physics_detected_comb") if known is not None else ()
+    for kind in ("physics_source", "physics_mix", "physics_detected", *combs):
         pred = f[kind][~train]
         figures[kind] = {"accuracy": round(float((pred == truth).mean()), 3),
                          "undecided_fraction": round(float((pred < 0).mean()), 3), **_per_material(truth, pred)}
+    for kind, used in zip(combs, ("comb_used_mix", "comb_used_detected"), strict=True):
+        on = f[used][~train].astype(bool)
+        plain = f[kind.replace("_comb", "")][~train]
+        figures[kind].update(comb_used_fraction=round(float(on.mean()), 3),
+                             accuracy_where_used=round(float((f[kind][~train][on] == truth[on]).mean()), 3)
+                             if on.any() else None,
+                             plain_fit_accuracy_where_used=round(float((plain[on] == truth[on]).mean()), 3)
+                             if on.any() else None)
     return figures
 
 

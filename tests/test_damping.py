@@ -128,3 +128,16 @@ def test_nnls_two_is_scipys():
         assert np.all(ours >= 0)
         assert np.linalg.norm(a @ ours - b) <= np.linalg.norm(a @ ref - b) + 1e-9
         assert np.allclose(ours, ref, atol=1e-7)
+
+
+def test_near_modes_keeps_the_decays_beside_a_mode():
+    """Kept: within the relative tolerance or half a bin (sr / n_fft / 2 = 21.5 Hz here), whichever is wider."""
+    from mov3d.acoustics.damping import ModeDecay, near_modes
+
+    decays = [ModeDecay(f, 5.0, 0.0) for f in (200.0, 1000.0, 1030.0, 5000.0, 5055.0, 5070.0)]
+    kept = near_modes(decays, [215.0, 1005.0, 5000.0], tolerance=0.012, sr=44100, n_fft=1024)
+    # 200 (15 Hz off: inside half a bin), 1000 (5 Hz), 5000 and 5055 (1.1%); not 1030 (25 Hz, 2.5%) nor 5070 (1.4%)
+    assert [d.frequency_hz for d in kept] == [200.0, 1000.0, 5000.0, 5055.0]
+    assert near_modes(decays, []) == []
+    with pytest.raises(ParameterError):
+        near_modes(decays, [100.0, -1.0])

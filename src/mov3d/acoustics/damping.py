@@ -111,6 +111,27 @@ def impact_decays(y: np.ndarray, sr: int, onsets_s, *, all_onsets_s=None, max_im
     return out
 
 
+def near_modes(decays: list[ModeDecay], modes_hz, *, tolerance: float = 0.012, sr: int = 44100,
+               n_fft: int = 1024) -> list[ModeDecay]:
+    """The decays whose frequency lies near one of ``modes_hz`` (e.g. the modes of the shape that the
+    sound's comb names, :func:`mov3d.acoustics.signature.comb_modes`): within ``tolerance`` (relative) or
+    half a bin of :func:`mode_decays`' spectrum (``sr / n_fft``: it reads a peak's bin, not between bins),
+    whichever is wider. In a mix the others are another object's ring, or noise."""
+    modes = np.sort(np.asarray(modes_hz, dtype=np.float64).reshape(-1))
+    if modes.size and not (np.isfinite(modes).all() and (modes > 0).all()):
+        raise ParameterError("mode frequencies must be positive numbers of Hz")
+    if not modes.size:
+        return []
+    half_bin = 0.5 * sr / n_fft
+    out = []
+    for d in decays:
+        i = np.searchsorted(modes, d.frequency_hz)
+        gap = min(abs(modes[j] - d.frequency_hz) for j in (i - 1, i) if 0 <= j < modes.size)
+        if gap <= max(tolerance * d.frequency_hz, half_bin):
+            out.append(d)
+    return out
+
+
 def material_misfits(decays: list[ModeDecay], materials) -> dict[str, float]:
     """Median over the decays of ``(ln d - ln d_m(ω))²`` for each material (lower: fits better)."""
     from mov3d.acoustics.materials import get_material

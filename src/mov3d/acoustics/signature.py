@@ -232,6 +232,32 @@ def impact_peaks(y: np.ndarray, sr: int, onsets_s=None, all_onsets_s=None, *, ne
     return [p for p in sets if len(p)]
 
 
+def comb_modes(eigenvalues, peak_sets, *, heard: bool = True, tolerance: float = TOLERANCE,
+               anchors: int = ANCHORS, penalty: float = PENALTY) -> np.ndarray:
+    """The mode frequencies (Hz, ascending) that one shape (its dimensionless ``eigenvalues``) rings at in a
+    sound: ``sqrt(λ_i)`` times the median over ``peak_sets`` (one per impact, :func:`impact_peaks`) of each
+    set's best shift (:func:`comb_fit`) among those that put two or more peaks on modes; with ``heard`` only
+    the modes that a peak of some set lies on (within ``tolerance``: a 60-mode comb covers much of the
+    spectrum's top octaves, its heard modes a few narrow lines). Empty where no set fits. With the shape a
+    :class:`KnownShapes` match names, these are the peaks that are this object's
+    (:func:`mov3d.acoustics.damping.near_modes`): its ring apart from another object's in a mix."""
+    lam = _check_eigenvalues(eigenvalues)
+    sets = [np.asarray(p, np.float64).reshape(-1) for p in peak_sets]
+    shifts = []
+    for peaks in sets:
+        fit = comb_fit(peaks, lam, tolerance=tolerance, anchors=anchors, penalty=penalty)
+        if fit.matched >= 2:
+            shifts.append(fit.hz_per_root_eigenvalue)
+    if not shifts:
+        return np.zeros(0)
+    modes = float(np.median(shifts)) * np.sqrt(lam)
+    if heard:
+        peaks = np.concatenate(sets)
+        near = np.abs(np.log(peaks)[None, :] - np.log(modes)[:, None]) < np.log1p(tolerance)
+        modes = modes[near.any(1)]
+    return modes
+
+
 _FROM_BANK: dict = {}  # Bank (mov3d.datasets.bank.open_bank's, kept for the process) -> its KnownShapes
 
 

@@ -422,7 +422,8 @@ class _FrameRenderer:
             else:  # another kind of geom: always rendered alone
                 self.meshes.append([])
         self.object_geoms = [np.flatnonzero((geom_obj == k) & (model.geom_group == 1 + k)) for k in range(n_objects)]
-        self.other_geoms = np.flatnonzero((geom_obj < 0) & (model.geom_group >= 1) & (model.geom_group < COLLISION_GROUP))
+        drawn = (model.geom_group >= 1) & (model.geom_group < COLLISION_GROUP)  # what the segmentation shows
+        self.other_geoms = np.flatnonzero((geom_obj < 0) & drawn)
         self._cam: dict[int, np.ndarray | None] = {}
         self.n_alone_renders = 0  # renders for amodal masks, shared or not
         self.n_behind = 0  # objects whose reach holds other pixels, all of them behind it: no render
