@@ -160,21 +160,22 @@ def test_known_shapes_vote_over_impacts(solved):
 
 
 def test_the_named_shapes_comb_keeps_its_own_ring_in_a_collision(solved):
-    """Two objects struck at the same instants (a wooden slab and a steel bar colliding, four times): the comb
+    """Two objects struck at the same instants (a glass slab and a steel bar colliding, four times): the comb
     of each shape lies on its own modes (the modal model's frequencies within the matcher's tolerance), and the
-    damping fit of only the decays near it names each one's material, from the one mix."""
+    damping fit of only the decays near it names each one's material from the one mix (one fit of every decay
+    names one material for both)."""
     from mov3d.acoustics.damping import classify_material, impact_decays, near_modes
     from mov3d.acoustics.signature import comb_modes, impact_peaks
     from mov3d.scenes.sample import OBJECT_MATERIALS
 
     shapes, lams, cache = solved
-    wood, model_w = _impacts(shapes["slab"], get_material("wood"), 0.12, cache, seed=1)
-    steel, model_s = _impacts(shapes["bar"], get_material("steel"), 0.2, cache, seed=2)
-    mix = wood / np.abs(wood).max() + steel / np.abs(steel).max()
+    glass, model_g = _impacts(shapes["slab"], get_material("glass"), 0.6, cache, seed=1)
+    steel, model_s = _impacts(shapes["bar"], get_material("steel"), 0.4, cache, seed=2)
+    mix = glass / np.abs(glass).max() + steel / np.abs(steel).max()
     onsets = [float(t) for t in np.linspace(0.0, 0.6, 4)]
     sets = impact_peaks(mix, SR, onsets)
     decays = impact_decays(mix, SR, onsets, before_gap_s=0.0)
-    for name, truth, model in (("slab", "wood", model_w), ("bar", "steel", model_s)):
+    for name, truth, model in (("slab", "glass", model_g), ("bar", "steel", model_s)):
         modes = comb_modes(lams[name], sets)
         np.testing.assert_allclose(modes[:6], np.sort(model.frequencies_hz)[:6], rtol=0.012)
         mine = near_modes(decays, modes)

@@ -232,13 +232,15 @@ def impact_peaks(y: np.ndarray, sr: int, onsets_s=None, all_onsets_s=None, *, ne
     return [p for p in sets if len(p)]
 
 
-def comb_modes(eigenvalues, peak_sets, *, heard: bool = True, tolerance: float = TOLERANCE,
+def comb_modes(eigenvalues, peak_sets, *, heard: bool = False, tolerance: float = TOLERANCE,
                anchors: int = ANCHORS, penalty: float = PENALTY) -> np.ndarray:
     """The mode frequencies (Hz, ascending) that one shape (its dimensionless ``eigenvalues``) rings at in a
     sound: ``sqrt(λ_i)`` times the median over ``peak_sets`` (one per impact, :func:`impact_peaks`) of each
     set's best shift (:func:`comb_fit`) among those that put two or more peaks on modes; with ``heard`` only
-    the modes that a peak of some set lies on (within ``tolerance``: a 60-mode comb covers much of the
-    spectrum's top octaves, its heard modes a few narrow lines). Empty where no set fits. With the shape a
+    the modes that a peak of some set lies on (within ``tolerance``; a 60-mode comb covers much of the
+    spectrum's top octaves, its heard modes a few narrow lines — yet on the seen set's mixes the damping fit
+    near every mode named 0.703 of 101 objects, near the heard ones 0.673: ``benchmarks/material_audio``).
+    Empty where no set fits. With the shape a
     :class:`KnownShapes` match names, these are the peaks that are this object's
     (:func:`mov3d.acoustics.damping.near_modes`): its ring apart from another object's in a mix."""
     lam = _check_eigenvalues(eigenvalues)
