@@ -11,6 +11,10 @@ cold).
 
 ``--bank BANK --decimation``: the same scenes drawn with every triangle and with at most 2,000
 (``SceneConfig.render_faces``): render time, object-mask IoU and frame difference between the two.
+
+``--threads worker`` (the default) times both loops as a ``mov3d synth`` worker runs: one llvmpipe (CPU
+OpenGL) thread and one BLAS thread (``datasets.synth``'s workers get those, two workers on two cores);
+``--threads default`` leaves the process's defaults (llvmpipe one thread a core; figures before session 27).
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ import argparse
 import os
 import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -85,7 +90,30 @@ def run(argv: list[str]) -> dict:
     parser.add_argument("--decimation", action="store_true", help="with --bank: each scene drawn with every "
                         "triangle and with at most 2,000 (SceneConfig.render_faces), same physics: the render time "
                         "of each and how far their object masks and frames differ")
+    parser.add_argument("--threads", choices=("worker", "default"), default="worker",
+                        help="worker: one llvmpipe and one BLAS thread, as a synth worker has (default); "
+                             "default: this process's own")
     args = parser.parse_args(argv)
+    if args.threads == "worker":
+        # read by Mesa when this process makes its first GL context (none made yet)
+        os.environ.setdefault("LP_NUM_THREADS", "1")
+        import cv2  # noqa: F401 - its own OpenBLAS, loaded now so that the limit below holds it too
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(1):
+            return {**_run(args, scene_sample), "threads": _threads()}
+    return {**_run(args, scene_sample), "threads": _threads()}
+
+
+def _threads() -> dict:
+    """The thread settings the loops ran with."""
+    from threadpoolctl import threadpool_info
+
+    return {"LP_NUM_THREADS": os.environ.get("LP_NUM_THREADS", "one a core"),
+            "thread_pools": {Path(i["filepath"]).name: int(i["num_threads"]) for i in threadpool_info()}}
+
+
+def _run(args, scene_sample) -> dict:
     if args.bank and args.decimation:
         return _decimation(args, scene_sample)
     if args.bank:

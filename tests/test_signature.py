@@ -2,6 +2,8 @@
 right shape named among others from a synthesized impact whatever the material and size, and the
 fitted shift equal to the hand formula sqrt(E / rho) / (2 pi h)."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -181,3 +183,37 @@ def test_the_named_shapes_comb_keeps_its_own_ring_in_a_collision(solved):
         mine = near_modes(decays, modes)
         assert len(mine) >= 3 and classify_material(mine, OBJECT_MATERIALS) == truth
     assert comb_modes(lams["slab"], []).size == 0
+
+
+def test_sound_material_names_the_object_and_with_known_shapes_the_one_its_comb_names(solved, tmp_path, capsys):
+    """`mov3d sound material`: a glass object's impacts named glass from the detected onsets and from given ones;
+    the glass-and-steel collision mix read with the known shapes gives the material of the shape its comb names
+    (read from that shape's modes only); bad input is one clear error."""
+    from mov3d.acoustics.damping import material_of_sound
+    from mov3d.acoustics.signature import KnownShapes
+    from mov3d.acoustics.wav import write_wav
+    from mov3d.cli import main
+
+    shapes, lams, cache = solved
+    glass, _ = _impacts(shapes["slab"], get_material("glass"), 0.6, cache, seed=1)
+    steel, _ = _impacts(shapes["bar"], get_material("steel"), 0.4, cache, seed=2)
+    write_wav(tmp_path / "glass.wav", (glass / np.abs(glass).max() * 0.5).astype(np.float32), SR)
+    assert main(["sound", "material", str(tmp_path / "glass.wav"), "--json"]) == 0
+    found = json.loads(capsys.readouterr().out)
+    assert found["material"] == "glass" and found["modes"] >= 3
+    hits = np.linspace(0.0, 0.6, 4)  # the first, at 0 s, has no sound before it to rise from: not detected
+    assert len(found["onsets_s"]) >= 3 and all(np.abs(hits - t).min() < 0.03 for t in found["onsets_s"])
+    assert list(found["misfit"])[0] == "glass" and found["rayleigh_alpha_per_s"] < 3  # glass: alpha 1 /s
+    assert main(["sound", "material", str(tmp_path / "glass.wav"), "--onsets", "0,0.2,0.4,0.6"]) == 0
+    assert "glass" in capsys.readouterr().out.splitlines()[0]
+    known = KnownShapes(list(lams), ["box"] * 4, np.array(list(shapes.values())), ShapeMatcher(list(lams.values())))
+    mix = glass / np.abs(glass).max() + steel / np.abs(steel).max()
+    onsets = [float(t) for t in np.linspace(0.0, 0.6, 4)]
+    found = material_of_sound(mix, SR, onsets, known=known)
+    assert found["comb"] and found["shape"] in ("slab", "bar")
+    assert found["material"] == {"slab": "glass", "bar": "steel"}[found["shape"]]
+    assert material_of_sound(np.zeros(SR), SR)["material"] is None  # silence: no onset, no material
+    assert main(["sound", "material", str(tmp_path / "missing.wav")]) == 2
+    assert "not found" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["sound", "material", str(tmp_path / "glass.wav"), "--onsets", "x"])

@@ -298,6 +298,33 @@ def cmd_sound_match(args) -> int:
     return 0
 
 
+def cmd_sound_material(args) -> int:
+    from mov3d.acoustics.damping import material_of_sound
+    from mov3d.acoustics.wav import read_wav
+
+    y, sr = read_wav(args.sound)
+    known = None
+    if args.known_shapes:
+        from mov3d.acoustics.signature import KnownShapes
+
+        known = KnownShapes.from_bank(args.known_shapes)
+    found = material_of_sound(y, sr, args.onsets, known=known)
+    if args.json:
+        print(json.dumps({"sound": str(args.sound), **found}, indent=1))
+        return 0
+    where = f"{found['modes']} ringing modes after up to {found['impacts']} onset(s)"
+    if found.get("shape"):
+        where += f", those of {found['shape']} ({'its modal comb' if found['comb'] else 'every mode: comb not used'})"
+    if found["material"] is None:
+        print(f"{args.sound}: no material: {found['why']} ({where})")
+        return 0
+    print(f"{args.sound}: {found['material']} ({where}); Rayleigh damping alpha "
+          f"{found['rayleigh_alpha_per_s']:.3g} /s, beta {found['rayleigh_beta_s']:.3g} s")
+    for name, misfit in list(found["misfit"].items())[:args.top]:
+        print(f"  {misfit:>8.3f}  {name}")
+    return 0
+
+
 def _onset_list(text: str) -> list[float]:
     try:
         values = [float(v) for v in text.split(",") if v.strip()]
@@ -310,7 +337,7 @@ def _onset_list(text: str) -> list[float]:
 
 def _add_sound(sub) -> None:
     sound_sub = _group(sub, "sound", "modal analysis and impact sounds", "Modes of a voxel object, impact sounds "
-                       "from them, which known shape a sound is, the material table.")
+                       "from them, which known shape a sound is, its material, the material table.")
     _listing(sound_sub, "materials", "the material table with sources", cmd_sound_materials)
     modes = sound_sub.add_parser("modes", help="modal analysis of a voxel file -> MODES.npz",
                                  description="Hex8 FEM modal analysis (free-free) of VOXELS (.npz or .binvox); "
@@ -353,6 +380,21 @@ def _add_sound(sub) -> None:
     match.add_argument("--top", type=int, default=5, help="shapes to list (default: %(default)s)")
     match.add_argument("--json", action="store_true", help="print JSON")
     match.set_defaults(func=cmd_sound_match)
+    material = sound_sub.add_parser("material", help="the material of an impact sound (how fast its modes ring down)",
+                                    description="Name the material of SOUND's object from the decay rates of its "
+                                                "modes after each impact against each material's Rayleigh damping "
+                                                "(d = (alpha + beta w^2) / 2: shape and size move the frequencies, "
+                                                "not this curve; no training). Onsets are detected unless given. "
+                                                "With --known-shapes, only the modes of the shape the sound's modal "
+                                                "comb names are read, where that match is clear (a sound holding "
+                                                "another object's ring).")
+    material.add_argument("sound", metavar="SOUND", help="an audio file (WAV, FLAC, ...), mono or averaged to mono")
+    material.add_argument("--onsets", type=_onset_list, default=None, metavar="T1,T2,...",
+                          help="impact times in seconds (default: detected in the sound)")
+    material.add_argument("--known-shapes", default=None, metavar="BANK", help="a shape bank (optional)")
+    material.add_argument("--top", type=int, default=7, help="materials to list with their misfit (default: all 7)")
+    material.add_argument("--json", action="store_true", help="print JSON")
+    material.set_defaults(func=cmd_sound_material)
 
 
 # -- synth / view -------------------------------------------------------------------------------

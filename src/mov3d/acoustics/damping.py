@@ -191,3 +191,51 @@ def fit_rayleigh(decays: list[ModeDecay]) -> tuple[float, float]:
     coef = nnls_two(design / scale, np.ones_like(d))
     alpha, beta = coef / scale
     return float(alpha), float(beta)
+
+
+def material_of_sound(y: np.ndarray, sr: int, onsets_s=None, *, known=None, max_impacts: int = 5) -> dict:
+    """The material of one object's impact sound ``y`` (what ``mov3d sound material`` prints): the onsets
+    (``onsets_s``, else :func:`mov3d.tracking.onsets.detect_onsets`), the decays after up to ``max_impacts``
+    of them (:func:`impact_decays`, each segment ending at the next onset), the material whose damping fits
+    them best (:func:`classify_material`: None with fewer than 3), the fitted Rayleigh α and β, and every
+    material's misfit, best first. ``known`` (:class:`~mov3d.acoustics.signature.KnownShapes`): where the
+    sound's modal comb names one of its shapes clearly, only the decays near that shape's modes count
+    (:func:`near_modes`; ``comb`` says whether they did)."""
+    from mov3d.acoustics.materials import OBJECT_MATERIALS
+
+    y = np.asarray(y, dtype=np.float64)
+    if y.ndim != 1 or not y.size or not np.isfinite(y).all():
+        raise ParameterError("expected a non-empty mono sound of finite samples")
+    if onsets_s is None:
+        from mov3d.tracking.onsets import detect_onsets
+
+        onsets = [float(t) for t in detect_onsets(y, sr)]
+        gap = 0.025  # a detected onset lags the impact a few ms (mode_decays' before_gap_s)
+    else:
+        onsets = sorted(float(t) for t in onsets_s)
+        gap = 0.0  # given times are the impacts' own
+    out = {"onsets_s": [round(t, 4) for t in onsets], "impacts": 0, "modes": 0, "material": None}
+    if not onsets:
+        return {**out, "why": "no onset heard"}
+    decays = impact_decays(y, sr, onsets, all_onsets_s=onsets, max_impacts=max_impacts, before_gap_s=gap)
+    out["impacts"] = min(len(onsets), max_impacts)
+    if known is not None:
+        from mov3d.acoustics.signature import NEW_DB, comb_modes, impact_peaks
+
+        sets = impact_peaks(y, sr, onsets, new_db=NEW_DB)
+        match = known.match(sets) if sets else None
+        out["shape"], out["comb"] = (match["name"] if match else None), False
+        if match and match["trusted"]:
+            mine = near_modes(decays, comb_modes(known.matcher.eigenvalues[match["index"]], sets), sr=sr)
+            if len(mine) >= 3:
+                decays, out["comb"] = mine, True
+    out["modes"] = len(decays)
+    material = classify_material(decays, OBJECT_MATERIALS)
+    if material is None:
+        return {**out, "why": "fewer than 3 ringing modes after its onsets"}
+    alpha, beta = fit_rayleigh(decays)
+    misfits = material_misfits(decays, OBJECT_MATERIALS)
+    return {**out, "material": material, "rayleigh_alpha_per_s": round(alpha, 4),
+            "rayleigh_beta_s": float(f"{beta:.4g}"),
+            "misfit": {k: round(v, 4) for k, v in sorted(misfits.items(), key=lambda kv: kv[1])}}
+
