@@ -42,6 +42,7 @@ import numpy as np
 
 N_FFT, HOP, SEGMENT_S, N_MELS = 1024, 441, 0.25, 64
 ASSIGN_S = 0.04  # a detected onset belongs to an impact this close
+REFINED_GAP_S = 0.005  # physics_detected_refined: "before the onset" ends this long before a refined onset
 
 
 def material_table(names: list[str]) -> dict:
@@ -122,12 +123,13 @@ def dataset_features(root: Path, n_impacts: int, max_scenes: int, skip_scenes: i
     from mov3d.acoustics.wav import read_wav, source_file
     from mov3d.datasets.torch_data import _manifest, _samples, read_meta
     from mov3d.scenes.sample import OBJECT_MATERIALS
-    from mov3d.tracking.onsets import detect_onsets
+    from mov3d.tracking.onsets import detect_onsets, refine_onsets
 
     manifest = _manifest(root, "scenes")
     names = _samples(root, manifest, None)[: max_scenes or None][skip_scenes:]
     out = {"mix": [], "source": [], "material": [], "split": [], "physics_source": [], "physics_mix": [],
-           "physics_detected": [], "physics_mix_comb": [], "physics_detected_comb": [], "comb_used_mix": [],
+           "physics_detected": [], "physics_detected_refined": [], "physics_mix_comb": [],
+           "physics_detected_comb": [], "comb_used_mix": [],
            "comb_used_detected": []}
     filters = None
     for name in tqdm(names, desc="impact features", leave=False):
@@ -142,13 +144,16 @@ def dataset_features(root: Path, n_impacts: int, max_scenes: int, skip_scenes: i
         # the onsets mov3d reconstruct detects in the mix, each given to the object whose impact is nearest
         # (within ASSIGN_S; its strongest impact there first): the pipeline with a perfect onset-to-track step
         detected = detect_onsets(mix, sr)
+        refined = refine_onsets(mix, sr, detected)
         given: dict[int, list[tuple[float, float]]] = {}
-        for t0 in detected:
+        given_refined: dict[int, list[tuple[float, float]]] = {}
+        for t0, t1 in zip(detected, refined, strict=True):
             near = [(abs(i["time_s"] - t0), -i["impulse_ns"], k) for k, o in enumerate(meta["objects"])
                     for i in o.get("impacts", []) if abs(i["time_s"] - t0) <= ASSIGN_S and i["impulse_ns"] >= loud]
             if near:
                 _, strength, k = min(near)
                 given.setdefault(k, []).append((strength, float(t0)))
+                given_refined.setdefault(k, []).append((strength, float(t1)))
         for k, obj in enumerate(meta["objects"]):
             times = [i["time_s"] for i in sorted(obj.get("impacts", []), key=lambda i: -i["impulse_ns"])[:n_impacts]]
             source, _ = read_wav(source_file(root / name, f"obj{k}"))
@@ -172,6 +177,11 @@ def dataset_features(root: Path, n_impacts: int, max_scenes: int, skip_scenes: i
             found = classify_material(impact_decays(mix, sr, mine_detected, all_onsets_s=list(detected)),
                                       OBJECT_MATERIALS) if mine_detected else None
             out["physics_detected"].append(MATERIAL_NAMES.index(found) if found else -1)
+            mine_refined = [t for _, t in sorted(given_refined.get(k, []))]
+            decays = impact_decays(mix, sr, mine_refined, all_onsets_s=list(refined),
+                                   before_gap_s=REFINED_GAP_S) if mine_refined else []
+            found = classify_material(decays, OBJECT_MATERIALS) if mine_refined else None
+            out["physics_detected_refined"].append(MATERIAL_NAMES.index(found) if found else -1)
             if known is not None:
                 found, used = _comb_material(known, mix, sr, mine_detected, list(detected), found)
                 out["physics_detected_comb"].append(MATERIAL_NAMES.index(found) if found else -1)
@@ -208,6 +218,7 @@ def mlp_accuracy(x: np.ndarray, y: np.ndarray, train: np.ndarray, seed: int, epo
 
 
 def run(argv: list[str]) -> dict:
+    global REFINED_GAP_S
     from mov3d.acoustics.materials import MATERIAL_NAMES
     from mov3d.scenes.sample import OBJECT_MATERIALS
 
@@ -221,7 +232,10 @@ def run(argv: list[str]) -> dict:
     parser.add_argument("--known-shapes", default=None, metavar="BANK",
                         help="a shape bank: also the damping fit of only the modes of the shape the mix's modal "
                              "comb names (mov3d.acoustics.signature), where the match is trusted")
+    parser.add_argument("--refined-gap-s", type=float, default=REFINED_GAP_S,
+                        help="physics_detected_refined's allowance before a refined onset (default: %(default)s)")
     args = parser.parse_args(argv)
+    REFINED_GAP_S = args.refined_gap_s
     figures = {"benchmark": "material_audio", "physics": material_table(list(OBJECT_MATERIALS))}
     if not args.data:
         return figures
@@ -243,11 +257,11 @@ def run(argv: list[str]) -> dict:
         figures[kind] = {"accuracy_mean": round(float(np.mean(accs)), 3), "accuracy_seeds": [round(a, 3) for a in accs],
                          **_per_material(np.tile(truth, args.seeds), np.concatenate(preds))}
     combs = ("physics_mix_comb", "physics_detected_comb") if known is not None else ()
-    for kind in ("physics_source", "physics_mix", "physics_detected", *combs):
+    for kind in ("physics_source", "physics_mix", "physics_detected", "physics_detected_refined", *combs):
         pred = f[kind][~train]
         figures[kind] = {"accuracy": round(float((pred == truth).mean()), 3),
                          "undecided_fraction": round(float((pred < 0).mean()), 3), **_per_material(truth, pred)}
-    for kind, used in zip(combs, ("comb_used_mix", "comb_used_detected"), strict=True):
+    for kind, used in zip(combs, ("comb_used_mix", "comb_used_detected")[:len(combs)], strict=True):
         on = f[used][~train].astype(bool)
         plain = f[kind.replace("_comb", "")][~train]
         figures[kind].update(comb_used_fraction=round(float(on.mean()), 3),

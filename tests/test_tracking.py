@@ -264,6 +264,27 @@ def test_detect_onsets_finds_impacts_at_their_times():
     assert len(strict) <= len(found)
 
 
+def test_refined_onsets_sit_on_the_impacts():
+    """Detected onsets lag an impact by up to two hops; refined, each lies within a window (1.5 ms) of the
+    impact sample, even where the one before is still ringing; bad input is refused."""
+    from mov3d.errors import ParameterError
+    from mov3d.tracking.onsets import detect_onsets, refine_onsets
+
+    times = [0.3, 0.8, 1.4, 2.0]
+    y = _rings(times, [1.0, 0.5, 0.3, 0.2])
+    found = detect_onsets(y, 44100)
+    refined = refine_onsets(y, 44100, found)
+    assert len(refined) == len(times) and np.all(np.diff(refined) > 0)
+    assert np.abs(refined - np.array(times)).max() < 64 / 44100
+    assert np.abs(found - np.array(times)).mean() > np.abs(refined - np.array(times)).mean()
+    assert refine_onsets(y, 44100, [0.0001]).tolist() == [0.0001]  # no room to search: kept
+    assert refine_onsets(y, 44100, []).size == 0
+    with pytest.raises(ParameterError):
+        refine_onsets(np.zeros((2, 100)), 44100, [0.1])
+    with pytest.raises(ParameterError):
+        refine_onsets(y, 44100, [0.1], window=1)
+
+
 def _impacts_in_noise(rng, n_impacts: int, seconds: float = 3.0) -> np.ndarray:
     """Decaying partials struck at random times and loudness over a quiet noise floor (float32)."""
     t = np.arange(int(seconds * 44100)) / 44100

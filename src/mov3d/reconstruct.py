@@ -261,7 +261,7 @@ def reconstruct(video: str | os.PathLike, out: str | os.PathLike, *, model: str 
     from mov3d.models.presets import frames_per_window
     from mov3d.scenes.video import VideoReader
     from mov3d.tracking.inputs import track_inputs
-    from mov3d.tracking.onsets import assign_onsets, detect_onsets
+    from mov3d.tracking.onsets import assign_onsets, detect_onsets, refine_onsets
     from mov3d.tracking.trackers import find_meta, fused_options, track_video
 
     video = Path(video)
@@ -298,7 +298,8 @@ def reconstruct(video: str | os.PathLike, out: str | os.PathLike, *, model: str 
     sources, labels = _object_audio(video, tracks, meta)
     inputs = track_inputs(video, tracks, spec=spec, sources=sources,
                           mix=(mix_signal, spec.sr) if mix_signal is not None else None, max_side=max_side)
-    onsets = assign_onsets(tracks, detect_onsets(mix_signal, spec.sr)) if mix_signal is not None else []
+    onsets = assign_onsets(tracks, refine_onsets(mix_signal, spec.sr, detect_onsets(mix_signal, spec.sr))) \
+        if mix_signal is not None else []
     timings["crops_and_audio_s"] = time.perf_counter() - clock
     clock = time.perf_counter()
     predictions = [predict_object(net, window, obj.crops, obj.patches) for obj in inputs]
@@ -456,11 +457,13 @@ def _material_from_sound(y, sr: int, track_id: int, onsets) -> dict:
     the next onset of any track), the fitted α and β, and each material's misfit."""
     from mov3d.acoustics.damping import classify_material, fit_rayleigh, impact_decays, material_misfits
     from mov3d.acoustics.materials import OBJECT_MATERIALS
+    from mov3d.tracking.onsets import REFINED_GAP_S
 
     mine = [a.time_s for a in sorted((a for a in onsets if a.track_id == track_id), key=lambda a: -a.confidence)]
     if y is None or not len(y) or not mine:
         return {"material": None, "why": "no onset of this object was heard"}
-    decays = impact_decays(np.asarray(y, np.float64), int(sr), mine, all_onsets_s=[a.time_s for a in onsets])
+    decays = impact_decays(np.asarray(y, np.float64), int(sr), mine, all_onsets_s=[a.time_s for a in onsets],
+                           before_gap_s=REFINED_GAP_S)  # the onsets are refined (tracking.onsets.refine_onsets)
     found = classify_material(decays, OBJECT_MATERIALS)
     if found is None:
         return {"material": None, "modes": len(decays), "why": "too few ringing modes after its onsets"}

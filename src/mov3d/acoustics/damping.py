@@ -195,7 +195,7 @@ def fit_rayleigh(decays: list[ModeDecay]) -> tuple[float, float]:
 
 def material_of_sound(y: np.ndarray, sr: int, onsets_s=None, *, known=None, max_impacts: int = 5) -> dict:
     """The material of one object's impact sound ``y`` (what ``mov3d sound material`` prints): the onsets
-    (``onsets_s``, else :func:`mov3d.tracking.onsets.detect_onsets`), the decays after up to ``max_impacts``
+    (``onsets_s``, else :func:`mov3d.tracking.onsets.detect_onsets`, refined), the decays after up to ``max_impacts``
     of them (:func:`impact_decays`, each segment ending at the next onset), the material whose damping fits
     them best (:func:`classify_material`: None with fewer than 3), the fitted Rayleigh α and β, and every
     material's misfit, best first. ``known`` (:class:`~mov3d.acoustics.signature.KnownShapes`): where the
@@ -207,10 +207,10 @@ def material_of_sound(y: np.ndarray, sr: int, onsets_s=None, *, known=None, max_
     if y.ndim != 1 or not y.size or not np.isfinite(y).all():
         raise ParameterError("expected a non-empty mono sound of finite samples")
     if onsets_s is None:
-        from mov3d.tracking.onsets import detect_onsets
+        from mov3d.tracking.onsets import REFINED_GAP_S, detect_onsets, refine_onsets
 
-        onsets = [float(t) for t in detect_onsets(y, sr)]
-        gap = 0.025  # a detected onset lags the impact a few ms (mode_decays' before_gap_s)
+        onsets = [float(t) for t in refine_onsets(y, sr, detect_onsets(y, sr))]
+        gap = REFINED_GAP_S
     else:
         onsets = sorted(float(t) for t in onsets_s)
         gap = 0.0  # given times are the impacts' own

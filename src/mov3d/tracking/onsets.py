@@ -88,6 +88,42 @@ def detect_onsets(y: np.ndarray, sr: int, *, min_gap_s: float = 0.05, delta: flo
     return frames * hop / sr
 
 
+REFINED_GAP_S = 0.0
+"""How long before a refined onset "before the impact" ends (:func:`mov3d.acoustics.damping.mode_decays`'
+``before_gap_s``; it keeps 64 samples at least). A detected onset lags, so the damping fit kept 25 ms; after
+:func:`refine_onsets` none is needed: the seen-shape set's scenes 80-240 (71 val/test objects, ``python -m
+benchmarks material_audio --data SEEN --skip-scenes 80``), the mix at detected onsets 0.465 → 0.577 refined
+(0 s; 5 and 15 ms: 0.521)."""
+
+
+def refine_onsets(y: np.ndarray, sr: int, onsets_s, *, before_s: float = 0.016, after_s: float = 0.004,
+                  window: int = 64) -> np.ndarray:
+    """Each onset moved to where the sound's energy rises fastest near it: the sample after which the mean
+    power over ``window`` samples (1.5 ms at 44.1 kHz) is the most decibels above that of the ``window``
+    samples before, searched from ``before_s`` before the onset to ``after_s`` after. :func:`detect_onsets`
+    reads 5.8 ms frames of a 46 ms spectrum and lags an impact by a median 6 ms; an impact's attack is sharp,
+    and on the seen-shape set's first 80 scenes 74% of the refined onsets lie within 1 ms of the true impact
+    (3% before), 80% within 3 ms (searches of 12-30 ms and windows of 16-64 samples tried there). Sorted,
+    as given otherwise; an onset too near the ends to search keeps its time."""
+    y = np.asarray(y, np.float64)
+    if y.ndim != 1:
+        raise ParameterError(f"expected a mono sound, got shape {y.shape}")
+    if window < 2 or before_s < 0 or after_s < 0:
+        raise ParameterError("refine_onsets needs window >= 2 and non-negative search spans")
+    kernel = np.ones(window) / window
+    out = []
+    for t in np.sort(np.asarray(list(onsets_s), np.float64)):
+        a, b = max(int(round((t - before_s) * sr)), 0), min(int(round((t + after_s) * sr)), len(y))
+        part = y[a:b]
+        if part.size < 3 * window:
+            out.append(float(t))
+            continue
+        level = 10 * np.log10(np.convolve(part * part, kernel, mode="valid") + 1e-20)  # level[i]: part[i:i+window]
+        rise = level[window:] - level[:-window]  # the window starting at i + window against the one before it
+        out.append((a + int(np.argmax(rise)) + window) / sr)
+    return np.array(out)
+
+
 def motion_change(track, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(frame times, |Δ velocity| of the box centre / box diagonal) at the track's interior frames."""
     f = np.asarray(track.frames)
