@@ -68,10 +68,10 @@ def test_reconstruct_writes_every_object(setup, tmp_path):
             {ckpt["labels"]["materials"][i]: float(expected.material[i]) for i in top}, abs=1e-4)
         assert obj["category"] == max(obj["category_probabilities"], key=obj["category_probabilities"].get)
         assert obj["category"] in category_names()
-        # the material: the damping fit of the object's own sound where it decides, else the network's
+        # the material: the damping fit of the object's sound where it decides, else the network's
         assert obj["material_network"] == max(obj["material_probabilities"], key=obj["material_probabilities"].get)
         sound = obj["material_from_sound"]
-        by_ring = bool(sound["material"]) and obj["audio"] == "source"
+        by_ring = bool(sound["material"])
         assert obj["material"] == (sound["material"] if by_ring else obj["material_network"])
         assert obj["material_by"] == ("ring" if by_ring else "network")
         if sound["material"]:
@@ -150,20 +150,25 @@ def test_reconstruct_a_video_it_did_not_make(setup, tmp_path):
     assert (tmp_path / "out" / "report.html").is_file()
 
 
-def test_material_of_a_video_alone_is_the_networks(setup, tmp_path):
+def test_material_of_a_video_alone_is_the_damping_fit_of_the_mix(setup, tmp_path):
     """A generated video copied away from its per-object sources (its meta.json beside it, for the
-    ground-truth tracks): every object hears the mix, where the damping fit is measured worse than the
-    network (benchmarks/reconstruct_quality), so the network names the material and the fit stays in
-    ``material_from_sound``."""
+    ground-truth tracks): every object hears the mix; at refined onsets the damping fit names the material
+    where it decides (measured better than the network there on most sets, benchmarks/reconstruct_quality),
+    else the network, whose answer stays in ``material_network``."""
     video = sorted((setup / "ds").glob("scene_*/video.mp4"))[0]
     shutil.copy(video, tmp_path / "video.mp4")
     shutil.copy(video.parent / "meta.json", tmp_path / "meta.json")
     result = reconstruct(tmp_path / "video.mp4", tmp_path / "out", model=setup / "run" / "checkpoints" / "last.pt",
                          tracker="gt", progress=False)
     assert result["audio"] and result["objects"]
+    decided = 0
     for obj in result["objects"]:
         assert obj["audio"] == "mix" and "material_from_sound" in obj
-        assert obj["material"] == obj["material_network"] and obj["material_by"] == "network"
+        sound = obj["material_from_sound"]["material"]
+        assert obj["material"] == (sound or obj["material_network"])
+        assert obj["material_by"] == ("ring" if sound else "network")
+        decided += bool(sound)
+    assert decided  # the fixture's scenes ring: some object's material is read from the mix
 
 
 def test_a_sample_of_another_generator_is_reconstructed(setup, tmp_path):

@@ -396,15 +396,15 @@ def _write_object(folder: Path, k: int, obj, pred: Prediction, head_labels: dict
             entry[f"{key}_probabilities"] = top
     if mat is not None:
         entry["material_network"] = entry["material"]
-    own = obj.track_id in sources
     y, sr = sources.get(obj.track_id, mix)
     sound = _material_from_sound(y, sr, obj.track_id, onsets)
     entry["material_from_sound"] = sound
-    # who names the material, as measured: the damping fit of the object's *own* sound where it decides
-    # (0.93 over 7 materials, benchmarks/material_audio), else the network; from the mix the fit is worse
-    # than the network (matched objects of 90 scenes, benchmarks/reconstruct_quality: 0.34-0.48 against
-    # 0.43-0.54 where the fit decides)
-    if sound.get("material") and (own or mat is None):
+    # who names the material, as measured: the damping fit where it decides (its own sound: 0.93 over 7
+    # materials, benchmarks/material_audio), else the network. From the mix, at refined onsets (session 27),
+    # the fit beats the network where it decides on 5 of the 8 product sets (benchmarks/reconstruct_quality:
+    # mean 0.511 against 0.472; it loses on robosuite's meshes, the generic validation scenes and the unseen
+    # test scenes by 0.03-0.07); before refined onsets it lost on 7 (0.34-0.51 against 0.33-0.58)
+    if sound.get("material"):
         entry["material"], entry["material_by"] = sound["material"], "ring"
     elif mat is not None:
         entry["material_by"] = "network"
