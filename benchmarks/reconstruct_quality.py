@@ -49,6 +49,9 @@ def run(argv: list[str]) -> dict:
     parser.add_argument("--save-grids", default=None, metavar="NPZ",
                         help="also write every matched object's predicted probabilities and true voxels here "
                              "(arrays `probability`, `truth` (n, D, D, D)) for analysis without rerunning")
+    parser.add_argument("--save-materials", default=None, metavar="JSON",
+                        help="write each matched object's material answers (truth, network, damping fit, its best "
+                             "misfit and margin) here, for analyses that need no rerun")
     parser.add_argument("--known-shapes", default=None, metavar="BANK",
                         help="reconstruct --known-shapes BANK: objects whose sound clearly fits a known shape take it")
     args = parser.parse_args(argv)
@@ -82,8 +85,13 @@ def run(argv: list[str]) -> dict:
                 voxels = to_frame(VoxelGrid.load(scene / "voxels" / f"{obj['ground_truth_object']}.npz").occupancy,
                                   result.get("target_frame", "canonical"))
                 probability = np.load(scene / "out" / f"{obj['name']}.npz")["probability"]
+                misfits = sorted((sound.get("misfit") or {}).values())
                 rows.append({"truth": gt["material"], "material": obj.get("material"),
                              "network": obj.get("material_network"), "sound": sound.get("material"),
+                             "sound_misfit": misfits[0] if misfits else None,
+                             "sound_margin": misfits[1] - misfits[0] if len(misfits) > 1 else None,
+                             "sound_modes": sound.get("modes"),
+                             "network_p": max((obj.get("material_probabilities") or {0: None}).values()),
                              "iou": gt.get("iou"), "voxels": voxels, "probability": probability,
                              "by_sound": obj.get("shape_by") == "sound",
                              "named": (obj.get("known_shape") or {}).get("name") == meta["objects"][
@@ -91,6 +99,9 @@ def run(argv: list[str]) -> dict:
                                  "shape_params", {}).get("bank_entry")})
             missed += len(meta["objects"]) - len(seen)
             shutil.rmtree(scene / "out", ignore_errors=True)
+    if args.save_materials:
+        keys = ("truth", "material", "network", "network_p", "sound", "sound_misfit", "sound_margin", "sound_modes")
+        Path(args.save_materials).write_text(json.dumps([{k: r[k] for k in keys} for r in rows], indent=1) + "\n")
     truth = [r["truth"] for r in rows]
     majority = Counter(truth).most_common(1)[0][0] if truth else None
     decided = [r for r in rows if r["sound"]]

@@ -141,3 +141,17 @@ def test_near_modes_keeps_the_decays_beside_a_mode():
     assert near_modes(decays, []) == []
     with pytest.raises(ParameterError):
         near_modes(decays, [100.0, -1.0])
+
+
+def test_a_ring_that_fits_no_material_is_not_named():
+    """Decays far faster than any material's (3,000 /s at every frequency): the closest material is still the
+    least misfit, but beyond MAX_MISFIT classify_material(max_misfit=) names none; steel's own curve is named."""
+    from mov3d.acoustics.damping import MAX_MISFIT, ModeDecay, material_misfits
+
+    far = [ModeDecay(f, 3000.0, 0.0) for f in (500.0, 1500.0, 4000.0, 9000.0)]
+    misfits = material_misfits(far, OBJECT_MATERIALS)
+    assert min(misfits.values()) > MAX_MISFIT
+    assert classify_material(far, OBJECT_MATERIALS) == min(misfits, key=misfits.get)
+    assert classify_material(far, OBJECT_MATERIALS, max_misfit=MAX_MISFIT) is None
+    near = [ModeDecay(f, float(get_material("steel").decay_rate(2 * np.pi * f)), 0.0) for f in (500.0, 4000.0, 9000.0)]
+    assert classify_material(near, OBJECT_MATERIALS, max_misfit=MAX_MISFIT) == "steel"

@@ -455,7 +455,7 @@ def _material_from_sound(y, sr: int, track_id: int, onsets) -> dict:
     """The material whose Rayleigh damping fits the decays of the modes heard after this track's
     onsets (:mod:`mov3d.acoustics.damping`; the most confident onsets first, each segment ending at
     the next onset of any track), the fitted α and β, and each material's misfit."""
-    from mov3d.acoustics.damping import classify_material, fit_rayleigh, impact_decays, material_misfits
+    from mov3d.acoustics.damping import MAX_MISFIT, classify_material, fit_rayleigh, impact_decays, material_misfits
     from mov3d.acoustics.materials import OBJECT_MATERIALS
     from mov3d.tracking.onsets import REFINED_GAP_S
 
@@ -469,9 +469,13 @@ def _material_from_sound(y, sr: int, track_id: int, onsets) -> dict:
         return {"material": None, "modes": len(decays), "why": "too few ringing modes after its onsets"}
     alpha, beta = fit_rayleigh(decays)
     misfits = material_misfits(decays, OBJECT_MATERIALS)
-    return {"material": found, "modes": len(decays), "rayleigh_alpha_per_s": round(alpha, 4),
-            "rayleigh_beta_s": float(f"{beta:.4g}"),
-            "misfit": {k: round(v, 4) for k, v in sorted(misfits.items(), key=lambda kv: kv[1])}}
+    out = {"material": found, "modes": len(decays), "rayleigh_alpha_per_s": round(alpha, 4),
+           "rayleigh_beta_s": float(f"{beta:.4g}"),
+           "misfit": {k: round(v, 4) for k, v in sorted(misfits.items(), key=lambda kv: kv[1])}}
+    if misfits[found] > MAX_MISFIT:  # fits no material well: the network names it (damping.MAX_MISFIT)
+        out.update(material=None, closest=found,
+                   why=f"the ring fits no material well (misfit {misfits[found]:.3g} > {MAX_MISFIT})")
+    return out
 
 
 def _most_likely(probabilities: np.ndarray, names: list[str], k: int = 5) -> dict[str, float]:

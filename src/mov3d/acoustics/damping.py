@@ -147,12 +147,23 @@ def material_misfits(decays: list[ModeDecay], materials) -> dict[str, float]:
     return out
 
 
-def classify_material(decays: list[ModeDecay], materials, *, min_modes: int = 3) -> str | None:
-    """The material whose damping fits ``decays`` best; None with fewer than ``min_modes`` decays."""
+MAX_MISFIT = 0.3
+"""A fit whose best material's misfit (:func:`material_misfits`) is larger fits none of them well; ``mov3d
+reconstruct`` then leaves the material to the network. Chosen on four product sets (seen, unlike, new shapes,
+pybullet meshes: the material a user reads 0.530 → 0.554; 0.2: 0.541, 0.5: 0.552) and checked on four others
+(robosuite meshes, generic validation and test, unseen test: 0.456 → 0.495), ``benchmarks reconstruct_quality
+--save-materials``; session 27 in docs/results.md."""
+
+
+def classify_material(decays: list[ModeDecay], materials, *, min_modes: int = 3,
+                      max_misfit: float | None = None) -> str | None:
+    """The material whose damping fits ``decays`` best; None with fewer than ``min_modes`` decays, or where
+    ``max_misfit`` is given and the best misfit exceeds it."""
     if len(decays) < min_modes:
         return None
     misfits = material_misfits(decays, materials)
-    return min(misfits, key=misfits.get)
+    best = min(misfits, key=misfits.get)
+    return None if max_misfit is not None and misfits[best] > max_misfit else best
 
 
 def nnls_two(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -195,12 +206,12 @@ def fit_rayleigh(decays: list[ModeDecay]) -> tuple[float, float]:
 
 def material_of_sound(y: np.ndarray, sr: int, onsets_s=None, *, known=None, max_impacts: int = 5) -> dict:
     """The material of one object's impact sound ``y`` (what ``mov3d sound material`` prints): the onsets
-    (``onsets_s``, else :func:`mov3d.tracking.onsets.detect_onsets`, refined), the decays after up to ``max_impacts``
-    of them (:func:`impact_decays`, each segment ending at the next onset), the material whose damping fits
-    them best (:func:`classify_material`: None with fewer than 3), the fitted Rayleigh α and β, and every
-    material's misfit, best first. ``known`` (:class:`~mov3d.acoustics.signature.KnownShapes`): where the
-    sound's modal comb names one of its shapes clearly, only the decays near that shape's modes count
-    (:func:`near_modes`; ``comb`` says whether they did)."""
+    (``onsets_s``, else :func:`mov3d.tracking.onsets.detect_onsets`, refined), the decays after up to
+    ``max_impacts`` of them (:func:`impact_decays`, each segment ending at the next onset), the material whose
+    damping fits them best (None with fewer than 3, or where its misfit exceeds :data:`MAX_MISFIT`: then
+    ``closest``), the fitted Rayleigh α and β, and every material's misfit, best first. ``known``
+    (:class:`~mov3d.acoustics.signature.KnownShapes`): where the sound's modal comb names one of its shapes
+    clearly, only the decays near that shape's modes count (:func:`near_modes`; ``comb`` says whether they did)."""
     from mov3d.acoustics.materials import OBJECT_MATERIALS
 
     y = np.asarray(y, dtype=np.float64)
@@ -230,12 +241,15 @@ def material_of_sound(y: np.ndarray, sr: int, onsets_s=None, *, known=None, max_
             if len(mine) >= 3:
                 decays, out["comb"] = mine, True
     out["modes"] = len(decays)
-    material = classify_material(decays, OBJECT_MATERIALS)
-    if material is None:
+    if classify_material(decays, OBJECT_MATERIALS) is None:
         return {**out, "why": "fewer than 3 ringing modes after its onsets"}
     alpha, beta = fit_rayleigh(decays)
-    misfits = material_misfits(decays, OBJECT_MATERIALS)
-    return {**out, "material": material, "rayleigh_alpha_per_s": round(alpha, 4),
-            "rayleigh_beta_s": float(f"{beta:.4g}"),
-            "misfit": {k: round(v, 4) for k, v in sorted(misfits.items(), key=lambda kv: kv[1])}}
+    misfits = {k: round(v, 4) for k, v in sorted(material_misfits(decays, OBJECT_MATERIALS).items(),
+                                                 key=lambda kv: kv[1])}
+    out.update(rayleigh_alpha_per_s=round(alpha, 4), rayleigh_beta_s=float(f"{beta:.4g}"), misfit=misfits)
+    closest, misfit = next(iter(misfits.items()))
+    if misfit > MAX_MISFIT:
+        return {**out, "closest": closest,
+                "why": f"the ring fits no material well (the closest, {closest}, misfit {misfit:.3g} > {MAX_MISFIT})"}
+    return {**out, "material": closest}
 
