@@ -69,6 +69,10 @@ def test_rayleigh_fit_recovers_alpha_and_beta():
         alpha, beta = fit_rayleigh(decays)
         assert alpha == pytest.approx(m.alpha, rel=1e-6)
         assert beta == pytest.approx(m.beta, rel=1e-6)
+        # peaks whose level did not fall (mode_decays' floor, 1e-3 /s) and one odd peak do not move the fit
+        odd = decays + [ModeDecay(900.0, 1e-3, 0.0), ModeDecay(3000.0, 1e-3, 0.0), ModeDecay(1234.0, 1e4, 0.0)]
+        alpha, beta = fit_rayleigh(odd)
+        assert alpha == pytest.approx(m.alpha, rel=1e-6) and beta == pytest.approx(m.beta, rel=1e-6)
 
 
 def test_a_mode_still_ringing_from_before_is_not_the_new_impacts():

@@ -190,17 +190,31 @@ def nnls_two(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return best
 
 
-def fit_rayleigh(decays: list[ModeDecay]) -> tuple[float, float]:
+def fit_rayleigh(decays: list[ModeDecay], *, keep: float = 0.8) -> tuple[float, float]:
     """(α 1/s, β s) ≥ 0 minimising Σ (d_i - (α + β ω_i²)/2)² / d_i² (relative errors: every mode
-    counts, fast or slow)."""
+    counts, fast or slow), robustly: decays at :func:`mode_decays`' floor (a level that did not fall: 1e-3 /s)
+    are left out where two others remain — with relative errors one of them outweighs every real mode a
+    million-fold, and the fit collapsed to α = β = 0 on a recorded plastic ring — and after a first fit only the
+    ``keep`` fraction that fits best (in log decay) is fitted again (a mix's or a beat's odd peaks)."""
     if len(decays) < 2:
         raise ParameterError("fitting α and β needs at least two mode decays")
     omega = 2 * np.pi * np.array([d.frequency_hz for d in decays])
     d = np.array([d.decay_per_s for d in decays])
-    design = np.stack([0.5 * np.ones_like(omega), 0.5 * omega**2], 1) / d[:, None]
-    scale = np.abs(design).max(0)
-    coef = nnls_two(design / scale, np.ones_like(d))
-    alpha, beta = coef / scale
+    real = d > 2e-3
+    if real.sum() >= 2:
+        omega, d = omega[real], d[real]
+
+    def fit(w, rate):
+        design = np.stack([0.5 * np.ones_like(w), 0.5 * w**2], 1) / rate[:, None]
+        scale = np.abs(design).max(0)
+        return nnls_two(design / scale, np.ones_like(rate)) / scale
+
+    alpha, beta = fit(omega, d)
+    n = max(2, int(np.ceil(keep * len(d))))
+    if n < len(d):
+        model = np.maximum(0.5 * (alpha + beta * omega**2), 1e-12)
+        best = np.argsort(np.abs(np.log(d) - np.log(model)), kind="stable")[:n]
+        alpha, beta = fit(omega[best], d[best])
     return float(alpha), float(beta)
 
 
