@@ -29,7 +29,11 @@ modes are found counts as wrong (its share is reported). ``--skip-scenes`` leave
 ``mov3d reconstruct`` detects (``tracking.onsets.detect_onsets``, the default 25 ms allowance for a late
 onset), each onset given to the object whose audible impact is nearest within 40 ms — the pipeline
 with a perfect onset-to-track assignment, so that the loss of onset detection and that of assignment
-are told apart.
+are told apart. ``physics_detected_refined``: the same with each detected onset moved to the impact
+(``tracking.onsets.refine_onsets``) and ``--refined-gap-s`` before it (default 0, as ``mov3d reconstruct``).
+``--known-shapes BANK``: ``physics_mix_comb`` and ``physics_detected_comb``, the fit of only the decays near
+the modes of the shape the mix's modal comb names where that match is trusted (``signature.comb_modes``,
+``damping.near_modes``), else the plain fit, with how often the comb was used.
 """
 
 from __future__ import annotations
@@ -42,7 +46,8 @@ import numpy as np
 
 N_FFT, HOP, SEGMENT_S, N_MELS = 1024, 441, 0.25, 64
 ASSIGN_S = 0.04  # a detected onset belongs to an impact this close
-REFINED_GAP_S = 0.005  # physics_detected_refined: "before the onset" ends this long before a refined onset
+REFINED_GAP_S = 0.0  # physics_detected_refined: "before the onset" ends this long before a refined onset (as
+# mov3d reconstruct: tracking.onsets.REFINED_GAP_S, chosen with this benchmark's --refined-gap-s)
 
 
 def material_table(names: list[str]) -> dict:
