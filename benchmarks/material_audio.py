@@ -102,21 +102,17 @@ def impact_features(y: np.ndarray, sr: int, times_s: list[float], filters: np.nd
     return np.median(feats, 0) if feats else None
 
 
-def _comb_material(known, y, sr: int, onsets: list[float], every: list[float], plain, **kwargs):
-    """With known shapes: the damping fit of only the decays near the modes of the shape the mix's comb
-    names (trusted matches), else ``plain`` (the fit of every decay); and whether the comb was used."""
-    from mov3d.acoustics.damping import classify_material, impact_decays, near_modes
-    from mov3d.acoustics.signature import NEW_DB, comb_modes, impact_peaks
+def _comb_material(known, y, sr: int, onsets: list[float], every: list[float], decays, plain):
+    """With known shapes: the damping fit of only those of ``decays`` (every decay after ``onsets``) near the
+    modes of the shape the mix's comb names (trusted matches), else ``plain`` (the fit of them all); and
+    whether the comb was used."""
+    from mov3d.acoustics.damping import classify_material, named_shape_decays
+    from mov3d.acoustics.signature import NEW_DB, impact_peaks
     from mov3d.scenes.sample import OBJECT_MATERIALS
 
     sets = impact_peaks(y, sr, onsets, every, new_db=NEW_DB) if onsets else []
-    found = known.match(sets) if sets else None
-    if not found or not found["trusted"]:
-        return plain, False
-    modes = comb_modes(known.matcher.eigenvalues[found["index"]], sets)
-    decays = near_modes(impact_decays(y, sr, onsets, all_onsets_s=every, **kwargs), modes)
-    material = classify_material(decays, OBJECT_MATERIALS)
-    return (material, True) if material else (plain, False)
+    mine, _ = named_shape_decays(decays, known, sets, sr=sr)
+    return (classify_material(mine, OBJECT_MATERIALS), True) if mine is not None else (plain, False)
 
 
 def dataset_features(root: Path, n_impacts: int, max_scenes: int, skip_scenes: int = 0, known=None) -> dict:
@@ -175,20 +171,22 @@ def dataset_features(root: Path, n_impacts: int, max_scenes: int, skip_scenes: i
                 found = classify_material(decays, OBJECT_MATERIALS)
                 out[key].append(MATERIAL_NAMES.index(found) if found else -1)
                 if known is not None and key == "physics_mix":
-                    found, used = _comb_material(known, mix, sr, strongest, every, found, before_gap_s=0.0)
+                    found, used = _comb_material(known, mix, sr, strongest, every, decays, found)
                     out["physics_mix_comb"].append(MATERIAL_NAMES.index(found) if found else -1)
                     out["comb_used_mix"].append(used)
             mine_detected = [t for _, t in sorted(given.get(k, []))]
-            found = classify_material(impact_decays(mix, sr, mine_detected, all_onsets_s=list(detected)),
-                                      OBJECT_MATERIALS) if mine_detected else None
-            out["physics_detected"].append(MATERIAL_NAMES.index(found) if found else -1)
+            detected_decays = impact_decays(mix, sr, mine_detected, all_onsets_s=list(detected)) \
+                if mine_detected else []
+            detected_found = classify_material(detected_decays, OBJECT_MATERIALS) if mine_detected else None
+            out["physics_detected"].append(MATERIAL_NAMES.index(detected_found) if detected_found else -1)
             mine_refined = [t for _, t in sorted(given_refined.get(k, []))]
             decays = impact_decays(mix, sr, mine_refined, all_onsets_s=list(refined),
                                    before_gap_s=REFINED_GAP_S) if mine_refined else []
             found = classify_material(decays, OBJECT_MATERIALS) if mine_refined else None
             out["physics_detected_refined"].append(MATERIAL_NAMES.index(found) if found else -1)
             if known is not None:
-                found, used = _comb_material(known, mix, sr, mine_detected, list(detected), found)
+                found, used = _comb_material(known, mix, sr, mine_detected, list(detected), detected_decays,
+                                             detected_found)
                 out["physics_detected_comb"].append(MATERIAL_NAMES.index(found) if found else -1)
                 out["comb_used_detected"].append(used)
             out["mix"].append(fm)

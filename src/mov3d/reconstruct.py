@@ -454,9 +454,9 @@ def _known_shape(known, track_id: int, sources: dict, mix, sr: int, onsets) -> d
 def _material_from_sound(y, sr: int, track_id: int, onsets) -> dict:
     """The material whose Rayleigh damping fits the decays of the modes heard after this track's
     onsets (:mod:`mov3d.acoustics.damping`; the most confident onsets first, each segment ending at
-    the next onset of any track), the fitted α and β, and each material's misfit."""
-    from mov3d.acoustics.damping import MAX_MISFIT, classify_material, fit_rayleigh, impact_decays, material_misfits
-    from mov3d.acoustics.materials import OBJECT_MATERIALS
+    the next onset of any track), the fitted α and β, and each material's misfit
+    (:func:`~mov3d.acoustics.damping.read_material`: no material where the ring fits none well)."""
+    from mov3d.acoustics.damping import impact_decays, read_material
     from mov3d.tracking.onsets import REFINED_GAP_S
 
     mine = [a.time_s for a in sorted((a for a in onsets if a.track_id == track_id), key=lambda a: -a.confidence)]
@@ -464,18 +464,7 @@ def _material_from_sound(y, sr: int, track_id: int, onsets) -> dict:
         return {"material": None, "why": "no onset of this object was heard"}
     decays = impact_decays(np.asarray(y, np.float64), int(sr), mine, all_onsets_s=[a.time_s for a in onsets],
                            before_gap_s=REFINED_GAP_S)  # the onsets are refined (tracking.onsets.refine_onsets)
-    found = classify_material(decays, OBJECT_MATERIALS)
-    if found is None:
-        return {"material": None, "modes": len(decays), "why": "too few ringing modes after its onsets"}
-    alpha, beta = fit_rayleigh(decays)
-    misfits = material_misfits(decays, OBJECT_MATERIALS)
-    out = {"material": found, "modes": len(decays), "rayleigh_alpha_per_s": round(alpha, 4),
-           "rayleigh_beta_s": float(f"{beta:.4g}"),
-           "misfit": {k: round(v, 4) for k, v in sorted(misfits.items(), key=lambda kv: kv[1])}}
-    if misfits[found] > MAX_MISFIT:  # fits no material well: the network names it (damping.MAX_MISFIT)
-        out.update(material=None, closest=found,
-                   why=f"the ring fits no material well (misfit {misfits[found]:.3g} > {MAX_MISFIT})")
-    return out
+    return read_material(decays)
 
 
 def _most_likely(probabilities: np.ndarray, names: list[str], k: int = 5) -> dict[str, float]:

@@ -218,16 +218,49 @@ def fit_rayleigh(decays: list[ModeDecay], *, keep: float = 0.8) -> tuple[float, 
     return float(alpha), float(beta)
 
 
+def read_material(decays: list[ModeDecay]) -> dict:
+    """What ``decays`` say of the material, as ``mov3d reconstruct`` and ``mov3d sound material`` report it:
+    ``modes``, and with 3 or more the fitted Rayleigh α and β (:func:`fit_rayleigh`), every object material's
+    misfit, best first (:func:`material_misfits`), and ``material``: the best one, or None beyond
+    :data:`MAX_MISFIT` (then ``closest`` and ``why``); with fewer, ``material`` None and ``why``."""
+    from mov3d.acoustics.materials import OBJECT_MATERIALS
+
+    if len(decays) < 3:
+        return {"material": None, "modes": len(decays), "why": "too few ringing modes after its onsets (under 3)"}
+    alpha, beta = fit_rayleigh(decays)
+    misfits = {k: round(v, 4) for k, v in sorted(material_misfits(decays, OBJECT_MATERIALS).items(),
+                                                 key=lambda kv: kv[1])}
+    closest, misfit = next(iter(misfits.items()))
+    out = {"material": closest, "modes": len(decays), "rayleigh_alpha_per_s": round(alpha, 4),
+           "rayleigh_beta_s": float(f"{beta:.4g}"), "misfit": misfits}
+    if misfit > MAX_MISFIT:  # fits no material well
+        out.update(material=None, closest=closest,
+                   why=f"the ring fits no material well (the closest, {closest}, misfit {misfit:.3g} > {MAX_MISFIT})")
+    return out
+
+
+def named_shape_decays(decays: list[ModeDecay], known, peak_sets, *, sr: int = 44100,
+                       min_modes: int = 3) -> tuple[list[ModeDecay] | None, dict | None]:
+    """The decays of the shape a sound's modal comb names among ``known``
+    (:class:`~mov3d.acoustics.signature.KnownShapes`, matched on ``peak_sets``, one per impact): those near its
+    modes (:func:`near_modes` of :func:`~mov3d.acoustics.signature.comb_modes`) where the match is trusted and
+    ``min_modes`` or more remain, else None; and the match (None without a peak set)."""
+    from mov3d.acoustics.signature import comb_modes
+
+    match = known.match(peak_sets) if peak_sets else None
+    if not match or not match["trusted"]:
+        return None, match
+    mine = near_modes(decays, comb_modes(known.matcher.eigenvalues[match["index"]], peak_sets), sr=sr)
+    return (mine if len(mine) >= min_modes else None), match
+
+
 def material_of_sound(y: np.ndarray, sr: int, onsets_s=None, *, known=None, max_impacts: int = 5) -> dict:
     """The material of one object's impact sound ``y`` (what ``mov3d sound material`` prints): the onsets
     (``onsets_s``, else :func:`mov3d.tracking.onsets.detect_onsets`, refined), the decays after up to
-    ``max_impacts`` of them (:func:`impact_decays`, each segment ending at the next onset), the material whose
-    damping fits them best (None with fewer than 3, or where its misfit exceeds :data:`MAX_MISFIT`: then
-    ``closest``), the fitted Rayleigh α and β, and every material's misfit, best first. ``known``
-    (:class:`~mov3d.acoustics.signature.KnownShapes`): where the sound's modal comb names one of its shapes
-    clearly, only the decays near that shape's modes count (:func:`near_modes`; ``comb`` says whether they did)."""
-    from mov3d.acoustics.materials import OBJECT_MATERIALS
-
+    ``max_impacts`` of them (:func:`impact_decays`, each segment ending at the next onset), and what they say
+    (:func:`read_material`). ``known`` (:class:`~mov3d.acoustics.signature.KnownShapes`): where the sound's
+    modal comb names one of its shapes clearly, only the decays near that shape's modes count
+    (:func:`named_shape_decays`; ``comb`` says whether they did)."""
     y = np.asarray(y, dtype=np.float64)
     if y.ndim != 1 or not y.size or not np.isfinite(y).all():
         raise ParameterError("expected a non-empty mono sound of finite samples")
@@ -245,25 +278,9 @@ def material_of_sound(y: np.ndarray, sr: int, onsets_s=None, *, known=None, max_
     decays = impact_decays(y, sr, onsets, all_onsets_s=onsets, max_impacts=max_impacts, before_gap_s=gap)
     out["impacts"] = min(len(onsets), max_impacts)
     if known is not None:
-        from mov3d.acoustics.signature import NEW_DB, comb_modes, impact_peaks
+        from mov3d.acoustics.signature import NEW_DB, impact_peaks
 
-        sets = impact_peaks(y, sr, onsets, new_db=NEW_DB)
-        match = known.match(sets) if sets else None
-        out["shape"], out["comb"] = (match["name"] if match else None), False
-        if match and match["trusted"]:
-            mine = near_modes(decays, comb_modes(known.matcher.eigenvalues[match["index"]], sets), sr=sr)
-            if len(mine) >= 3:
-                decays, out["comb"] = mine, True
-    out["modes"] = len(decays)
-    if classify_material(decays, OBJECT_MATERIALS) is None:
-        return {**out, "why": "fewer than 3 ringing modes after its onsets"}
-    alpha, beta = fit_rayleigh(decays)
-    misfits = {k: round(v, 4) for k, v in sorted(material_misfits(decays, OBJECT_MATERIALS).items(),
-                                                 key=lambda kv: kv[1])}
-    out.update(rayleigh_alpha_per_s=round(alpha, 4), rayleigh_beta_s=float(f"{beta:.4g}"), misfit=misfits)
-    closest, misfit = next(iter(misfits.items()))
-    if misfit > MAX_MISFIT:
-        return {**out, "closest": closest,
-                "why": f"the ring fits no material well (the closest, {closest}, misfit {misfit:.3g} > {MAX_MISFIT})"}
-    return {**out, "material": closest}
-
+        mine, match = named_shape_decays(decays, known, impact_peaks(y, sr, onsets, new_db=NEW_DB), sr=sr)
+        out["shape"], out["comb"] = (match["name"] if match else None), mine is not None
+        decays = mine if mine is not None else decays
+    return {**out, **read_material(decays)}

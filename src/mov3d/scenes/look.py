@@ -263,8 +263,8 @@ def apply_sensor(frames: np.ndarray, look: SceneLook, rng: np.random.Generator, 
     draws = sensor_noise(rng, len(frames), frames.shape[1:]) if look.noise > 0 else None
     sigma = float(np.float32(look.noise * 255.0))
     threads = cv2.getNumThreads()
-    cv2.setNumThreads(1)  # a 256² frame is too small to share: OpenCV's pool beside MuJoCo's renderer threads
-    try:                  # made each call ~20× slower in a scene worker (0.8 ms against 0.04 alone)
+    cv2.setNumThreads(1)  # a 256² frame is too small to share out: blur + gain + noise of a 90-frame clip
+    try:                  # 0.026 s on one thread against 0.044 s on OpenCV's pool of two (this host, alone)
         _sensor_frames(frames, out, look, buf, blurred, draws, sigma)
     finally:
         cv2.setNumThreads(threads)
