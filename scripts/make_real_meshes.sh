@@ -7,7 +7,7 @@
 #     Session 17 designed the generic shape families after seeing the model fail on it: it is no longer blind.
 #   robosuite: the 7 household objects of robosuite's assets (PyPI: bottle, bread, can, cereal box, handles,
 #     lemon, milk carton), never looked at before the families were fixed; 20 scenes.
-# Usage: bash scripts/make_real_meshes.sh [WORKDIR] [WORKERS] [SETS]   (default: data/engine, 1 worker,
+# Usage: [BANK_ONLY=1] bash scripts/make_real_meshes.sh [WORKDIR] [WORKERS] [SETS]   (default: data/engine, 1 worker,
 # "pybullet robosuite"). Writes, per set, WORKDIR/{pybullet,robosuite}-meshes/, the bank (realbank/, rsbank/),
 # the scenes (realmesh/, rsmesh/), the quality figures (realmesh-quality.json, rsmesh-quality.json) and a
 # picture of the bank (real-meshes.png, rs-meshes.png: docs/ shows them).
@@ -44,6 +44,7 @@ PY
 mesh_set() {  # MESHES BANK SCENES N SEED QUALITY PICTURE
   local meshes=$1 bank=$2 scenes=$3 n=$4 seed=$5 out=$6 picture=$7
   $mov3d synth bank --n 0 --meshes "$meshes" --out "$bank" --seed 5 --workers "$workers" --quiet
+  [ -z "${BANK_ONLY:-}" ] || return 0  # the meshes and their bank only (scripts/train_single.sh's test set)
   # seen-shape: every scene may draw any of the meshes (all of them are new to the model, whatever their split)
   $mov3d synth scenes --n "$n" --out "$scenes" --bank "$bank" --protocol seen-shape --seed "$seed" \
     --workers "$workers" --quiet

@@ -46,6 +46,10 @@ def test_tiny_models_clear_the_mean_shape_floor(seen_set, tmp_path):
     # one shape per category, seen in training: the category's mean is the shape itself
     assert baselines["category_mean"]["iou"] == pytest.approx(1.0)
     assert baselines["best_constant"]["iou"] >= baselines["mean_shape"]["iou"] - 1e-9  # an oracle on test
+    # the training items taken from a named dataset (a test set without a training split of its own): its
+    # own name gives the same figures
+    same = constant_baselines(seen_set, train_root=seen_set)
+    assert same.pop("train_data") == str(seen_set) and same == baselines
     # in the extents frame (every shape reordered longest along x): the same objects, the category mean still
     # the shape itself, and no constant is a worse fit than in the shapes' own frame's mean-shape
     framed = constant_baselines(seen_set, target_frame="extents")

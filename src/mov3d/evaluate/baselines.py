@@ -74,24 +74,28 @@ def best_constant(targets: np.ndarray, weights: np.ndarray | None = None) -> dic
     return {"iou": float(curve[k]), "threshold": THRESHOLDS[k]}
 
 
-def constant_baselines(root, *, window: int = 10, target_frame: str = "canonical", max_items: int = 0) -> dict:
+def constant_baselines(root, *, window: int = 10, target_frame: str = "canonical", max_items: int = 0,
+                       train_root=None) -> dict:
     """The baselines above for dataset ``root`` (its train, val and test splits), its shapes in
     ``target_frame`` (``InputSpec.target_frame``: the frame a model is scored in). ``max_items``: the
     validation and test items are those ``mov3d eval --max-items`` scores (spread over each split); the
-    means are of every training item."""
+    means are of every training item — of ``train_root``'s training split where it is given (a test set
+    with no training split of its own, read against the model's training data)."""
     from mov3d.datasets.build import build_dataset
     from mov3d.datasets.inputs import InputSpec
     from mov3d.evaluate.report import protocol_of
 
     spec = InputSpec(target_frame=target_frame)
-    splits = {s: build_dataset(root, s, window=window, augment=False, required=True, spec=spec,
-                               max_items=0 if s == "train" else max_items) for s in ("train", "val", "test")}
+    splits = {s: build_dataset(train_root if s == "train" and train_root else root, s, window=window, augment=False,
+                               required=True, spec=spec, max_items=0 if s == "train" else max_items)
+              for s in ("train", "val", "test")}
     (train, w_train, train_c), (val, w_val, val_c), (test, w_test, test_c) = (
         _items(splits[s]) for s in ("train", "val", "test"))
 
     mean = _weighted_mean(train, w_train)
     t_val = int(np.argmax(_iou_curve(mean, val, w_val)))
     figures = {"protocol": protocol_of(root), "target_frame": target_frame,
+               **({"train_data": str(train_root)} if train_root else {}),
                "objects": {"train": len(train), "val": len(val), "test": len(test)},
                "items": {"train": int(w_train.sum()), "val": int(w_val.sum()), "test": int(w_test.sum())}}
     figures["mean_shape"] = {"iou": float(_iou_curve(mean, test, w_test)[t_val]), "threshold": THRESHOLDS[t_val]}
@@ -121,12 +125,14 @@ def main(argv: list[str] | None = None) -> int:
                     help="the frame the shapes are compared in (InputSpec.target_frame)")
     ap.add_argument("--max-items", type=int, default=0, help="validation and test items: those `mov3d eval "
                     "--max-items N` scores (0: all)")
+    ap.add_argument("--train-data", metavar="DIR", help="take the training items (the means) from this dataset's "
+                    "training split: for a test set made without one (the model's own training data)")
     args = ap.parse_args(argv)
     from mov3d.errors import MovError
 
     try:  # as python -m mov3d.datasets.preprocess: a bad input is one line, no traceback
         figures = constant_baselines(args.data, window=args.window, target_frame=args.target_frame,
-                                     max_items=args.max_items)
+                                     max_items=args.max_items, train_root=args.train_data)
     except MovError as exc:
         ap.exit(2, f"error: {exc}\n")
     print(json.dumps(figures, indent=1))
