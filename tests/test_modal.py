@@ -218,6 +218,41 @@ def test_an_entry_with_compressed_shapes_is_read_and_stored_uncompressed_once(tm
     assert modal._shapes_deflated(entry)
 
 
+_SOLVE_SLAB = """
+import sys, numpy as np
+from mov3d.acoustics.modal import shape_modes
+occ = np.zeros((12, 12, 12), bool)
+occ[1:11, 3:9, 4:7] = True
+np.save(sys.argv[1], shape_modes(occ, 0.28, max_modes=30, use_cache=False).shapes)
+"""
+
+
+def test_mode_signs_are_the_same_whatever_the_thread_count(tmp_path):
+    """An eigenvector's sign is arbitrary, and the solver negates some modes with another BLAS thread count
+    (seen on this project's 2-core hosts); each mode's sign is fixed against a seeded field
+    (canonical_signs), so the same shape gives the same mode shapes, and so the same sound, on any machine."""
+    import os
+    import subprocess
+    import sys
+
+    from mov3d.acoustics.modal import canonical_signs
+
+    shapes = {}
+    for threads in ("1", "2"):
+        env = {**os.environ, "OMP_NUM_THREADS": threads, "OPENBLAS_NUM_THREADS": threads, "MKL_NUM_THREADS": threads}
+        out = tmp_path / f"shapes{threads}.npy"
+        subprocess.run([sys.executable, "-c", _SOLVE_SLAB, str(out)], check=True, env=env, timeout=120)
+        shapes[threads] = np.load(out)
+    scale = np.abs(shapes["1"]).max()
+    np.testing.assert_allclose(shapes["1"], shapes["2"], atol=1e-4 * scale)
+    # the rule itself: idempotent, and a mode negated comes back as it was
+    one = shapes["1"]
+    assert canonical_signs(one) is one
+    flipped = one.copy()
+    flipped[:, :, [0, 3, 7]] *= -1
+    np.testing.assert_array_equal(canonical_signs(flipped), one)
+
+
 def test_disconnected_pieces_are_analysed_separately():
     occ = np.zeros((16, 16, 16), bool)
     occ[1:15, 2:4, 2:4] = True  # a long bar

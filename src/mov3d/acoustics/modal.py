@@ -118,6 +118,7 @@ def _load_entry(path: Path) -> ShapeModes:
     hit = _LOADED.get(key)
     if hit is None:
         hit = ShapeModes.load(path)
+        hit.shapes = canonical_signs(hit.shapes)  # an entry solved before the signs were fixed
         if _shapes_deflated(path) and _rewrite(hit, path):  # an entry written before its shapes were stored
             st = path.stat()
             key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
@@ -131,6 +132,23 @@ def _load_entry(path: Path) -> ShapeModes:
     else:
         _LOADED.move_to_end(key)
     return replace(hit, stats={"cached": True})
+
+
+SIGN_SEED = 20261222  # the fixed field each mode's sign is read against (canonical_signs)
+
+
+def canonical_signs(shapes: np.ndarray) -> np.ndarray:
+    """``shapes`` (V, 3, n) with each mode's sign fixed: its projection on a fixed pseudo-random field of
+    the nodes (seeded, one value per node and axis) made positive. An eigenvector's sign is arbitrary, and
+    the solver returns some modes negated with another BLAS thread count; a hit's sound sums each mode's
+    φ·n, not (φ·n)², so a flipped mode changes how two close modes' rings add (one peak or two) and the
+    same shape sounded otherwise on another machine. Idempotent; returns ``shapes`` itself when no sign
+    changes (a new array otherwise)."""
+    field = np.random.default_rng(SIGN_SEED).standard_normal(shapes.shape[:2])
+    flip = np.einsum("va,vak->k", field, shapes, dtype=np.float64) < 0
+    if not flip.any():
+        return shapes
+    return shapes * np.where(flip, -1, 1).astype(shapes.dtype)
 
 
 def _shapes_deflated(path: Path) -> bool:
@@ -270,7 +288,7 @@ def shape_modes(occupancy: np.ndarray, poisson_ratio: float, *, max_modes: int =
         owner.append(np.full(len(result.values), label - 1))
     values_all = np.concatenate(values)
     order = np.argsort(values_all, kind="stable")[:max_modes]
-    shapes = np.concatenate(vectors, axis=2)[:, :, order]
+    shapes = canonical_signs(np.concatenate(vectors, axis=2)[:, :, order])
     modes = ShapeModes(values_all[order], shapes, whole.nodes, occ.shape[0], float(poisson_ratio),
                        np.concatenate(owner)[order], dropped, stats)
     if use_cache:
