@@ -57,6 +57,9 @@ declare -A grid=(
   # capacity: the paper's widths (32/64/64 channels, a 256-d code; ~1.5x tiny's time a step here) and the one between
   [single-3dmov-av-s0]="--preset 3d-mov --seed 0"
   [single-mid-av-s0]="--preset mid --seed 0"
+  # the paper's widths fine-tuned 4 epochs at five views per item (from single-3dmov-av-s0; half the rate): the
+  # LSTM over views sees more than one step (session 28's 5-view figure)
+  [single-3dmov-av-5v-ft-s0]="--preset 3d-mov --seed 0 --views 5 --epochs 0 0 4 --lr 5e-4 --init $runs/single-3dmov-av-s0/checkpoints/last.pt"
   # five views per item (the LSTM over views); scored at 1 and 5 views
   [single-tiny-av-5v-s0]="--preset tiny --seed 0 --views 5"
   # the data curve: the quick table's 240 training shapes only (its data/single5's training split), as many steps
