@@ -18,7 +18,7 @@ mov3d=.venv/bin/mov3d
 data=$engine/single1600
 mkdir -p "$runs" "$engine"
 prepare() {  # the sets and their baselines (resumable: rerun to continue)
-# ~3 s a sample on one core (its modal solve), ~40 min on two; a finished set is only checked
+# ~3 s a sample on one core (its modal solve), ~45 min on two; a finished set is only checked
 printf '%s\n' '{"views": 5, "hits": 2, "image_size": 96, "res": 32, "hit_duration_s": 2.0,' \
   ' "categories": ["chair", "table", "bowl", "mug", "bottle", "hollow_box"]}' > "$engine/single5.json"
 $mov3d synth single --n 1600 --seed 1 --workers "${WORKERS:-2}" --out "$data" --config "$engine/single5.json" --quiet
