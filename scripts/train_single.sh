@@ -64,10 +64,12 @@ declare -A grid=(
   [single-tiny-av-5v-s0]="--preset tiny --seed 0 --views 5"
   # the data curve: the quick table's 240 training shapes only (its data/single5's training split), as many steps
   [single-tiny-av-240-s0]="--preset tiny --seed 0 --max-samples 240 --epochs 0 0 160"
+  # ... and as many epochs (450 steps): against the full set's run at the same steps (its log.csv)
+  [single-tiny-av-240-450steps-s0]="--preset tiny --seed 0 --max-samples 240"
 )
 # in this order (the fine-tune starts from single-3dmov-av-s0)
 order=(single-tiny-av-s0 single-tiny-av-s1 single-tiny-v-s0 single-3dmov-av-s0 single-3dmov-av-5v-ft-s0 single-mid-av-s0
-       single-tiny-av-5v-s0 single-tiny-av-240-s0)
+       single-tiny-av-5v-s0 single-tiny-av-240-s0 single-tiny-av-240-450steps-s0)
 for name in ${ONLY:-${order[*]}}; do
   [ "$name" != none ] || continue
   [ -n "${grid[$name]:-}" ] || { echo "unknown run $name (${!grid[*]})" >&2; exit 2; }
