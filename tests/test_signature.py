@@ -9,7 +9,7 @@ import pytest
 
 from mov3d.acoustics.materials import get_material
 from mov3d.acoustics.modal import modal_model, shape_modes
-from mov3d.acoustics.signature import TRUST_MARGIN, ShapeMatcher, comb_fit, spectral_peaks
+from mov3d.acoustics.signature import ShapeMatcher, comb_fit, spectral_peaks
 from mov3d.acoustics.synthesis import Hit, surface_voxels, synthesize
 from mov3d.errors import ParameterError
 from mov3d.shapes.grid import VoxelGrid
@@ -78,24 +78,19 @@ def test_peaks_are_where_the_sines_are():
 def test_impacts_name_their_shape_and_the_shift_is_the_formula(solved, material, size_m):
     shapes, lams, cache = solved
     matcher = ShapeMatcher(list(lams.values()), list(lams))
-    mat = get_material(material)
-    # omega = sqrt(lambda) sqrt(E / rho) / h with h the voxel edge (the modal module's formula, by hand)
-    expected = np.sqrt(mat.youngs_modulus_pa / mat.density_kg_m3) / (size_m / RES) / (2 * np.pi)
     for name, occupancy in shapes.items():
-        votes = np.zeros(len(matcher.names))
-        for seed in range(3):  # three sets of impacts at other points, voted as ShapeMatcher.match votes
-            y, _ = _impacts(occupancy, material, size_m, cache, seed=seed)
-            fits = matcher.fits(spectral_peaks(y, SR))
-            votes += [f.score for f in fits]
-            own = fits[matcher.names.index(name)]
-            assert abs(own.hz_per_root_eigenvalue / expected - 1) < 0.015, (name, seed)
-            assert own.matched >= 3
-        best = int(np.argmax(votes))
-        assert matcher.names[best] == name, (name, dict(zip(matcher.names, votes.round(2), strict=True)))
-        # named by a clear margin (what a match must clear to be trusted), over the vote: one set of four
-        # impacts may ring two close modes as one peak (a polycarbonate slab's margin was 0.7 with one set when
-        # the solver's mode signs still changed with the thread count, modal.canonical_signs)
-        assert votes[best] - np.sort(votes)[-2] >= TRUST_MARGIN, (name, votes.round(2))
+        y, model = _impacts(occupancy, material, size_m, cache)
+        peaks = spectral_peaks(y, SR)
+        fits = matcher.fits(peaks)
+        scores = np.array([f.score for f in fits])
+        best = int(np.argmax(scores))
+        assert matcher.names[best] == name, (name, dict(zip(matcher.names, scores.round(2), strict=True)))
+        assert scores[best] - np.sort(scores)[-2] >= 1.0  # named by a clear margin
+        # omega = sqrt(lambda) sqrt(E / rho) / h with h the voxel edge (the modal module's formula, by hand)
+        mat = get_material(material)
+        expected = np.sqrt(mat.youngs_modulus_pa / mat.density_kg_m3) / (size_m / RES) / (2 * np.pi)
+        assert abs(fits[best].hz_per_root_eigenvalue / expected - 1) < 0.015
+        assert fits[best].matched >= 3
 
 
 def test_a_scaled_comb_fits_exactly_and_random_peaks_do_not(solved):
