@@ -18,33 +18,33 @@ mov3d=.venv/bin/mov3d
 data=$engine/single1600
 mkdir -p "$runs" "$engine"
 prepare() {  # the sets and their baselines (resumable: rerun to continue)
-# ~3 s a sample on one core (its modal solve), ~45 min on two; a finished set is only checked
-printf '%s\n' '{"views": 5, "hits": 2, "image_size": 96, "res": 32, "hit_duration_s": 2.0,' \
-  ' "categories": ["chair", "table", "bowl", "mug", "bottle", "hollow_box"]}' > "$engine/single5.json"
-$mov3d synth single --n 1600 --seed 1 --workers "${WORKERS:-2}" --out "$data" --config "$engine/single5.json" --quiet
-# test sets unlike the training shapes: real meshes of pybullet's and robosuite's assets (PyPI; other categories
-# beside a mug, a tray, a bottle and boxes; scripts/make_real_meshes.sh's banks), rendered and struck as the
-# training samples are; no training split (30% validation: the threshold, 70% test)
-BANK_ONLY=1 bash scripts/make_real_meshes.sh "$engine" "${WORKERS:-2}" > /dev/null
-for set in pybullet:realbank:150 robosuite:rsbank:60; do
-  IFS=: read -r name bank n <<< "$set"
+  # ~3 s a sample on one core (its modal solve), ~45 min on two; a finished set is only checked
+  printf '%s\n' '{"views": 5, "hits": 2, "image_size": 96, "res": 32, "hit_duration_s": 2.0,' \
+    ' "categories": ["chair", "table", "bowl", "mug", "bottle", "hollow_box"]}' > "$engine/single5.json"
+  $mov3d synth single --n 1600 --seed 1 --workers "${WORKERS:-2}" --out "$data" --config "$engine/single5.json" --quiet
+  # test sets unlike the training shapes: real meshes of pybullet's and robosuite's assets (PyPI; other categories
+  # beside a mug, a tray, a bottle and boxes; scripts/make_real_meshes.sh's banks), rendered and struck as the
+  # training samples are; no training split (30% validation: the threshold, 70% test)
+  BANK_ONLY=1 bash scripts/make_real_meshes.sh "$engine" "${WORKERS:-2}" > /dev/null
   printf '%s\n' '{"views": 5, "hits": 2, "image_size": 96, "res": 32, "hit_duration_s": 2.0,' \
     ' "split_fractions": [0.0, 0.3, 0.7]}' > "$engine/single-unlike.json"
-  $mov3d synth single --n "$n" --seed 11 --bank "$engine/$bank" --protocol seen-shape --workers "${WORKERS:-2}" \
-    --out "$engine/single-$name" --config "$engine/single-unlike.json" --quiet
-done
-if [ ! -f "$runs/baselines-single.json" ]; then  # written whole or not at all (two runs may start at once)
-  .venv/bin/python -m mov3d.evaluate.baselines "$data" > "$runs/baselines-single.json.$$"
-  mv "$runs/baselines-single.json.$$" "$runs/baselines-single.json"
-fi
-for set in pybullet robosuite; do  # the means of the model's training shapes; the best constant of the set's own
-  out=$runs/baselines-single-$set.json
-  if [ ! -f "$out" ]; then
-    .venv/bin/python -m mov3d.evaluate.baselines "$engine/single-$set" --train-data "$data" > "$out.$$"
-    mv "$out.$$" "$out"
+  for set in pybullet:realbank:150 robosuite:rsbank:60; do
+    IFS=: read -r name bank n <<< "$set"
+    $mov3d synth single --n "$n" --seed 11 --bank "$engine/$bank" --protocol seen-shape --workers "${WORKERS:-2}" \
+      --out "$engine/single-$name" --config "$engine/single-unlike.json" --quiet
+  done
+  if [ ! -f "$runs/baselines-single.json" ]; then  # written whole or not at all
+    .venv/bin/python -m mov3d.evaluate.baselines "$data" > "$runs/baselines-single.json.$$"
+    mv "$runs/baselines-single.json.$$" "$runs/baselines-single.json"
   fi
-done
-touch "$engine/single-sets.done"
+  for set in pybullet robosuite; do  # the means of the model's training shapes; the best constant of the set's own
+    out=$runs/baselines-single-$set.json
+    if [ ! -f "$out" ]; then
+      .venv/bin/python -m mov3d.evaluate.baselines "$engine/single-$set" --train-data "$data" > "$out.$$"
+      mv "$out.$$" "$out"
+    fi
+  done
+  touch "$engine/single-sets.done"
 }
 # once, before any run (two runs started at once would both write the sets: prepare them first with ONLY=none)
 [ -f "$engine/single-sets.done" ] || prepare
