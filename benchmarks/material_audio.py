@@ -31,6 +31,9 @@ onset), each onset given to the object whose audible impact is nearest within 40
 with a perfect onset-to-track assignment, so that the loss of onset detection and that of assignment
 are told apart. ``physics_detected_refined``: the same with each detected onset moved to the impact
 (``tracking.onsets.refine_onsets``) and ``--refined-gap-s`` before it (default 0, as ``mov3d reconstruct``).
+``physics_mix_own`` and ``physics_detected_refined_own`` (what ``mov3d reconstruct`` does since session 29): the
+same two with each object's decays cut where a peak rises again (``damping.RISE_DB``) and only those that recur
+more over its own impacts than over another object's (``damping.own_decays``).
 ``--known-shapes BANK``: ``physics_mix_comb`` and ``physics_detected_comb``, the fit of only the decays near
 the modes of the shape the mix's modal comb names where that match is trusted (``signature.comb_modes``,
 ``damping.near_modes``), else the plain fit, with how often the comb was used.
@@ -118,7 +121,7 @@ def _comb_material(known, y, sr: int, onsets: list[float], every: list[float], d
 def dataset_features(root: Path, n_impacts: int, max_scenes: int, skip_scenes: int = 0, known=None) -> dict:
     from tqdm import tqdm
 
-    from mov3d.acoustics.damping import classify_material, impact_decays
+    from mov3d.acoustics.damping import RISE_DB, classify_material, impact_decay_sets, impact_decays, own_decays
     from mov3d.acoustics.materials import MATERIAL_NAMES
     from mov3d.acoustics.spectrogram import mel_filters
     from mov3d.acoustics.wav import read_wav, source_file
@@ -130,7 +133,7 @@ def dataset_features(root: Path, n_impacts: int, max_scenes: int, skip_scenes: i
     names = _samples(root, manifest, None)[: max_scenes or None][skip_scenes:]
     out = {"mix": [], "source": [], "material": [], "split": [], "physics_source": [], "physics_mix": [],
            "physics_detected": [], "physics_detected_refined": [], "physics_mix_comb": [],
-           "physics_detected_comb": [], "comb_used_mix": [],
+           "physics_detected_comb": [], "comb_used_mix": [], "physics_mix_own": [], "physics_detected_refined_own": [],
            "comb_used_detected": []}
     filters = None
     for name in tqdm(names, desc="impact features", leave=False):
@@ -155,6 +158,18 @@ def dataset_features(root: Path, n_impacts: int, max_scenes: int, skip_scenes: i
                 _, strength, k = min(near)
                 given.setdefault(k, []).append((strength, float(t0)))
                 given_refined.setdefault(k, []).append((strength, float(t1)))
+        # every object's decays from the one mix, one list per impact, then each object's own
+        # (damping.own_decays: without the peaks that recur more over another object's impacts)
+        mix_sets, refined_sets = {}, {}
+        for k, obj in enumerate(meta["objects"]):
+            mine = sorted((i for i in obj.get("impacts", []) if i["impulse_ns"] >= loud),
+                          key=lambda i: -i["impulse_ns"])
+            mix_sets[k] = impact_decay_sets(mix, sr, [i["time_s"] for i in mine], all_onsets_s=every,
+                                            before_gap_s=0.0, rise_db=RISE_DB)
+            onsets_k = [t for _, t in sorted(given_refined.get(k, []))]
+            refined_sets[k] = impact_decay_sets(mix, sr, onsets_k, all_onsets_s=list(refined),
+                                                before_gap_s=REFINED_GAP_S, rise_db=RISE_DB) if onsets_k else []
+        own_mix, own_refined = own_decays(mix_sets, sr=sr), own_decays(refined_sets, sr=sr)
         for k, obj in enumerate(meta["objects"]):
             times = [i["time_s"] for i in sorted(obj.get("impacts", []), key=lambda i: -i["impulse_ns"])[:n_impacts]]
             source, _ = read_wav(source_file(root / name, f"obj{k}"))
@@ -184,6 +199,9 @@ def dataset_features(root: Path, n_impacts: int, max_scenes: int, skip_scenes: i
                                    before_gap_s=REFINED_GAP_S) if mine_refined else []
             found = classify_material(decays, OBJECT_MATERIALS) if mine_refined else None
             out["physics_detected_refined"].append(MATERIAL_NAMES.index(found) if found else -1)
+            for key, own in (("physics_mix_own", own_mix[k]), ("physics_detected_refined_own", own_refined[k])):
+                found = classify_material(own, OBJECT_MATERIALS)
+                out[key].append(MATERIAL_NAMES.index(found) if found else -1)
             if known is not None:
                 found, used = _comb_material(known, mix, sr, mine_detected, list(detected), detected_decays,
                                              detected_found)
@@ -260,7 +278,8 @@ def run(argv: list[str]) -> dict:
         figures[kind] = {"accuracy_mean": round(float(np.mean(accs)), 3), "accuracy_seeds": [round(a, 3) for a in accs],
                          **_per_material(np.tile(truth, args.seeds), np.concatenate(preds))}
     combs = ("physics_mix_comb", "physics_detected_comb") if known is not None else ()
-    for kind in ("physics_source", "physics_mix", "physics_detected", "physics_detected_refined", *combs):
+    for kind in ("physics_source", "physics_mix", "physics_mix_own", "physics_detected", "physics_detected_refined",
+                 "physics_detected_refined_own", *combs):
         pred = f[kind][~train]
         figures[kind] = {"accuracy": round(float((pred == truth).mean()), 3),
                          "undecided_fraction": round(float((pred < 0).mean()), 3), **_per_material(truth, pred)}

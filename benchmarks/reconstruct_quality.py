@@ -26,6 +26,30 @@ import numpy as np
 LEVELS = tuple(round(float(t), 2) for t in np.arange(0.1, 0.65, 0.05))
 
 
+# the material rule's parts, each taken out (or the rule before session 29: all of them), refitted from the
+# onsets of the same reconstruct run: materials_from_sound's keywords
+RULES = {"session27": {"own_modes": False, "rise_db": float("inf"), "mix_range_db": 45.0},
+         "no_own_modes": {"own_modes": False}, "no_rise": {"rise_db": float("inf")},
+         "range_45db": {"mix_range_db": 45.0}}
+
+
+def _other_rules(video: Path, result: dict) -> dict:
+    """Each of :data:`RULES`' track materials from the mix (None where the fit does not decide), from the onsets
+    ``result`` lists and the video's audio, as reconstruct reads them."""
+    from mov3d.reconstruct import materials_from_sound
+    from mov3d.scenes.video import VideoReader
+    from mov3d.tracking.onsets import OnsetAssignment
+
+    if not result.get("audio"):
+        return {name: {} for name in RULES}
+    sr = 44100
+    mix = VideoReader(video).audio(sr)
+    onsets = [OnsetAssignment(o["time_s"], o["track"], o["confidence"], {}) for o in result["onsets"]]
+    tracks = [o["track"] for o in result["objects"]]
+    return {name: {t: m.get("material") for t, m in materials_from_sound(tracks, {}, mix, sr, onsets, **kw).items()}
+            for name, kw in RULES.items()}
+
+
 def run(argv: list[str]) -> dict:
     from tqdm import tqdm
 
@@ -74,6 +98,8 @@ def run(argv: list[str]) -> dict:
             except MovError:  # nothing tracked
                 missed += len(meta["objects"])
                 continue
+            # the same onsets read by other material rules, for their comparison in the same run
+            others = _other_rules(scene / "video.mp4", result)
             seen = set()
             for obj in result["objects"]:
                 gt = obj.get("ground_truth")
@@ -87,6 +113,9 @@ def run(argv: list[str]) -> dict:
                 probability = np.load(scene / "out" / f"{obj['name']}.npz")["probability"]
                 misfits = sorted((sound.get("misfit") or {}).values())
                 rows.append({"truth": gt["material"], "material": obj.get("material"),
+                             **{f"material_{name}": (answers.get(obj["track"]) or obj.get("material_network"))
+                                for name, answers in others.items()},
+                             **{f"sound_{name}": answers.get(obj["track"]) for name, answers in others.items()},
                              "network": obj.get("material_network"), "sound": sound.get("material"),
                              "sound_misfit": misfits[0] if misfits else None,
                              "sound_margin": misfits[1] - misfits[0] if len(misfits) > 1 else None,
@@ -131,6 +160,11 @@ def run(argv: list[str]) -> dict:
             "matched_objects": len(rows),
             "objects_not_reconstructed": missed,
             "material_accuracy": acc("material", rows), "network_material_accuracy": acc("network", rows),
+            # the same objects with another material rule (RULES; the network where its fit does not decide)
+            "material_accuracy_other_rules": {name: acc(f"material_{name}", rows) for name in RULES},
+            "damping_decided_fraction_other_rules": {
+                name: round(float(np.mean([bool(r.get(f"sound_{name}")) for r in rows])), 3) if rows else None
+                for name in RULES},
             "damping_decided_fraction": round(len(decided) / len(rows), 3) if rows else None,
             "damping_accuracy_where_decided": acc("sound", decided),
             "network_accuracy_where_damping_decided": acc("network", decided),

@@ -2,12 +2,15 @@ import numpy as np
 import pytest
 
 from mov3d.acoustics.damping import (
+    RISE_DB,
     ModeDecay,
     classify_material,
     fit_rayleigh,
+    impact_decay_sets,
     impact_decays,
     material_misfits,
     mode_decays,
+    own_decays,
 )
 from mov3d.acoustics.materials import get_material
 from mov3d.errors import ParameterError
@@ -159,3 +162,71 @@ def test_a_ring_that_fits_no_material_is_not_named():
     assert classify_material(far, OBJECT_MATERIALS, max_misfit=MAX_MISFIT) is None
     near = [ModeDecay(f, float(get_material("steel").decay_rate(2 * np.pi * f)), 0.0) for f in (500.0, 4000.0, 9000.0)]
     assert classify_material(near, OBJECT_MATERIALS, max_misfit=MAX_MISFIT) == "steel"
+
+
+def _collision_modes():
+    # the wood's 5 modes low enough to ring for a few windows (under 1.1 kHz), the steel's 20 apart from them
+    rng = np.random.default_rng(5)
+    wood = np.sort(rng.choice(np.arange(10, 26, 3), 5, replace=False)) * SR / 1024.0
+    steel = np.sort(rng.choice(np.arange(30, 270, 6), 20, replace=False)) * SR / 1024.0
+    return wood, steel
+
+
+def test_own_decays_leave_out_what_rang_with_the_object():
+    # a wood object struck at 0.1, 0.8 and 1.5 s; a steel one at 0.45 and 1.15 s and again at 1.5 s, when the
+    # two collide (reconstruct gives that onset to one track: here the wood's). The steel's 20 loud modes ring
+    # in the wood's third segment and outnumber its own 5 there: every decay together names steel.
+    wood_f, steel_f = _collision_modes()
+    y = sum(_ring("wood", wood_f, np.full(5, 0.5), t, 2.2) for t in (0.1, 0.8, 1.5))
+    y = y + sum(_ring("steel", steel_f, np.full(20, 1.0), t, 2.2) for t in (0.45, 1.15, 1.5))
+    every = [0.1, 0.45, 0.8, 1.15, 1.5]
+    sets = {"wood": impact_decay_sets(y, SR, [0.1, 0.8, 1.5], all_onsets_s=every, before_gap_s=0.0),
+            "steel": impact_decay_sets(y, SR, [0.45, 1.15], all_onsets_s=every, before_gap_s=0.0)}
+    plain = [d for impact in sets["wood"] for d in impact]
+    assert sum(np.min(np.abs(steel_f - d.frequency_hz)) < 50 for d in plain) >= 10  # the collision's steel
+    assert classify_material(plain, OBJECT_MATERIALS) == "steel"
+    own = own_decays(sets, sr=SR)
+    assert own["wood"] and all(np.min(np.abs(wood_f - d.frequency_hz)) < 50 for d in own["wood"])
+    assert classify_material(own["wood"], OBJECT_MATERIALS) == "wood"
+    assert classify_material(own["steel"], OBJECT_MATERIALS) == "steel"
+    # a lone object keeps every decay; too few left: every decay (the plain fit)
+    assert own_decays({"wood": sets["wood"]}, sr=SR)["wood"] == plain
+    assert own_decays(sets, sr=SR, min_modes=100)["wood"] == plain
+    assert impact_decays(y, SR, [0.1, 0.8, 1.5], all_onsets_s=every, before_gap_s=0.0) == plain
+    with pytest.raises(ParameterError):
+        own_decays(sets, tolerance_bins=0)
+
+
+def test_a_second_strike_inside_a_segment_ends_the_line():
+    # polycarbonate struck at 0.1 s and again at 0.22 s with no onset between (a missed one; its modes have
+    # fallen 13-20 dB by then): each peak's line is fitted up to the second strike with rise_db, across it without
+    freqs = [1200.0, 1500.0, 1700.0]
+    y = _ring("polycarbonate", freqs, [1.0, 0.8, 0.6], 0.1, 0.8) + _ring("polycarbonate", freqs, [1.0, 0.8, 0.6],
+                                                                          0.22, 0.8)
+    true = {f: get_material("polycarbonate").decay_rate(2 * np.pi * f) for f in freqs}
+
+    def worst(decays):
+        return max(abs(np.log(d.decay_per_s / true[min(freqs, key=lambda f: abs(f - d.frequency_hz))]))
+                   for d in decays)
+
+    ended = mode_decays(y, SR, 0.1, 0.8, before_gap_s=0.0, rise_db=RISE_DB)
+    assert len(ended) == 3 and worst(ended) < np.log(1.3)
+    assert worst(mode_decays(y, SR, 0.1, 0.8, before_gap_s=0.0)) > np.log(1.5)
+
+
+def test_reconstruct_reads_each_tracks_material_from_the_one_mix():
+    # the collision of test_own_decays_... as reconstruct meets it: onsets given to tracks 1 (wood) and 2 (steel)
+    from mov3d.reconstruct import materials_from_sound
+    from mov3d.tracking.onsets import OnsetAssignment
+
+    wood_f, steel_f = _collision_modes()
+    y = sum(_ring("wood", wood_f, np.full(5, 0.5), t, 2.2) for t in (0.1, 0.8, 1.5))
+    y = y + sum(_ring("steel", steel_f, np.full(20, 1.0), t, 2.2) for t in (0.45, 1.15, 1.5))
+    onsets = [OnsetAssignment(t, k, 1.0, {}) for t, k in ((0.1, 1), (0.45, 2), (0.8, 1), (1.15, 2), (1.5, 1))]
+    found = materials_from_sound([1, 2, 3], {}, y, SR, onsets)
+    assert found[1]["material"] == "wood" and found[2]["material"] == "steel"
+    assert found[3]["material"] is None and "no onset" in found[3]["why"]
+    assert materials_from_sound([1], {}, y, SR, onsets, own_modes=False)[1]["material"] == "steel"
+    # a track with its own source is heard there alone
+    own = materials_from_sound([1], {1: (_ring("glass", wood_f, np.ones(5), 0.1, 2.2), SR)}, y, SR, onsets)
+    assert own[1]["material"] == "glass"

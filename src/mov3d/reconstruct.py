@@ -329,11 +329,12 @@ def reconstruct(video: str | os.PathLike, out: str | os.PathLike, *, model: str 
             if path.is_file():
                 # in the frame the model was asked for its shapes in (InputSpec.target_frame)
                 gt_voxels[o["name"]] = to_frame(VoxelGrid.load(path).occupancy, spec.target_frame)
+    sounds = materials_from_sound([obj.track_id for obj in inputs], sources, mix_signal, spec.sr, onsets)
     objects = []
     with atomic_dir(out) as tmp:
         for k, (obj, pred) in enumerate(zip(inputs, predictions, strict=True), 1):
             entry = _write_object(tmp, k, obj, pred, labels_of_heads, level, labels, sources,
-                                  (mix_signal, spec.sr), onsets, meta, gt_voxels)
+                                  (mix_signal, spec.sr), onsets, sounds[obj.track_id], meta, gt_voxels)
             if known is not None:
                 found = {k2: v for k2, v in matches[obj.track_id].items() if k2 != "index"}
                 entry.update(known_shape=found, shape_by="sound" if found.get("trusted") else "network")
@@ -367,8 +368,9 @@ def reconstruct(video: str | os.PathLike, out: str | os.PathLike, *, model: str 
 
 
 def _write_object(folder: Path, k: int, obj, pred: Prediction, head_labels: dict, level, labels, sources,
-                  mix: tuple, onsets, meta, gt_voxels) -> dict:
-    """``head_labels``: the checkpoint's label lists; ``mix``: (signal or None, sr)."""
+                  mix: tuple, onsets, sound: dict, meta, gt_voxels) -> dict:
+    """``head_labels``: the checkpoint's label lists; ``mix``: (signal or None, sr); ``sound``: what the object's
+    ring says of its material (:func:`materials_from_sound`)."""
     from mov3d.acoustics.spectrogram import save_spectrogram_png
     from mov3d.shapes.grid import write_npz
     from mov3d.shapes.io import write_ply
@@ -397,7 +399,6 @@ def _write_object(folder: Path, k: int, obj, pred: Prediction, head_labels: dict
     if mat is not None:
         entry["material_network"] = entry["material"]
     y, sr = sources.get(obj.track_id, mix)
-    sound = _material_from_sound(y, sr, obj.track_id, onsets)
     entry["material_from_sound"] = sound
     # who names the material, as measured: the damping fit where it decides (its own sound: 0.93 over 7
     # materials, benchmarks/material_audio), else the network. From the mix, at refined onsets (session 27),
@@ -451,20 +452,43 @@ def _known_shape(known, track_id: int, sources: dict, mix, sr: int, onsets) -> d
     return {**known.match(sets), "heard": heard}
 
 
-def _material_from_sound(y, sr: int, track_id: int, onsets) -> dict:
-    """The material whose Rayleigh damping fits the decays of the modes heard after this track's
-    onsets (:mod:`mov3d.acoustics.damping`; the most confident onsets first, each segment ending at
-    the next onset of any track), the fitted α and β, and each material's misfit
-    (:func:`~mov3d.acoustics.damping.read_material`: no material where the ring fits none well)."""
-    from mov3d.acoustics.damping import impact_decays, read_material
+def materials_from_sound(track_ids, sources: dict, mix, sr: int, onsets, *, own_modes: bool = True,
+                         rise_db: float | None = None, mix_range_db: float | None = None) -> dict:
+    """What each track's ring says of its material (:mod:`mov3d.acoustics.damping`): the decays of the modes
+    heard after its onsets (the most confident first, each segment ending at the next onset of any track),
+    the material whose Rayleigh damping fits them, α and β and each material's misfit
+    (:func:`~mov3d.acoustics.damping.read_material`: no material where the ring fits none well). A track with
+    its own source (``sources``) is heard there; the others in ``mix``, where, with ``own_modes``, each keeps
+    only the peaks that recur more over its own onsets than over any other track's
+    (:func:`~mov3d.acoustics.damping.own_decays`: the other body of a collision, the floor at every bounce).
+    Each line of a peak ends where it rises ``rise_db`` again (default :data:`~mov3d.acoustics.damping.RISE_DB`;
+    ``float("inf")``: never); the mix, decoded from the video, has peaks within ``mix_range_db`` of each
+    window's loudest (default :data:`~mov3d.acoustics.damping.CODEC_RANGE_DB`: below them is the codec's noise)."""
+    from mov3d.acoustics.damping import CODEC_RANGE_DB, RISE_DB, impact_decay_sets, own_decays, read_material
     from mov3d.tracking.onsets import REFINED_GAP_S
 
-    mine = [a.time_s for a in sorted((a for a in onsets if a.track_id == track_id), key=lambda a: -a.confidence)]
-    if y is None or not len(y) or not mine:
-        return {"material": None, "why": "no onset of this object was heard"}
-    decays = impact_decays(np.asarray(y, np.float64), int(sr), mine, all_onsets_s=[a.time_s for a in onsets],
-                           before_gap_s=REFINED_GAP_S)  # the onsets are refined (tracking.onsets.refine_onsets)
-    return read_material(decays)
+    rise_db = RISE_DB if rise_db is None else rise_db
+    mix_range_db = CODEC_RANGE_DB if mix_range_db is None else mix_range_db
+
+    every = [a.time_s for a in onsets]
+    out, heard = {}, {}
+    for tid in track_ids:
+        mine = [a.time_s for a in sorted((a for a in onsets if a.track_id == tid), key=lambda a: -a.confidence)]
+        y, rate = sources.get(tid, (mix, sr))
+        if y is None or not len(y) or not mine:
+            out[tid] = {"material": None, "why": "no onset of this object was heard"}
+            continue
+        # the onsets are refined (tracking.onsets.refine_onsets): no allowance before them
+        extra = {} if tid in sources else {"dynamic_range_db": mix_range_db}
+        sets = impact_decay_sets(np.asarray(y, np.float64), int(rate), mine, all_onsets_s=every,
+                                 before_gap_s=REFINED_GAP_S, rise_db=rise_db, **extra)
+        if tid in sources or not own_modes:
+            out[tid] = read_material([d for impact in sets for d in impact])
+        else:
+            heard[tid] = sets
+    for tid, decays in (own_decays(heard, sr=int(sr)) if heard else {}).items():
+        out[tid] = read_material(decays)
+    return out
 
 
 def _most_likely(probabilities: np.ndarray, names: list[str], k: int = 5) -> dict[str, float]:

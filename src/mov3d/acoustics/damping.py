@@ -54,11 +54,14 @@ def _spectra_db(y: np.ndarray, n_fft: int, hop: int) -> np.ndarray | None:
 
 def mode_decays(y: np.ndarray, sr: int, onset_s: float, end_s: float, *, n_fft: int = 1024, hop: int = 128,
                 max_modes: int = 25, dynamic_range_db: float = 45.0, new_db: float = 10.0,
-                min_hz: float = 80.0, fall_db: float = 30.0, before_gap_s: float = 0.025) -> list[ModeDecay]:
+                min_hz: float = 80.0, fall_db: float = 30.0, before_gap_s: float = 0.025,
+                rise_db: float | None = None) -> list[ModeDecay]:
     """The decaying modes of the sound between ``onset_s`` and ``end_s`` (e.g. the next onset): at
     most ``max_modes``, loudest first. Fewer than 4 analysis windows in the segment: none. "Before the
     onset" is the window ending ``before_gap_s`` earlier: a detected onset lags the impact by a few
-    milliseconds, and the window just before it would already hold the new ring."""
+    milliseconds, and the window just before it would already hold the new ring. With ``rise_db``, a peak's
+    line also ends where its level rises that many dB above its lowest so far (struck again: an onset
+    missed, or another body's impact at that frequency)."""
     y = np.asarray(y, dtype=np.float64)
     if y.ndim != 1 or not isinstance(sr, int | np.integer) or sr <= 0:
         raise ParameterError("mode_decays needs a mono signal and a positive integer sample rate")
@@ -82,32 +85,71 @@ def mode_decays(y: np.ndarray, sr: int, onset_s: float, end_s: float, *, n_fft: 
     out = []
     for b in bins:
         level = spectra[1:, b]
-        below = np.flatnonzero(level < level[0] - fall_db)
+        ended = level < level[0] - fall_db
+        if rise_db is not None:
+            ended |= level > np.minimum.accumulate(level) + rise_db
+        below = np.flatnonzero(ended)
         stop = max(int(below[0]) if len(below) else len(level), 3)
         slope = np.polyfit(times[:stop], level[:stop], 1)[0]  # dB/s
         out.append(ModeDecay(float(freqs[b]), float(max(-slope / DB_PER_NEPER, 1e-3)), float(first[b])))
     return out
 
 
-def impact_decays(y: np.ndarray, sr: int, onsets_s, *, all_onsets_s=None, max_impacts: int = 5,
-                  max_ring_s: float = 0.5, n_fft: int = 1024, hop: int = 128, **kwargs) -> list[ModeDecay]:
-    """Mode decays after up to ``max_impacts`` of ``onsets_s`` (an object's onsets, the preferred
-    first: e.g. the strongest), each segment ending at the next onset of ``all_onsets_s`` (every
-    audible onset of the recording; default ``onsets_s``) or after ``max_ring_s``. An onset whose
-    segment is too short to follow a decay (under ``n_fft + 3 hop`` samples) is passed over."""
+def impact_decay_sets(y: np.ndarray, sr: int, onsets_s, *, all_onsets_s=None, max_impacts: int = 5,
+                      max_ring_s: float = 0.5, n_fft: int = 1024, hop: int = 128,
+                      **kwargs) -> list[list[ModeDecay]]:
+    """The mode decays after up to ``max_impacts`` of ``onsets_s`` (an object's onsets, the preferred
+    first: e.g. the strongest), one list per impact used: each segment ends at the next onset of
+    ``all_onsets_s`` (every audible onset of the recording; default ``onsets_s``) or after ``max_ring_s``.
+    An onset whose segment is too short to follow a decay (under ``n_fft + 3 hop`` samples) is passed over."""
     every = np.sort(np.asarray(list(all_onsets_s) if all_onsets_s is not None else list(onsets_s), dtype=float))
     shortest = (n_fft + 3 * hop) / sr
-    out: list[ModeDecay] = []
-    used = 0
+    out: list[list[ModeDecay]] = []
     for t in np.asarray(list(onsets_s), dtype=float):
         later = every[every > t + 0.005]
         end = min(later[0] if len(later) else t + max_ring_s, t + max_ring_s)
         if end - t < shortest:
             continue
-        out += mode_decays(y, sr, float(t), float(end), n_fft=n_fft, hop=hop, **kwargs)
-        used += 1
-        if used == max_impacts:
+        out.append(mode_decays(y, sr, float(t), float(end), n_fft=n_fft, hop=hop, **kwargs))
+        if len(out) == max_impacts:
             break
+    return out
+
+
+def impact_decays(y: np.ndarray, sr: int, onsets_s, **kwargs) -> list[ModeDecay]:
+    """Every mode decay of :func:`impact_decay_sets` (the same arguments), the impacts' lists joined."""
+    return [d for impact in impact_decay_sets(y, sr, onsets_s, **kwargs) for d in impact]
+
+
+def own_decays(sets_by_object: dict, *, sr: int = 44100, n_fft: int = 1024, tolerance_bins: float = 1.5,
+               min_modes: int = 3) -> dict:
+    """Each object's decays without the peaks of the bodies that rang with it, from the same recording.
+
+    ``sets_by_object`` maps an object (e.g. a track id) to its :func:`impact_decay_sets` (one list per
+    impact) read from one mix. A new peak after an object's onset may be another body's: the other object
+    of a collision, or the floor struck at every bounce. An object's own modes recur over its own impacts
+    (its frequencies do not change; which modes a hit excites does), the other body's over that body's
+    impacts, and the floor's over everyone's. So a decay is kept where its frequency (within
+    ``tolerance_bins`` bins of ``n_fft`` at ``sr``) is a peak in a larger fraction of this object's impacts
+    than of any other object's. Where fewer than ``min_modes`` decays remain, all of the object's are kept
+    (the plain fit). A lone object keeps everything."""
+    if tolerance_bins <= 0 or sr <= 0 or n_fft <= 0:
+        raise ParameterError("own_decays needs a positive tolerance, sample rate and FFT size")
+    tol = tolerance_bins * sr / n_fft
+    freqs = {k: [np.array([d.frequency_hz for d in impact]) for impact in sets if len(impact)] for k, sets in
+             sets_by_object.items()}
+
+    def share(k, f: float) -> float:  # the fraction of k's impacts with a peak near f
+        impacts = freqs[k]
+        n = sum(len(v) > 0 for v in sets_by_object[k])
+        return sum(bool(np.any(np.abs(v - f) <= tol)) for v in impacts) / n if n else 0.0
+
+    out = {}
+    for k, sets in sets_by_object.items():
+        every = [d for impact in sets for d in impact]
+        others = [j for j in sets_by_object if j != k]
+        mine = [d for d in every if all(share(k, d.frequency_hz) > share(j, d.frequency_hz) for j in others)]
+        out[k] = mine if len(mine) >= min_modes else every
     return out
 
 
@@ -146,6 +188,19 @@ def material_misfits(decays: list[ModeDecay], materials) -> dict[str, float]:
         out[m.name] = float(np.median((measured - np.log(m.decay_rate(omega))) ** 2))
     return out
 
+
+RISE_DB = 6.0
+"""Where a followed peak rises this many dB above its lowest level so far, something struck again (an onset
+missed between two detected ones): :func:`mode_decays` ends its line there when given ``rise_db``, as ``mov3d
+reconstruct`` does. The mix at detected onsets on the seen-shape set's scenes 80-240 (69 val/test objects):
+0.551 → 0.609 (3 dB: 0.594, 10 dB: 0.565); its first 80 scenes 0.483 either way; session 29 in docs/results.md."""
+
+CODEC_RANGE_DB = 25.0
+"""``mov3d reconstruct`` reads the mix from the video's audio track, coded lossily (AAC): its peaks within this
+many dB of the loudest after the onset (:func:`mode_decays`' ``dynamic_range_db``; 45 for clean sound). A
+codec's noise follows the loudest sound of each frame, so a quiet mode's line is noise (the seen-shape set's video
+audio against its WAV at the same impacts: a decay off by > 20% for 14% of the peaks within 5 dB of the
+loudest, 38% of those 25-50 dB below). Session 29 in docs/results.md."""
 
 MAX_MISFIT = 0.3
 """A fit whose best material's misfit (:func:`material_misfits`) is larger fits none of them well; ``mov3d
@@ -275,7 +330,8 @@ def material_of_sound(y: np.ndarray, sr: int, onsets_s=None, *, known=None, max_
     out = {"onsets_s": [round(t, 4) for t in onsets], "impacts": 0, "modes": 0, "material": None}
     if not onsets:
         return {**out, "why": "no onset heard"}
-    decays = impact_decays(y, sr, onsets, all_onsets_s=onsets, max_impacts=max_impacts, before_gap_s=gap)
+    decays = impact_decays(y, sr, onsets, all_onsets_s=onsets, max_impacts=max_impacts, before_gap_s=gap,
+                           rise_db=RISE_DB)
     out["impacts"] = min(len(onsets), max_impacts)
     if known is not None:
         from mov3d.acoustics.signature import NEW_DB, impact_peaks
