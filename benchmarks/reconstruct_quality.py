@@ -26,11 +26,14 @@ import numpy as np
 LEVELS = tuple(round(float(t), 2) for t in np.arange(0.1, 0.65, 0.05))
 
 
-# the material rule's parts, each taken out (or the rule before session 29: all of them), refitted from the
-# onsets of the same reconstruct run: materials_from_sound's keywords
-RULES = {"session27": {"own_modes": False, "rise_db": float("inf"), "mix_range_db": 45.0},
+# the material rule's three parts (materials_from_sound's keywords: own modes, the rise stop, the 25 dB range),
+# each combination of them refitted from the onsets of the same reconstruct run; "session27" has none of them
+_OFF = {"own_modes": False, "rise_db": float("inf"), "mix_range_db": 45.0}
+RULES = {"session27": _OFF,
          "no_own_modes": {"own_modes": False}, "no_rise": {"rise_db": float("inf")},
-         "range_45db": {"mix_range_db": 45.0}}
+         "range_45db": {"mix_range_db": 45.0},
+         "own_only": {**_OFF, "own_modes": True}, "rise_only": {**_OFF, "rise_db": None},
+         "range_only": {**_OFF, "mix_range_db": None}}
 
 
 def _other_rules(video: Path, result: dict) -> dict:
@@ -119,7 +122,8 @@ def run(argv: list[str]) -> dict:
                              "network": obj.get("material_network"), "sound": sound.get("material"),
                              "sound_misfit": misfits[0] if misfits else None,
                              "sound_margin": misfits[1] - misfits[0] if len(misfits) > 1 else None,
-                             "sound_modes": sound.get("modes"),
+                             "sound_modes": sound.get("modes"), "sound_misfits": sound.get("misfit"),
+                             "network_probabilities": obj.get("material_probabilities"),
                              "network_p": max((obj.get("material_probabilities") or {0: None}).values()),
                              "iou": gt.get("iou"), "voxels": voxels, "probability": probability,
                              "by_sound": obj.get("shape_by") == "sound",
@@ -129,7 +133,8 @@ def run(argv: list[str]) -> dict:
             missed += len(meta["objects"]) - len(seen)
             shutil.rmtree(scene / "out", ignore_errors=True)
     if args.save_materials:
-        keys = ("truth", "material", "network", "network_p", "sound", "sound_misfit", "sound_margin", "sound_modes")
+        keys = ("truth", "material", "network", "network_p", "sound", "sound_misfit", "sound_margin", "sound_modes",
+                "sound_misfits", "network_probabilities", *(f"material_{name}" for name in RULES))
         Path(args.save_materials).write_text(json.dumps([{k: r[k] for k in keys} for r in rows], indent=1) + "\n")
     truth = [r["truth"] for r in rows]
     majority = Counter(truth).most_common(1)[0][0] if truth else None
