@@ -192,8 +192,10 @@ def material_misfits(decays: list[ModeDecay], materials) -> dict[str, float]:
 RISE_DB = 6.0
 """Where a followed peak rises this many dB above its lowest level so far, something struck again (an onset
 missed between two detected ones): :func:`mode_decays` ends its line there when given ``rise_db``, as ``mov3d
-reconstruct`` does. The mix at detected onsets on the seen-shape set's scenes 80-240 (69 val/test objects):
-0.551 → 0.609 (3 dB: 0.594, 10 dB: 0.565); its first 80 scenes 0.483 either way; session 29 in docs/results.md."""
+reconstruct`` does. Chosen on the seen-shape set's scenes 80-240, the mix at detected onsets each given to the
+right object (with :func:`own_decays`; 69 val/test objects): 0.551 → 0.609 (3 dB: 0.594, 10 dB: 0.565); its first
+80 scenes 0.483 either way. Through ``mov3d reconstruct`` on seven sets it moves the material by -0.06 to +0.05
+per set (session 29 in docs/results.md)."""
 
 CODEC_RANGE_DB = 25.0
 """``mov3d reconstruct`` reads the mix from the video's audio track, coded lossily (AAC): its peaks within this
