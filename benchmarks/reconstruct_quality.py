@@ -45,7 +45,7 @@ def _other_rules(video: Path, result: dict) -> dict:
 
     if not result.get("audio"):
         return {name: {} for name in RULES}
-    sr = 44100
+    sr = 44100  # the shipped models' input rate (InputSpec.sr), which reconstruct decodes the audio at
     mix = VideoReader(video).audio(sr)
     onsets = [OnsetAssignment(o["time_s"], o["track"], o["confidence"], {}) for o in result["onsets"]]
     tracks = [o["track"] for o in result["objects"]]

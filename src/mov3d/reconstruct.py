@@ -462,8 +462,9 @@ def materials_from_sound(track_ids, sources: dict, mix, sr: int, onsets, *, own_
     only the peaks that recur more over its own onsets than over any other track's
     (:func:`~mov3d.acoustics.damping.own_decays`: the other body of a collision, the floor at every bounce).
     Each line of a peak ends where it rises ``rise_db`` again (default :data:`~mov3d.acoustics.damping.RISE_DB`;
-    ``float("inf")``: never); the mix, decoded from the video, has peaks within ``mix_range_db`` of each
-    window's loudest (default :data:`~mov3d.acoustics.damping.CODEC_RANGE_DB`: below them is the codec's noise)."""
+    ``float("inf")``: never); in the mix, decoded from the video, only the peaks within ``mix_range_db`` of the
+    loudest after each onset count (default :data:`~mov3d.acoustics.damping.CODEC_RANGE_DB`: below them is the
+    codec's noise)."""
     from mov3d.acoustics.damping import CODEC_RANGE_DB, RISE_DB, impact_decay_sets, own_decays, read_material
     from mov3d.tracking.onsets import REFINED_GAP_S
 
