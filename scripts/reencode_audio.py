@@ -16,36 +16,26 @@ import shutil
 import sys
 from pathlib import Path
 
-import numpy as np
-
 
 def reencode(src: Path, dst: Path, bitrate: int) -> None:
-    """``src/video.mp4`` with its video packets copied and the mix of ``src/audio.wav`` as AAC at ``bitrate``."""
+    """``src/video.mp4`` with its video packets copied and the mix of ``src/audio.wav`` as AAC at ``bitrate``
+    (0: the encoder's default), encoded as the generator encodes it (``mov3d.scenes.video.mux_audio``)."""
     import av
 
     from mov3d.acoustics.wav import read_wav
+    from mov3d.scenes.video import add_audio_stream, mux_audio
 
     mix, sr = read_wav(src / "audio.wav")
-    peak = float(np.abs(mix).max()) if mix.size else 0.0
-    samples = (mix / peak if peak > 1.0 else mix).astype(np.float32)  # as the generator scales it
     with av.open(str(src / "video.mp4")) as inp, av.open(str(dst), mode="w", format="mp4") as out:
         vin = inp.streams.video[0]
         vout = out.add_stream_from_template(vin)
-        aout = out.add_stream("aac", rate=sr, layout="mono")
-        if bitrate:  # else the encoder's default, as the generator writes it
-            aout.bit_rate = bitrate
+        aout = add_audio_stream(out, sr, bitrate or None)
         for packet in inp.demux(vin):
             if packet.dts is None:
                 continue
             packet.stream = vout
             out.mux(packet)
-        for start in range(0, len(samples), 1024):
-            frame = av.AudioFrame.from_ndarray(samples[None, start:start + 1024], format="fltp", layout="mono")
-            frame.sample_rate, frame.pts = sr, start
-            for packet in aout.encode(frame):
-                out.mux(packet)
-        for packet in aout.encode():
-            out.mux(packet)
+        mux_audio(out, aout, mix, sr)
 
 
 def main(argv: list[str]) -> int:

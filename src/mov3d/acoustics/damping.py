@@ -139,10 +139,9 @@ def own_decays(sets_by_object: dict, *, sr: int = 44100, n_fft: int = 1024, tole
     freqs = {k: [np.array([d.frequency_hz for d in impact]) for impact in sets if len(impact)] for k, sets in
              sets_by_object.items()}
 
-    def share(k, f: float) -> float:  # the fraction of k's impacts with a peak near f
+    def share(k, f: float) -> float:  # the fraction of k's impacts (those with a peak) with a peak near f
         impacts = freqs[k]
-        n = sum(len(v) > 0 for v in sets_by_object[k])
-        return sum(bool(np.any(np.abs(v - f) <= tol)) for v in impacts) / n if n else 0.0
+        return sum(bool(np.any(np.abs(v - f) <= tol)) for v in impacts) / len(impacts) if impacts else 0.0
 
     out = {}
     for k, sets in sets_by_object.items():

@@ -26,29 +26,44 @@ def write_video(path: str | os.PathLike, frames: np.ndarray, fps: int, audio: np
         vs = container.add_stream("libx264", rate=fps, options={"crf": str(crf), "preset": preset})
         vs.width, vs.height, vs.pix_fmt = w, h, "yuv420p"
         vs.codec_context.thread_count = 1  # one thread: the same input gives the same bytes
-        aus = None
-        if audio is not None:
-            aus = container.add_stream("aac", rate=sr, layout="mono")
+        aus = add_audio_stream(container, sr) if audio is not None else None
         for img in frames:
             for packet in vs.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(img), format="rgb24")):
                 container.mux(packet)
         for packet in vs.encode():
             container.mux(packet)
         if aus is not None:
-            samples = np.asarray(audio, dtype=np.float32)
-            peak = float(np.abs(samples).max()) if samples.size else 0.0
-            if peak > 1.0:  # AAC takes [-1, 1]; the WAV keeps the true level
-                samples = samples / peak
-            chunk = 1024
-            for start in range(0, len(samples), chunk):
-                block = samples[start:start + chunk]
-                frame = av.AudioFrame.from_ndarray(block[None, :], format="fltp", layout="mono")
-                frame.sample_rate = sr
-                frame.pts = start
-                for packet in aus.encode(frame):
-                    container.mux(packet)
-            for packet in aus.encode():
-                container.mux(packet)
+            mux_audio(container, aus, audio, sr)
+
+
+def add_audio_stream(container, sr: int, bit_rate: int | None = None):
+    """A mono AAC stream at ``sr`` in an output ``container`` (PyAV), at ``bit_rate`` bits per second (None: the
+    encoder's default, as :func:`write_video` writes it)."""
+    aus = container.add_stream("aac", rate=sr, layout="mono")
+    if bit_rate:
+        aus.bit_rate = bit_rate
+    return aus
+
+
+def mux_audio(container, stream, audio: np.ndarray, sr: int) -> None:
+    """Mono float ``audio`` encoded into ``stream`` (:func:`add_audio_stream`) and muxed, flushed at the end;
+    scaled to [-1, 1] where it peaks above 1 (AAC takes [-1, 1]; the WAV keeps the true level)."""
+    import av
+
+    samples = np.asarray(audio, dtype=np.float32)
+    peak = float(np.abs(samples).max()) if samples.size else 0.0
+    if peak > 1.0:
+        samples = samples / peak
+    chunk = 1024
+    for start in range(0, len(samples), chunk):
+        block = samples[start:start + chunk]
+        frame = av.AudioFrame.from_ndarray(block[None, :], format="fltp", layout="mono")
+        frame.sample_rate = sr
+        frame.pts = start
+        for packet in stream.encode(frame):
+            container.mux(packet)
+    for packet in stream.encode():
+        container.mux(packet)
 
 
 def probe_video(path: str | os.PathLike) -> dict:
