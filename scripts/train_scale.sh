@@ -21,8 +21,8 @@ mkdir -p "$runs"
 prepare() {  # SET (seen or unseen)
   local data="$engine/$1" out="$runs/baselines.json" extra=()
   [ "$1" = seen ] || out="$runs/baselines-$1.json"
-  if [ "$1" = unseen5k ]; then  # its runs' frame, on the windows their `mov3d eval --max-items 2000` scores
-    out="$runs/baselines-unseen5k-extents-2k.json" extra=(--target-frame extents --max-items 2000)
+  if [ "$1" = unseen5k ] || [ "$1" = unseen2k ]; then  # its runs' frame, on the windows their `mov3d eval --max-items 2000` scores
+    out="$runs/baselines-$1-extents-2k.json" extra=(--target-frame extents --max-items 2000)
   fi
   .venv/bin/python -m mov3d.datasets.preprocess "$data" --workers "${WORKERS:-2}" --mix --quiet
   if [ "$1" = seen ] && [ -d "$engine/seen-more" ]; then  # SEEN_MORE=N bash scripts/make_data.sh
@@ -91,6 +91,14 @@ declare -A grid=(
   # its second seed, 8 epochs: where -all-long-s0 was stopped and scored (session 25)
   [unseen5k-ext-ft-all-long-s1]="--preset best --epochs 0 0 8 --seed 1 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --lr 5e-4 --init $runs/3d-mov-av-session19.pt --inputs target_frame=extents"
   [seen-patterns-ext-ft-long-s0]="--preset best --epochs 0 0 12 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 2000 --lr 5e-4 --extra-data $engine/patterns --init $runs/3d-mov-av-session19.pt --inputs target_frame=extents"
+  # session 30: does shape variety reach the scenes? ENGINE/unseen2k is the first 2,000 scenes of unseen5k (`mov3d
+  # synth scenes --n 2000 --out ENGINE/unseen2k --bank ENGINE/bank --seed 3`); ENGINE/single1600 and the single-view
+  # run RUNS/single-3dmov-av-s0 are scripts/train_single.sh's (1,281 training shapes of six categories, the paper's
+  # widths). Each epoch: 4,000 scene windows and the 1,281 single-view items (5 views each: hence --window 5).
+  # -sv-extra: the paper's widths started from that single-view model; -ft-extra: the shipped model (session 26)
+  # fine-tuned with the single-view shapes joined in (its library grows to both sets' training shapes)
+  [unseen2k-sv-extra-s0]="--preset 3d-mov --window 5 --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --max-items 4000 --lr 5e-4 --extra-data $engine/single1600 --init $runs/single-3dmov-av-s0/checkpoints/last.pt --inputs target_frame=extents"
+  [unseen2k-ft-extra-s0]="--preset best --window 5 --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --lr 5e-4 --extra-data $engine/single1600 --init src/mov3d/weights/3d-mov-av.pt --inputs target_frame=extents"
   [unseen-tiny-e2e-strong-mix-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5"
   [unseen-tiny-e2e-strong-mix-lib-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5"
 )
@@ -123,7 +131,7 @@ for name in ${ONLY:-${!grid[@]}}; do
   # shellcheck disable=SC2086
   $mov3d train --data "$engine/$set_name" "${common[@]}" ${grid[$name]} --out "$runs/$name"
   report=eval cut=()
-  if [ "$set_name" = unseen5k ]; then  # ~30,000 test windows: 2,000 of each split, as session 24 scored them
+  if [ "$set_name" = unseen5k ] || [ "$set_name" = unseen2k ]; then  # ~30,000 test windows: 2,000 of each split, as session 24 scored them
     report=eval2k cut=(--max-items 2000)
   fi
   [ -f "$runs/$name/$report/results.json" ] || $mov3d eval --run "$runs/$name" "${cut[@]}" --out "$runs/$name/$report"

@@ -232,19 +232,24 @@ def test_mix_audio_items_hear_the_scene_mix(scene_root):
     from mov3d.datasets.preprocess import decode_frames, scene_mix_arrays
     from mov3d.datasets.torch_data import read_meta
     from mov3d.errors import ParameterError
+    from mov3d.scenes.video import VideoReader
 
     own = SceneDataset(scene_root, "train", window=4, augment="strong", seed=3)
     mixed = SceneDataset(scene_root, "train", window=4, augment="strong", seed=3, mix_audio=1.0)
     half = SceneDataset(scene_root, "train", window=4, augment="strong", seed=3, mix_audio=0.5)
     name, k, start, stride = own.items[0]
-    # the reference: the mix through the same function reconstruct uses for a user's video
+    # the reference: the video's soundtrack through the same functions reconstruct uses for a user's video
     sample = scene_root / name
     meta = read_meta(sample)
     frames = decode_frames(sample / "video.mp4")
     times = np.arange(len(frames)) / meta["fps"]
-    _, want = object_inputs(frames, meta["objects"][k]["boxes"][:len(frames)], times, read_wav(sample / "audio.wav"),
-                            InputSpec(), video_times_s=times)
+    boxes = meta["objects"][k]["boxes"][:len(frames)]
+    _, want = object_inputs(frames, boxes, times, (VideoReader(sample / "video.mp4").audio(44100), 44100), InputSpec(),
+                            video_times_s=times)
     np.testing.assert_allclose(scene_mix_arrays(sample)["patches"].astype(np.float32), want, atol=1e-3)
+    # not the WAV mix: the coded track is what a user's video is heard through
+    _, wav = object_inputs(frames, boxes, times, read_wav(sample / "audio.wav"), InputSpec(), video_times_s=times)
+    assert np.abs(wav - want).max() > 1e-2
     idx = np.arange(start, start + 4 * stride, stride)
     a, b = own[0], mixed[0]
     assert torch.equal(a["frames"], b["frames"])  # the crops' augmentation draws do not change

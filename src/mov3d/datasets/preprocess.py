@@ -137,24 +137,29 @@ def scene_arrays(sample: Path, cache_root: Path | None = None, spec: InputSpec |
 
 
 def scene_mix_arrays(sample: Path, cache_root: Path | None = None, spec: InputSpec | None = None) -> dict:
-    """``patches``: the log-mel patch of the scene's *mix* (``audio.wav``: every object and the floor) at
-    every frame (F, n_mels, n_steps) float16 — what each object of a user's video hears in ``mov3d
-    reconstruct``, where no object's own sound exists (cached, as :func:`scene_arrays`). Patches depend
-    on the frame times only, so one array serves every object of the scene."""
-    from mov3d.acoustics.wav import read_wav
+    """``patches``: the log-mel patch of the scene's *mix* (every object and the floor) at every frame
+    (F, n_mels, n_steps) float16 — what each object of a user's video hears in ``mov3d reconstruct``,
+    where no object's own sound exists (cached, as :func:`scene_arrays`). The mix is the video's own
+    soundtrack, decoded as ``reconstruct`` decodes it (``VideoReader.audio``: the AAC track, not
+    ``audio.wav``, so that training hears the codec a user's video is heard through; before session 30
+    it was ``audio.wav``, under another cache key). Patches depend on the frame times only, so one array
+    serves every object of the scene."""
     from mov3d.datasets.inputs import frame_audio
+    from mov3d.scenes.video import VideoReader
 
     sample = Path(sample)
     spec = spec or InputSpec()
 
     def build(meta: dict) -> dict:
-        if not (sample / "audio.wav").is_file():
-            raise MovError(f"{sample}: no audio.wav (the scene's mix)")
+        mix = VideoReader(sample / "video.mp4").audio(spec.sr) if (sample / "video.mp4").is_file() else None
+        if mix is None or not len(mix):
+            raise MovError(f"{sample}: video.mp4 has no soundtrack (the scene's mix)")
         times = np.arange(int(meta["n_frames"])) / meta["fps"]
-        patches = frame_audio(read_wav(sample / "audio.wav"), times, spec, video_times_s=times)
+        patches = frame_audio((mix, spec.sr), times, spec, video_times_s=times)
         return {"patches": patches.astype(np.float16)}
 
-    return cached_arrays(sample, {"kind": "scene-mix", "inputs": _cache_inputs(spec)}, cache_root, build)
+    return cached_arrays(sample, {"kind": "scene-mix", "source": "video", "inputs": _cache_inputs(spec)}, cache_root,
+                         build)
 
 
 def _scene_job(args: tuple) -> str:
