@@ -297,3 +297,19 @@ def test_train_preset_recipe_fills_only_flags_not_given(monkeypatch, tmp_path):
     assert overridden.augment == "none" and tuple(overridden.epochs) == (0, 0, 2)
     assert overridden.max_items == RECIPES["best"]["max_items"]  # the flags not given still follow the recipe
     assert plain.preset == "tiny" and plain.augment == "shift" and plain.max_items == 0  # no recipe: the defaults
+
+
+def test_demo_reconstructs_its_scene_and_makes_it_again_for_another_seed(capsys, tmp_path):
+    # the README's main job: a scene made, every object reconstructed, a report; the same --out with another
+    # --seed makes that seed's scene in its place (it used to reconstruct the old one again, silently)
+    import json
+
+    code, out, _ = run(capsys, "demo", "--out", str(tmp_path), "--seed", "1")
+    assert code == 0 and "1/2 generating" in out and (tmp_path / "reconstruction" / "report.html").is_file()
+    assert json.loads((tmp_path / "scene" / "meta.json").read_text())["seed"] == 1
+    assert "voxel IoU" in out
+    code, out, _ = run(capsys, "demo", "--out", str(tmp_path), "--seed", "4")
+    assert code == 0 and "holds the scene of --seed 1" in out and "1/2 generating" in out
+    assert json.loads((tmp_path / "scene" / "meta.json").read_text())["seed"] == 4
+    code, out, _ = run(capsys, "demo", "--out", str(tmp_path), "--seed", "4")
+    assert code == 0 and "generating" not in out  # the same seed: its scene is reused

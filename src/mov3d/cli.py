@@ -146,7 +146,10 @@ def cmd_demo(args) -> int:
     out = Path(args.out)
     start = time.perf_counter()
     scene = out / "scene"
-    if not (scene / "video.mp4").is_file():
+    made = _demo_scene_seed(scene)
+    if made is not None and made != args.seed:  # a scene of another --seed in this --out: made again
+        print(f"{scene} holds the scene of --seed {made}; making the one of --seed {args.seed} in its place")
+    if made != args.seed:
         print("1/2 generating a 2 s scene with 3 objects (physics, rendering, modal sounds) ...", flush=True)
         # a random look (floor, lights, camera, colours), as the shipped detector and model were trained on;
         # the shapes are new ones, never seen in training (see MODEL_CARD.md)
@@ -163,6 +166,15 @@ def cmd_demo(args) -> int:
               f"{truth.get('material', '?')}), voxel IoU {truth.get('iou', float('nan')):.2f}")
     print(f"done in {time.perf_counter() - start:.0f} s; open {out / 'reconstruction' / 'report.html'}")
     return 0
+
+
+def _demo_scene_seed(scene: Path) -> int | None:
+    """The seed of the demo scene already in ``scene`` (None: none there, or not a whole one)."""
+    try:
+        seed = json.loads((scene / "meta.json").read_text()).get("seed")
+    except (OSError, ValueError):
+        return None
+    return seed if isinstance(seed, int) and (scene / "video.mp4").is_file() else None
 
 
 def _demo_shapes(args) -> int:
