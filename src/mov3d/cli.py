@@ -673,7 +673,8 @@ def _add_train(sub) -> None:
             ("augment", "training crops: none, shift (up to 4 px), strong (shift, zoom, gain, gamma, noise)",
              {"choices": ["none", "shift", "strong"]}),
             ("mix_audio", "scene data: the probability that a training window hears the scene's mix instead of its "
-                          "object's own sound (what `mov3d reconstruct` gives it on a user's video)", {})):
+                          "object's own sound: the video's soundtrack, decoded as `mov3d reconstruct` decodes a user's "
+                          "video", {})):
         _field_flag(tr, TrainConfig, name, help_text, **extra)
     tr.add_argument("--extra-data", nargs="+", default=[], metavar="DIR",
                     help="more datasets whose training splits join the training items (e.g. a single-view set "
