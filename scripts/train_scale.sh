@@ -99,6 +99,8 @@ declare -A grid=(
   # fine-tuned with the single-view shapes joined in (its library grows to both sets' training shapes)
   [unseen2k-sv-extra-s0]="--preset 3d-mov --window 5 --epochs 0 0 4 --seed 0 --augment strong --mix-audio 0.5 --max-items 4000 --lr 5e-4 --extra-data $engine/single1600 --init $runs/single-3dmov-av-s0/checkpoints/last.pt --inputs target_frame=extents"
   [unseen2k-ft-extra-s0]="--preset best --window 5 --epochs 0 0 4 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --lr 5e-4 --extra-data $engine/single1600 --init src/mov3d/weights/3d-mov-av.pt --inputs target_frame=extents"
+  # the control of -ft-extra: the same fine-tune without the single-view items
+  [unseen2k-ft-s0]="--preset best --window 5 --epochs 0 0 4 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --lr 5e-4 --init src/mov3d/weights/3d-mov-av.pt --inputs target_frame=extents"
   [unseen-tiny-e2e-strong-mix-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5"
   [unseen-tiny-e2e-strong-mix-lib-s0]="--preset tiny --epochs 0 0 8 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5"
 )
