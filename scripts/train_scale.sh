@@ -96,7 +96,8 @@ declare -A grid=(
   # run RUNS/single-3dmov-av-s0 are scripts/train_single.sh's (1,281 training shapes of six categories, the paper's
   # widths). Each epoch: 4,000 scene windows and the 1,281 single-view items (5 views each: hence --window 5).
   # -sv-extra: the paper's widths started from that single-view model; -ft-extra: the shipped model (session 26)
-  # fine-tuned with the single-view shapes joined in (its library grows to both sets' training shapes)
+  # fine-tuned with the single-view shapes joined in (its library grows to both sets' training shapes); session 30
+  # stopped -sv-extra after 2 of its 4 epochs (docs/results.md, session 30: resumable)
   [unseen2k-sv-extra-s0]="--preset 3d-mov --window 5 --epochs 0 0 4 --seed 0 --augment strong --mix-audio 0.5 --max-items 4000 --lr 5e-4 --extra-data $engine/single1600 --init $runs/single-3dmov-av-s0/checkpoints/last.pt --inputs target_frame=extents"
   [unseen2k-ft-extra-s0]="--preset best --window 5 --epochs 0 0 4 --seed 0 --augment strong --mix-audio 0.5 --shape-weight 0.5 --max-items 4000 --lr 5e-4 --extra-data $engine/single1600 --init src/mov3d/weights/3d-mov-av.pt --inputs target_frame=extents"
   # the control of -ft-extra: the same fine-tune without the single-view items
