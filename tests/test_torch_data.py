@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -260,3 +262,27 @@ def test_mix_audio_items_hear_the_scene_mix(scene_root):
     assert 0 < sum(picks) < len(picks)
     with pytest.raises(ParameterError, match="mix_audio"):
         SceneDataset(scene_root, "train", window=4, mix_audio=1.5)
+
+
+def test_visual_material_probe_reads_each_seen_objects_crops(scene_root, monkeypatch):
+    # benchmarks/visual_material's objects: the cached crops of every object seen in enough frames, those frames
+    # none black, with the material its meta names
+    import json
+
+    from mov3d.datasets.preprocess import scene_arrays
+    from mov3d.errors import MovError
+
+    monkeypatch.syspath_prepend(str(Path(__file__).parents[1]))
+    from benchmarks.visual_material import object_crops
+
+    crops, materials = object_crops(scene_root, "train", 3)
+    want = []
+    for name in sorted(json.loads((scene_root / "manifest.json").read_text())["splits"]):
+        meta = json.loads((scene_root / name / "meta.json").read_text())
+        arrays = scene_arrays(scene_root / name)
+        want += [o["material_id"] for o, c in zip(meta["objects"], arrays["crops"], strict=True)
+                 if (c.reshape(len(c), -1).max(axis=1) > 0).sum() >= 3]
+    assert crops.shape[1:] == (3, 84, 84) and crops.dtype == np.uint8 and list(materials) == want
+    assert (crops.reshape(len(crops), 3, -1).max(axis=2) > 0).all()
+    with pytest.raises(MovError, match="seen in"):
+        object_crops(scene_root, "train", 10_000)
