@@ -98,7 +98,7 @@ def run(argv: list[str]) -> dict:
             opt.zero_grad()
             loss.backward()
             opt.step()
-            total += float(loss) * len(b)
+            total += float(loss.detach()) * len(b)
         net.eval()
         with torch.no_grad():
             logits = torch.stack([net(test[:, j][:, None]) for j in range(args.frames)]).mean(0)
