@@ -160,15 +160,17 @@ def dataset_features(root: Path, n_impacts: int, max_scenes: int, skip_scenes: i
                 given_refined.setdefault(k, []).append((strength, float(t1)))
         # every object's decays from the one mix, one list per impact, then each object's own
         # (damping.own_decays: without the peaks that recur more over another object's impacts)
+        # each object's audible impacts, the strongest first, and its refined onsets, the strongest impact's first
+        strongest_of = {k: [i["time_s"] for i in sorted((i for i in obj.get("impacts", []) if i["impulse_ns"] >= loud),
+                                                        key=lambda i: -i["impulse_ns"])]
+                        for k, obj in enumerate(meta["objects"])}
+        refined_of = {k: [t for _, t in sorted(given_refined.get(k, []))] for k in range(len(meta["objects"]))}
         mix_sets, refined_sets = {}, {}
-        for k, obj in enumerate(meta["objects"]):
-            mine = sorted((i for i in obj.get("impacts", []) if i["impulse_ns"] >= loud),
-                          key=lambda i: -i["impulse_ns"])
-            mix_sets[k] = impact_decay_sets(mix, sr, [i["time_s"] for i in mine], all_onsets_s=every,
-                                            before_gap_s=0.0, rise_db=RISE_DB)
-            onsets_k = [t for _, t in sorted(given_refined.get(k, []))]
-            refined_sets[k] = impact_decay_sets(mix, sr, onsets_k, all_onsets_s=list(refined),
-                                                before_gap_s=REFINED_GAP_S, rise_db=RISE_DB) if onsets_k else []
+        for k in strongest_of:
+            mix_sets[k] = impact_decay_sets(mix, sr, strongest_of[k], all_onsets_s=every, before_gap_s=0.0,
+                                            rise_db=RISE_DB)
+            refined_sets[k] = impact_decay_sets(mix, sr, refined_of[k], all_onsets_s=list(refined),
+                                                before_gap_s=REFINED_GAP_S, rise_db=RISE_DB) if refined_of[k] else []
         own_mix, own_refined = own_decays(mix_sets, sr=sr), own_decays(refined_sets, sr=sr)
         for k, obj in enumerate(meta["objects"]):
             times = [i["time_s"] for i in sorted(obj.get("impacts", []), key=lambda i: -i["impulse_ns"])[:n_impacts]]
@@ -176,9 +178,8 @@ def dataset_features(root: Path, n_impacts: int, max_scenes: int, skip_scenes: i
             fm, fs = impact_features(mix, sr, times, filters), impact_features(source, sr, times, filters)
             if fm is None or fs is None:
                 continue
-            mine = [i for i in obj.get("impacts", []) if i["impulse_ns"] >= loud]
-            strongest = [i["time_s"] for i in sorted(mine, key=lambda i: -i["impulse_ns"])]
-            own = sorted(i["time_s"] for i in mine)
+            strongest = strongest_of[k]
+            own = sorted(strongest)
             for key, y, onsets in (("physics_source", source, own), ("physics_mix", mix, every)):
                 # exact impact times: compare with the spectrum just before them (no allowance for a late
                 # detected onset, which mov3d reconstruct makes)
@@ -194,7 +195,7 @@ def dataset_features(root: Path, n_impacts: int, max_scenes: int, skip_scenes: i
                 if mine_detected else []
             detected_found = classify_material(detected_decays, OBJECT_MATERIALS) if mine_detected else None
             out["physics_detected"].append(MATERIAL_NAMES.index(detected_found) if detected_found else -1)
-            mine_refined = [t for _, t in sorted(given_refined.get(k, []))]
+            mine_refined = refined_of[k]
             decays = impact_decays(mix, sr, mine_refined, all_onsets_s=list(refined),
                                    before_gap_s=REFINED_GAP_S) if mine_refined else []
             found = classify_material(decays, OBJECT_MATERIALS) if mine_refined else None
